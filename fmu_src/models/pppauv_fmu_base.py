@@ -1,0 +1,206 @@
+"""Common base of the pppauv-cosim pythonfmu slaves (FMI 2.0 co-simulation).
+
+What pythonfmu 0.7.0 does not do and this base adds (see ../shared/HOSTS.md):
+
+* units: ``UnitDefinitions`` and a ``unit`` on every Real, ``min``/``max`` where declared;
+* ``<InitialUnknowns>`` in the ModelStructure, so ``fmpy validate`` is clean;
+* a real get/set FMU state: the subclass lists its internal state and the base restores it
+  together with every variable value (pythonfmu's default restores nothing);
+* no Python exception ever crosses into the C layer from ``do_step`` (a free after such an
+  exception can segfault the host): errors are logged with status error and ``do_step`` returns
+  False, which the C layer reports as a non-OK status; later calls keep failing until reset;
+* an FMI call-sequence guard: doStep before initialization, a non-positive step, a non-finite
+  input are refused with a logged message.
+
+The module name is unique to this project (``pppauv_fmu_base``); it is bundled into every FMU.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import traceback
+
+from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
+from pythonfmu.enums import Fmi2Initial, Fmi2Status
+
+_KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUS = {
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+    "parameter": Fmi2Causality.parameter,
+    "local": Fmi2Causality.local,
+}
+_VARI = {
+    "fixed": Fmi2Variability.fixed,
+    "tunable": Fmi2Variability.tunable,
+    "discrete": Fmi2Variability.discrete,
+    "continuous": Fmi2Variability.continuous,
+    "constant": Fmi2Variability.constant,
+}
+
+
+class ModelError(Exception):
+    """An error of the model that must be reported to the host as fmi2Error (with a log line)."""
+
+
+class PppauvSlave(Fmi2Slave):
+    """Base slave: declare variables with :meth:`_var`, implement :meth:`_initialize` and :meth:`_step`."""
+
+    author = "pppauv-cosim"
+    license = "MIT"
+    version = "0.1.0"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._meta = {}          # name -> dict(kind, causality, unit, min, max)
+        self._inputs_real = []   # names of Real inputs (checked for finiteness)
+        self._phase = "instantiated"
+        self._failed = None      # message of the first fatal model error
+
+    # ------------------------------------------------------------------ declaration
+    def _var(self, kind, name, causality, start, description, unit=None, vmin=None, vmax=None,
+             variability=None):
+        """Declare one scalar variable stored in attribute ``name`` (start value ``start``)."""
+        setattr(self, name, start)
+        if variability is None:
+            if causality == "parameter":
+                variability = "fixed"
+            elif kind != "Real":
+                variability = "discrete"
+            else:
+                variability = "continuous"
+        kw = {"causality": _CAUS[causality], "description": description,
+              "variability": _VARI[variability]}
+        self.register_variable(_KINDS[kind](name, **kw))
+        self._meta[name] = {"kind": kind, "causality": causality, "unit": unit, "min": vmin,
+                            "max": vmax}
+        if kind == "Real" and causality == "input":
+            self._inputs_real.append(name)
+
+    def _real(self, name, causality, start, description, unit=None, vmin=None, vmax=None):
+        self._var("Real", name, causality, float(start), description, unit, vmin, vmax)
+
+    # ------------------------------------------------------------------ model description
+    def to_xml(self, model_options=dict()):
+        from xml.etree.ElementTree import Element, SubElement
+        root = super().to_xml(model_options)
+        # UnitDefinitions right after CoSimulation (FMI 2.0 schema order)
+        units = sorted({m["unit"] for m in self._meta.values() if m["unit"]})
+        if units:
+            ud = Element("UnitDefinitions")
+            for u in units:
+                SubElement(ud, "Unit", {"name": u})
+            children = list(root)
+            idx = [i for i, c in enumerate(children) if c.tag == "CoSimulation"][0] + 1
+            root.insert(idx, ud)
+        mv = root.find("ModelVariables")
+        for sv in mv.findall("ScalarVariable"):
+            meta = self._meta.get(sv.get("name"))
+            if meta is None:
+                continue
+            child = sv[0]
+            if meta["unit"]:
+                child.set("unit", meta["unit"])
+            if meta["min"] is not None:
+                child.set("min", repr(meta["min"]))
+            if meta["max"] is not None:
+                child.set("max", repr(meta["max"]))
+            if meta["causality"] == "output" and "start" in child.attrib:
+                # outputs are calculated during initialization: no start value (FMI 2.0 table)
+                del child.attrib["start"]
+                sv.set("initial", "calculated")
+        ms = root.find("ModelStructure")
+        outs = ms.find("Outputs")
+        if outs is not None and len(outs):
+            init = SubElement(ms, "InitialUnknowns")
+            for unk in outs:
+                SubElement(init, "Unknown", {"index": unk.get("index")})
+        return root
+
+    # ------------------------------------------------------------------ FMI life cycle
+    def _error(self, msg):
+        self._failed = msg
+        self.log(f"[{self.instance_name}] {msg}", Fmi2Status.error)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
+    def enter_initialization_mode(self):
+        self._phase = "initialization"
+
+    def exit_initialization_mode(self):
+        try:
+            self._initialize()
+            self._phase = "step"
+        except ModelError as exc:
+            self._error(str(exc))
+            # the C layer turns this exception into fmi2Error; the message is logged above
+            raise
+        except Exception as exc:  # noqa: BLE001 - report every model error
+            self._error(f"initialization failed: {exc!r}")
+            raise
+
+    def do_step(self, current_time, step_size):
+        if self._failed is not None:
+            self.log(f"[{self.instance_name}] doStep refused after an earlier error: {self._failed}",
+                     Fmi2Status.error)
+            return False
+        if self._phase != "step":
+            self._error(f"doStep called in phase '{self._phase}' (before exitInitializationMode)")
+            return False
+        if not (step_size > 0.0) or not math.isfinite(step_size):
+            self._error(f"doStep with step size {step_size!r} at t = {current_time!r}: must be > 0")
+            return False
+        for name in self._inputs_real:
+            val = getattr(self, name)
+            if not math.isfinite(val):
+                self._error(f"input '{name}' = {val!r} is not finite at t = {current_time!r}")
+                return False
+        try:
+            self._step(float(current_time), float(step_size))
+        except ModelError as exc:
+            self._error(f"t = {current_time!r}: {exc}")
+            return False
+        except Exception as exc:  # noqa: BLE001
+            self._error(f"t = {current_time!r}: model error {exc!r}\n{traceback.format_exc()}")
+            return False
+        return True
+
+    def terminate(self):
+        self._phase = "terminated"
+
+    def reset(self):
+        """fmi2Reset: back to the instantiated state with the start values."""
+        self.__class__.__init__(self, instance_name=self.instance_name, resources=self.resources)
+
+    # ------------------------------------------------------------------ FMU state
+    def _internal_state(self):
+        """Subclasses: return a JSON-serialisable copy of the internal (non-variable) state."""
+        return {}
+
+    def _restore_internal_state(self, state):
+        """Subclasses: restore what :meth:`_internal_state` returned."""
+
+    def _get_fmu_state(self):
+        values = {name: getattr(self, name) for name in self._meta}
+        return {
+            "values": values,
+            "phase": self._phase,
+            "failed": self._failed,
+            "internal": copy.deepcopy(self._internal_state()),
+        }
+
+    def _set_fmu_state(self, state):
+        state = copy.deepcopy(state)
+        for name, val in state["values"].items():
+            setattr(self, name, val)
+        self._phase = state["phase"]
+        self._failed = state["failed"]
+        self._restore_internal_state(state["internal"])
+
+    # ------------------------------------------------------------------ to implement
+    def _initialize(self):
+        """Validate parameters and compute the initial outputs (exitInitializationMode)."""
+
+    def _step(self, t, h):  # pragma: no cover - abstract
+        raise NotImplementedError

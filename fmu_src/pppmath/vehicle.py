@@ -1,0 +1,342 @@
+"""REMUS 100 5-DOF vehicle: kinematics, dynamics with ocean current, exact feedback linearization.
+
+SPEC §1 (paper sec. 2.2, eqs. P7-P26) and FMU-CONTRACT §5.
+
+State ``eta = [x, y, z, theta, psi]`` (m, m, m, rad, rad, NED, z down) and
+``nu = [u, v, w, q, r]`` (m/s, m/s, m/s, rad/s, rad/s, body frame, over ground).
+Input ``tau = [X, Y, Z, M, N]`` (N, N, N, N.m, N.m).  Roll is held at zero (5-DOF); the roll rate that
+this implies, p = -r tan(theta), enters the kinematics only (SPEC §1, erratum 3).
+
+Dynamics (Fossen form, SPEC §1, all hydrodynamic and rigid-body terms in the relative velocity
+``nu_r = nu - nu_c``, current constant in NED)::
+
+    M nu_r_dot = tau + F(nu_r, theta)
+    nu_dot     = nu_r_dot + nu_c_dot + J^-1 dist          (dist: additive U_d on eta_ddot, P26)
+
+with ``M = M_RB + M_A`` (5x5, x_G = y_G = 0, z_G below the centre of buoyancy at the origin) and
+``F`` the rigid-body Coriolis, added-mass cross terms, quadratic damping, body/fin lift and
+hydrostatics of Prestero (2001), reduced to p = 0 in the force balance:
+
+    X: X_uu u|u| + (X_wq - m) w q + X_qq q^2 + (X_vr + m) v r + X_rr r^2 - (W - B) sin(theta)
+    Y: Y_vv v|v| + Y_rr r|r| + (Y_ur - m) u r + Y_uv u v - m z_G q r
+    Z: Z_ww w|w| + Z_qq q|q| + (Z_uq + m) u q + Z_uw u w + m z_G q^2 + (W - B) cos(theta)
+    M: M_ww w|w| + M_qq q|q| + M_uq u q + M_uw u w + m z_G (v r - w q) - (z_G W - z_B B) sin(theta)
+    N: N_vv v|v| + N_rr r|r| + N_ur u r + N_uv u v
+
+(u, v, w are the relative velocities here.)  The feedback-linearization inverse (SPEC §1 [S-7]) uses
+the same equations, so with nominal = true parameters, no disturbance and no current, eta_ddot = U
+to round-off.
+
+Everything here is scalar Python (lists of floats); a :class:`Vehicle` precomputes M^-1 once.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, asdict
+
+__all__ = [
+    "REMUS100", "VehicleParams", "Vehicle", "eta_dot", "jdot_nu", "jinv_apply", "j_apply",
+    "current_body", "nu_dot_desired", "THETA_MAX_DEFAULT",
+]
+
+THETA_MAX_DEFAULT = 1.2  # rad, SPEC §1 singularity guard (J singular at |theta| = pi/2)
+
+# name -> (value, unit, description); the single table of vehicle defaults (REMUS 100, Prestero 2001)
+REMUS100 = {
+    "W": (299.0, "N", "weight"),
+    "B": (308.0, "N", "buoyancy"),
+    "g": (9.81, "m/s2", "gravitational acceleration (m = W/g)"),
+    "Iy": (3.45, "kg.m2", "pitch moment of inertia"),
+    "Iz": (3.45, "kg.m2", "yaw moment of inertia"),
+    "z_G": (0.0196, "m", "centre of gravity below the centre of buoyancy (body z)"),
+    "z_B": (0.0, "m", "centre of buoyancy (body origin)"),
+    "X_udot": (-0.930, "kg", "added mass X_u_dot"),
+    "Y_vdot": (-35.5, "kg", "added mass Y_v_dot"),
+    "Z_wdot": (-35.5, "kg", "added mass Z_w_dot"),
+    "M_qdot": (-4.88, "kg.m2", "added mass M_q_dot"),
+    "N_rdot": (-4.88, "kg.m2", "added mass N_r_dot"),
+    "Y_rdot": (1.93, "kg.m", "added mass Y_r_dot"),
+    "N_vdot": (1.93, "kg.m", "added mass N_v_dot"),
+    "Z_qdot": (-1.93, "kg.m", "added mass Z_q_dot"),
+    "M_wdot": (-1.93, "kg.m", "added mass M_w_dot"),
+    "X_wq": (-35.5, "kg", "added-mass cross term X_wq"),
+    "X_qq": (-1.93, "kg.m", "added-mass cross term X_qq"),
+    "X_vr": (35.5, "kg", "added-mass cross term X_vr"),
+    "X_rr": (-1.93, "kg.m", "added-mass cross term X_rr"),
+    "X_uu": (-1.62, "kg/m", "quadratic damping X_u|u|"),
+    "Y_vv": (-1310.0, "kg/m", "quadratic damping Y_v|v| (as published; Z_w|w| = -131 suggests a typo)"),
+    "Y_rr": (0.632, "kg.m/rad2", "quadratic damping Y_r|r|"),
+    "Z_ww": (-131.0, "kg/m", "quadratic damping Z_w|w|"),
+    "Z_qq": (-0.632, "kg.m/rad2", "quadratic damping Z_q|q|"),
+    "M_ww": (3.18, "kg", "quadratic damping M_w|w|"),
+    "M_qq": (-188.0, "kg.m2/rad2", "quadratic damping M_q|q|"),
+    "N_vv": (-3.18, "kg", "quadratic damping N_v|v|"),
+    "N_rr": (-94.0, "kg.m2/rad2", "quadratic damping N_r|r|"),
+    "Y_uv": (-28.6, "kg/m", "body and fin lift Y_uv"),
+    "Z_uw": (-28.6, "kg/m", "body and fin lift Z_uw"),
+    "M_uw": (24.0, "kg", "body and fin lift M_uw"),
+    "N_uv": (-24.0, "kg", "body and fin lift N_uv"),
+    "Y_ur": (5.22, "kg/rad", "added mass and lift Y_ur"),
+    "Z_uq": (-5.22, "kg/rad", "added mass and lift Z_uq"),
+    "M_uq": (-2.00, "kg.m/rad", "added mass and lift M_uq"),
+    "N_ur": (-2.00, "kg.m/rad", "added mass and lift N_ur"),
+}
+
+
+@dataclass
+class VehicleParams:
+    """Vehicle coefficients (SI). Defaults are REMUS 100 (FMU-CONTRACT §5)."""
+    W: float = REMUS100["W"][0]
+    B: float = REMUS100["B"][0]
+    g: float = REMUS100["g"][0]
+    Iy: float = REMUS100["Iy"][0]
+    Iz: float = REMUS100["Iz"][0]
+    z_G: float = REMUS100["z_G"][0]
+    z_B: float = REMUS100["z_B"][0]
+    X_udot: float = REMUS100["X_udot"][0]
+    Y_vdot: float = REMUS100["Y_vdot"][0]
+    Z_wdot: float = REMUS100["Z_wdot"][0]
+    M_qdot: float = REMUS100["M_qdot"][0]
+    N_rdot: float = REMUS100["N_rdot"][0]
+    Y_rdot: float = REMUS100["Y_rdot"][0]
+    N_vdot: float = REMUS100["N_vdot"][0]
+    Z_qdot: float = REMUS100["Z_qdot"][0]
+    M_wdot: float = REMUS100["M_wdot"][0]
+    X_wq: float = REMUS100["X_wq"][0]
+    X_qq: float = REMUS100["X_qq"][0]
+    X_vr: float = REMUS100["X_vr"][0]
+    X_rr: float = REMUS100["X_rr"][0]
+    X_uu: float = REMUS100["X_uu"][0]
+    Y_vv: float = REMUS100["Y_vv"][0]
+    Y_rr: float = REMUS100["Y_rr"][0]
+    Z_ww: float = REMUS100["Z_ww"][0]
+    Z_qq: float = REMUS100["Z_qq"][0]
+    M_ww: float = REMUS100["M_ww"][0]
+    M_qq: float = REMUS100["M_qq"][0]
+    N_vv: float = REMUS100["N_vv"][0]
+    N_rr: float = REMUS100["N_rr"][0]
+    Y_uv: float = REMUS100["Y_uv"][0]
+    Z_uw: float = REMUS100["Z_uw"][0]
+    M_uw: float = REMUS100["M_uw"][0]
+    N_uv: float = REMUS100["N_uv"][0]
+    Y_ur: float = REMUS100["Y_ur"][0]
+    Z_uq: float = REMUS100["Z_uq"][0]
+    M_uq: float = REMUS100["M_uq"][0]
+    N_ur: float = REMUS100["N_ur"][0]
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def problems(self) -> list[str]:
+        """Physical sanity of the coefficients: positive weight, mass matrix positive definite."""
+        out = []
+        if not (self.W > 0 and self.g > 0):
+            out.append(f"W = {self.W} N and g = {self.g} m/s2 must be > 0")
+        if not (self.Iy > 0 and self.Iz > 0):
+            out.append(f"Iy = {self.Iy}, Iz = {self.Iz} kg.m2 must be > 0")
+        try:
+            import numpy as np
+            M = np.array(mass_matrix(self))
+            ev = np.linalg.eigvalsh(0.5 * (M + M.T))
+            if not np.all(ev > 0):
+                out.append(f"mass matrix M = M_RB + M_A is not positive definite (eigenvalues {ev})")
+        except Exception as exc:  # pragma: no cover - numpy always present
+            out.append(f"mass matrix check failed: {exc}")
+        return out
+
+
+def mass_matrix(p: VehicleParams) -> list[list[float]]:
+    """M = M_RB + M_A (5x5, rows/cols u v w q r), FMU-CONTRACT §5, Prestero (2001) eqs. reduced to 5-DOF."""
+    m = p.W / p.g
+    return [
+        [m - p.X_udot, 0.0, 0.0, m * p.z_G, 0.0],
+        [0.0, m - p.Y_vdot, 0.0, 0.0, -p.Y_rdot],
+        [0.0, 0.0, m - p.Z_wdot, -p.Z_qdot, 0.0],
+        [m * p.z_G, 0.0, -p.M_wdot, p.Iy - p.M_qdot, 0.0],
+        [0.0, -p.N_vdot, 0.0, 0.0, p.Iz - p.N_rdot],
+    ]
+
+
+def _inv5(M):
+    import numpy as np
+    return [list(map(float, row)) for row in np.linalg.inv(np.array(M, dtype=float))]
+
+
+# ----------------------------------------------------------------------------- kinematics (SPEC §1)
+
+def j_apply(eta, nu):
+    """eta_dot = J(eta) nu (SPEC §1). eta in m/rad, nu in m/s, rad/s; returns m/s, rad/s."""
+    th, ps = eta[3], eta[4]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    u, v, w, q, r = nu
+    return [
+        cp * ct * u - sp * v + cp * st * w,
+        sp * ct * u + cp * v + sp * st * w,
+        -st * u + ct * w,
+        q,
+        r / ct,
+    ]
+
+
+eta_dot = j_apply
+
+
+def jinv_apply(eta, a):
+    """J(eta)^-1 a = blockdiag(R^T, diag(1, cos theta)) a (SPEC §1)."""
+    th, ps = eta[3], eta[4]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    a1, a2, a3, a4, a5 = a
+    return [
+        cp * ct * a1 + sp * ct * a2 - st * a3,
+        -sp * a1 + cp * a2,
+        cp * st * a1 + sp * st * a2 + ct * a3,
+        a4,
+        ct * a5,
+    ]
+
+
+def jdot_nu(eta, nu):
+    """J_dot(eta, nu) nu = [R (omega_e x nu1); 0; q r sin(theta)/cos^2(theta)], omega_e = (-r tan(theta), q, r).
+
+    SPEC §1 (verified symbolically). Units m/s2, rad/s2.
+    """
+    th, ps = eta[3], eta[4]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    u, v, w, q, r = nu
+    ox, oy, oz = -r * st / ct, q, r
+    # omega_e x nu1
+    cx = oy * w - oz * v
+    cy = oz * u - ox * w
+    cz = ox * v - oy * u
+    return [
+        cp * ct * cx - sp * cy + cp * st * cz,
+        sp * ct * cx + cp * cy + sp * st * cz,
+        -st * cx + ct * cz,
+        0.0,
+        q * r * st / (ct * ct),
+    ]
+
+
+def current_body(eta, nu, speed, direction):
+    """Body-frame current nu_c = [R^T V_c; 0; 0] and its derivative nu_c_dot = [-omega_e x (R^T V_c); 0; 0].
+
+    V_c = speed * [cos(direction), sin(direction), 0] in NED (direction it flows toward, from north).
+    SPEC §1 (verified). Returns (uc, vc, wc, ucd, vcd, wcd) in m/s and m/s2.
+    """
+    if speed == 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    th, ps = eta[3], eta[4]
+    ct, st, cp, sp = math.cos(th), math.sin(th), math.cos(ps), math.sin(ps)
+    vn, ve = speed * math.cos(direction), speed * math.sin(direction)
+    uc = cp * ct * vn + sp * ct * ve
+    vc = -sp * vn + cp * ve
+    wc = cp * st * vn + sp * st * ve
+    q, r = nu[3], nu[4]
+    ox, oy, oz = -r * st / ct, q, r
+    # -(omega_e x c)
+    ucd = -(oy * wc - oz * vc)
+    vcd = -(oz * uc - ox * wc)
+    wcd = -(ox * vc - oy * uc)
+    return uc, vc, wc, ucd, vcd, wcd
+
+
+def nu_dot_desired(eta, nu, U):
+    """nu_dot_des = J^-1 (U - J_dot nu): body acceleration that gives eta_ddot = U (SPEC §1)."""
+    jd = jdot_nu(eta, nu)
+    return jinv_apply(eta, [U[i] - jd[i] for i in range(5)])
+
+
+class Vehicle:
+    """One vehicle model: forces, ODE right-hand side and the exact inverse (SPEC §1, [S-7])."""
+
+    def __init__(self, params: VehicleParams | None = None):
+        self.p = params or VehicleParams()
+        self.m = self.p.W / self.p.g
+        self.M = mass_matrix(self.p)
+        self.Minv = _inv5(self.M)
+
+    # F(nu_r, theta): everything of the force balance except tau (module docstring)
+    def forces(self, nu_r, theta):
+        """F(nu_r, theta) in N, N.m: M nu_r_dot = tau + F. Module docstring lists the terms."""
+        p, m = self.p, self.m
+        u, v, w, q, r = nu_r
+        st, ct = math.sin(theta), math.cos(theta)
+        WB = p.W - p.B
+        return [
+            p.X_uu * u * abs(u) + (p.X_wq - m) * w * q + p.X_qq * q * q + (p.X_vr + m) * v * r
+            + p.X_rr * r * r - WB * st,
+            p.Y_vv * v * abs(v) + p.Y_rr * r * abs(r) + (p.Y_ur - m) * u * r + p.Y_uv * u * v
+            - m * p.z_G * q * r,
+            p.Z_ww * w * abs(w) + p.Z_qq * q * abs(q) + (p.Z_uq + m) * u * q + p.Z_uw * u * w
+            + m * p.z_G * q * q + WB * ct,
+            p.M_ww * w * abs(w) + p.M_qq * q * abs(q) + p.M_uq * u * q + p.M_uw * u * w
+            + m * p.z_G * (v * r - w * q) - (p.z_G * p.W - p.z_B * p.B) * st,
+            p.N_vv * v * abs(v) + p.N_rr * r * abs(r) + p.N_ur * u * r + p.N_uv * u * v,
+        ]
+
+    def derivatives(self, eta, nu, tau, dist, cur_speed, cur_dir):
+        """Right-hand side of the plant ODE: (eta_dot, nu_dot). SPEC §1, FMU-CONTRACT §1.
+
+        tau in N/N.m (already saturated), dist = U_d in m/s2, rad/s2 added to eta_ddot.
+        """
+        uc, vc, wc, ucd, vcd, wcd = current_body(eta, nu, cur_speed, cur_dir)
+        nu_r = [nu[0] - uc, nu[1] - vc, nu[2] - wc, nu[3], nu[4]]
+        F = self.forces(nu_r, eta[3])
+        rhs = [tau[i] + F[i] for i in range(5)]
+        Mi = self.Minv
+        nrd = [Mi[i][0] * rhs[0] + Mi[i][1] * rhs[1] + Mi[i][2] * rhs[2] + Mi[i][3] * rhs[3]
+               + Mi[i][4] * rhs[4] for i in range(5)]
+        nrd[0] += ucd
+        nrd[1] += vcd
+        nrd[2] += wcd
+        if dist[0] or dist[1] or dist[2] or dist[3] or dist[4]:
+            jd = jinv_apply(eta, dist)
+            for i in range(5):
+                nrd[i] += jd[i]
+        return j_apply(eta, nu), nrd
+
+    def inverse(self, eta, nu, U, cur_speed=0.0, cur_dir=0.0):
+        """Exact feedback-linearization inverse tau(eta, nu, U) (SPEC §1 [S-7]):
+
+        tau = M (nu_dot_des - nu_c_dot) - F(nu_r, theta),  nu_dot_des = J^-1 (U - J_dot nu).
+        U in m/s2, rad/s2; returns tau in N, N.m.  cur_speed = 0 is the 'current unknown' inverse.
+        """
+        nd = nu_dot_desired(eta, nu, U)
+        uc, vc, wc, ucd, vcd, wcd = current_body(eta, nu, cur_speed, cur_dir)
+        nd[0] -= ucd
+        nd[1] -= vcd
+        nd[2] -= wcd
+        nu_r = [nu[0] - uc, nu[1] - vc, nu[2] - wc, nu[3], nu[4]]
+        F = self.forces(nu_r, eta[3])
+        M = self.M
+        return [M[i][0] * nd[0] + M[i][1] * nd[1] + M[i][2] * nd[2] + M[i][3] * nd[3]
+                + M[i][4] * nd[4] - F[i] for i in range(5)]
+
+    def applied_U(self, eta, nu, tau, cur_speed=0.0, cur_dir=0.0):
+        """U actually produced by tau (after saturation): J nu_dot + J_dot nu (SPEC §1, observer input)."""
+        _, nd = self.derivatives(eta, nu, tau, (0.0, 0.0, 0.0, 0.0, 0.0), cur_speed, cur_dir)
+        a = j_apply(eta, nd)
+        jd = jdot_nu(eta, nu)
+        return [a[i] + jd[i] for i in range(5)]
+
+    def rk4_step(self, eta, nu, tau, dist, cur_speed, cur_dir, h):
+        """One classical RK4 step of length h (s) with inputs held (ZOH). Returns (eta, nu)."""
+        f = self.derivatives
+        k1e, k1n = f(eta, nu, tau, dist, cur_speed, cur_dir)
+        h2 = 0.5 * h
+        e2 = [eta[i] + h2 * k1e[i] for i in range(5)]
+        n2 = [nu[i] + h2 * k1n[i] for i in range(5)]
+        k2e, k2n = f(e2, n2, tau, dist, cur_speed, cur_dir)
+        e3 = [eta[i] + h2 * k2e[i] for i in range(5)]
+        n3 = [nu[i] + h2 * k2n[i] for i in range(5)]
+        k3e, k3n = f(e3, n3, tau, dist, cur_speed, cur_dir)
+        e4 = [eta[i] + h * k3e[i] for i in range(5)]
+        n4 = [nu[i] + h * k3n[i] for i in range(5)]
+        k4e, k4n = f(e4, n4, tau, dist, cur_speed, cur_dir)
+        h6 = h / 6.0
+        return ([eta[i] + h6 * (k1e[i] + 2.0 * k2e[i] + 2.0 * k3e[i] + k4e[i]) for i in range(5)],
+                [nu[i] + h6 * (k1n[i] + 2.0 * k2n[i] + 2.0 * k3n[i] + k4n[i]) for i in range(5)])
