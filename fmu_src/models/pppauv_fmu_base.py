@@ -49,6 +49,8 @@ class PppauvSlave(Fmi2Slave):
     author = "pppauv-cosim"
     license = "MIT"
     version = "0.1.0"
+    #: whether outputs depend directly on inputs (False: outputs are states / functions of time)
+    feedthrough = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -56,6 +58,7 @@ class PppauvSlave(Fmi2Slave):
         self._inputs_real = []   # names of Real inputs (checked for finiteness)
         self._phase = "instantiated"
         self._failed = None      # message of the first fatal model error
+        self._start_time = 0.0
 
     # ------------------------------------------------------------------ declaration
     def _var(self, kind, name, causality, start, description, unit=None, vmin=None, vmax=None,
@@ -111,6 +114,9 @@ class PppauvSlave(Fmi2Slave):
                 sv.set("initial", "calculated")
         ms = root.find("ModelStructure")
         outs = ms.find("Outputs")
+        if outs is not None and not self.feedthrough:
+            for unk in outs:
+                unk.set("dependencies", "")   # outputs are states or functions of time only
         if outs is not None and len(outs):
             init = SubElement(ms, "InitialUnknowns")
             for unk in outs:

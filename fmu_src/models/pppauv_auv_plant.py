@@ -1,0 +1,128 @@
+"""AuvPlant FMU: 5-DOF nonlinear REMUS 100 with ocean current (FMU-CONTRACT §1, SPEC §1).
+
+The plant integrates its ODE inside doStep with fixed classical RK4 sub-steps no larger than the
+parameter ``max_internal_step``; its inputs (tau, dist, current) are held over the step (ZOH).
+"""
+from __future__ import annotations
+
+import math
+
+from pppauv_fmu_base import PppauvSlave, ModelError
+from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
+
+ETA = ("x", "y", "z", "theta", "psi")
+NU = ("u", "v", "w", "q", "r")
+TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
+DIST = ("dist_x", "dist_y", "dist_z", "dist_theta", "dist_psi")
+ETA_UNITS = ("m", "m", "m", "rad", "rad")
+NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
+TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
+ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
+ETA_DESC = ("north position", "east position", "depth (down)", "pitch angle", "heading (continuous)")
+NU_DESC = ("surge velocity", "sway velocity", "heave velocity", "pitch rate", "yaw rate")
+
+
+class AuvPlant(PppauvSlave):
+    """REMUS 100 5-DOF plant (FMU-CONTRACT §1)."""
+
+    description = "5-DOF nonlinear AUV (REMUS 100, Prestero 2001) with constant ocean current; SPEC §1"
+    feedthrough = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for n, u in zip(TAU, TAU_UNITS):
+            self._real(n, "input", 0.0, f"generalized body force/moment {n[-1]} (SPEC §1)", u)
+        for n, u in zip(DIST, ACC_UNITS):
+            self._real(n, "input", 0.0, f"additive disturbance U_d on eta_ddot, channel {n[5:]} "
+                       "(SPEC §1, eq. P26); applied as nu_dot += J^-1 dist", u)
+        self._real("current_speed", "input", 0.0, "ocean current speed, constant in NED", "m/s")
+        self._real("current_direction", "input", 0.0,
+                   "direction the current flows toward, from north", "rad")
+        for n, u, d in zip(ETA, ETA_UNITS, ETA_DESC):
+            self._real(n, "output", 0.0, f"{d} (eta)", u)
+        for n, u, d in zip(NU, NU_UNITS, NU_DESC):
+            self._real(n, "output", 0.0, f"{d} (nu, body frame, over ground)", u)
+        for n, u in zip(ETA, NU_UNITS):
+            self._real(f"{n}_dot", "output", 0.0, f"d{n}/dt, eta_dot = J(eta) nu", u)
+        for n, u, d in zip(ETA, ETA_UNITS, ETA_DESC):
+            self._real(f"{n}0", "parameter", 0.0, f"initial {d}", u)
+        for n, u, d in zip(NU, NU_UNITS, NU_DESC):
+            self._real(f"{n}0", "parameter", 0.0, f"initial {d}", u)
+        for name, (val, unit, desc) in REMUS100.items():
+            self._real(name, "parameter", val, f"{desc} (REMUS 100 default, FMU-CONTRACT §5)", unit)
+        for n, u in zip(TAU, TAU_UNITS):
+            self._real(f"{n}_max", "parameter", 1.0e4,
+                       f"saturation |{n}| <= {n}_max applied by the plant", u, vmin=0.0)
+        self._real("max_internal_step", "parameter", 0.01,
+                   "largest RK4 sub-step inside doStep", "s", vmin=1e-9)
+        self._real("theta_max", "parameter", THETA_MAX_DEFAULT,
+                   "|theta| >= theta_max is an error (J singular at pi/2, SPEC §1)", "rad",
+                   vmin=0.0, vmax=1.5)
+        self._eta = [0.0] * 5
+        self._nu = [0.0] * 5
+        self._veh = None
+
+    # ------------------------------------------------------------------
+    def _initialize(self):
+        params = VehicleParams(**{n: getattr(self, n) for n in REMUS100})
+        problems = params.problems()
+        if problems:
+            raise ModelError("invalid vehicle parameters: " + "; ".join(problems))
+        if not (0.0 < self.theta_max < math.pi / 2):
+            raise ModelError(f"parameter theta_max = {self.theta_max} must lie in (0, pi/2) (SPEC §1)")
+        for n in TAU:
+            if not getattr(self, f"{n}_max") > 0.0:
+                raise ModelError(f"parameter {n}_max = {getattr(self, n + '_max')} must be > 0")
+        self._veh = Vehicle(params)
+        self._eta = [float(getattr(self, f"{n}0")) for n in ETA]
+        self._nu = [float(getattr(self, f"{n}0")) for n in NU]
+        for n, v in zip(ETA + NU, self._eta + self._nu):
+            if not math.isfinite(v):
+                raise ModelError(f"initial state parameter {n}0 = {v!r} is not finite")
+        self._check_theta(self._start_time if hasattr(self, "_start_time") else 0.0)
+        self._publish()
+
+    def _check_theta(self, t):
+        th = self._eta[3]
+        if not abs(th) < self.theta_max:
+            raise ModelError(f"|theta| = {abs(th):.6g} rad reached theta_max = {self.theta_max} at "
+                             f"t = {t:.6g} s (kinematics singular at pi/2, SPEC §1)")
+
+    def _publish(self):
+        eta, nu = self._eta, self._nu
+        (self.x, self.y, self.z, self.theta, self.psi) = eta
+        (self.u, self.v, self.w, self.q, self.r) = nu
+        (self.x_dot, self.y_dot, self.z_dot, self.theta_dot, self.psi_dot) = j_apply(eta, nu)
+
+    def _step(self, t, h):
+        tau = []
+        for n in TAU:
+            lim = getattr(self, f"{n}_max")
+            val = getattr(self, n)
+            tau.append(lim if val > lim else (-lim if val < -lim else val))
+        dist = [self.dist_x, self.dist_y, self.dist_z, self.dist_theta, self.dist_psi]
+        cs, cd = self.current_speed, self.current_direction
+        nsub = max(1, math.ceil(h / self.max_internal_step - 1e-9))
+        hs = h / nsub
+        eta, nu = self._eta, self._nu
+        step = self._veh.rk4_step
+        for k in range(nsub):
+            eta, nu = step(eta, nu, tau, dist, cs, cd, hs)
+            if not abs(eta[3]) < self.theta_max:
+                self._eta, self._nu = eta, nu
+                self._check_theta(t + (k + 1) * hs)
+        for v in eta + nu:
+            if not math.isfinite(v):
+                raise ModelError(f"state became non-finite during [{t}, {t + h}] s")
+        self._eta, self._nu = eta, nu
+        self._publish()
+
+    # ------------------------------------------------------------------ FMU state
+    def _internal_state(self):
+        return {"eta": list(self._eta), "nu": list(self._nu), "init": self._veh is not None}
+
+    def _restore_internal_state(self, st):
+        self._eta = list(st["eta"])
+        self._nu = list(st["nu"])
+        if st["init"] and self._veh is None:
+            self._veh = Vehicle(VehicleParams(**{n: getattr(self, n) for n in REMUS100}))

@@ -1,0 +1,102 @@
+"""AuvPlant FMU through fmpy (FMU-CONTRACT §1, SPEC §1)."""
+import math
+
+import pytest
+
+from fmi_util import Loaded
+from fmu_src.pppmath import vehicle as V
+
+STATE = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r"]
+
+
+def test_tau_zero_in_current_drifts_with_current(fmus):
+    """With τ = 0, no disturbance and a current, the vehicle's velocity over ground tends to the
+    current and its position drifts along it (REMUS is slightly buoyant, so z rises a little)."""
+    speed, direction = 0.5, math.radians(30)
+    p = Loaded(fmus["AuvPlant"]).init()
+    p.set({"current_speed": speed, "current_direction": direction})
+    for _ in range(3000):
+        p.step(0.1)
+    x, y = p.get("x", "y")
+    xd, yd = p.get("x_dot", "y_dot")
+    p.free()
+    assert xd == pytest.approx(speed * math.cos(direction), abs=0.02)
+    assert yd == pytest.approx(speed * math.sin(direction), abs=0.02)
+    # direction of the drift is the current's direction
+    assert math.atan2(y, x) == pytest.approx(direction, abs=0.05)
+
+
+def test_plant_matches_math_module(fmus):
+    """The FMU integrates exactly the math module's RK4 with sub-steps <= max_internal_step."""
+    p = Loaded(fmus["AuvPlant"]).init(psi0=0.3, u0=1.0, max_internal_step=0.005)
+    tau = [10.0, -2.0, 1.0, 0.3, -0.1]
+    p.set(dict(zip(["tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N"], tau)))
+    p.set({"dist_x": 0.1, "current_speed": 0.2, "current_direction": 0.5})
+    veh = V.Vehicle()
+    eta, nu = [0, 0, 0, 0, 0.3], [1.0, 0, 0, 0, 0]
+    for _ in range(100):
+        p.step(0.01)
+        for _ in range(2):
+            eta, nu = veh.rk4_step(eta, nu, tau, [0.1, 0, 0, 0, 0], 0.2, 0.5, 0.005)
+    got = p.get(*STATE)
+    p.free()
+    assert got == pytest.approx(eta + nu, abs=1e-13)
+
+
+def test_get_set_state_restores(fmus):
+    p = Loaded(fmus["AuvPlant"]).init(u0=1.0, psi0=0.2)
+    p.set({"tau_X": 5.0, "tau_N": 0.1})
+    for _ in range(50):
+        p.step(0.05)
+    s = p.fmu.getFMUstate()
+    t1 = p.t
+    for _ in range(20):
+        p.step(0.05)
+    a = p.get(*STATE)
+    p.fmu.setFMUstate(s)
+    p.t = t1
+    for _ in range(20):
+        p.step(0.05)
+    b = p.get(*STATE)
+    # serialized round trip too
+    p.fmu.setFMUstate(p.fmu.deSerializeFMUstate(p.fmu.serializeFMUstate(s)))
+    p.t = t1
+    for _ in range(20):
+        p.step(0.05)
+    c = p.get(*STATE)
+    p.fmu.freeFMUstate(s)
+    p.free()
+    assert a == b == c
+    assert p.md.coSimulation.canGetAndSetFMUstate and p.md.coSimulation.canSerializeFMUstate
+
+
+def test_instances_are_independent(fmus):
+    a = Loaded(fmus["AuvPlant"], "a").init(u0=1.0)
+    b = Loaded(fmus["AuvPlant"], "b").init(u0=0.0, psi0=1.0)
+    a.set({"tau_X": 10.0})
+    for _ in range(10):
+        a.step(0.1)
+        b.step(0.1)
+    xa, = a.get("x")
+    xb, yb = b.get("x", "y")
+    a.free(), b.free()
+    assert xa > 1.0
+    assert abs(xb) < 1e-3 and abs(yb) < 1e-3
+
+
+def test_theta_beyond_theta_max_is_an_error_not_a_crash(fmus):
+    from fmpy.fmi2 import FMICallException
+    p = Loaded(fmus["AuvPlant"], logging=True)
+    p.set({"theta0": 1.3})
+    with pytest.raises(FMICallException):
+        p.fmu.exitInitializationMode()
+    p.fmu.freeInstance()   # must not crash after the error
+
+
+def test_non_finite_input_is_refused(fmus):
+    from fmpy.fmi2 import FMICallException
+    p = Loaded(fmus["AuvPlant"], logging=True).init()
+    p.set({"tau_X": float("nan")})
+    with pytest.raises(FMICallException):
+        p.step(0.01)
+    p.fmu.freeInstance()
