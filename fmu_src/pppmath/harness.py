@@ -1,0 +1,153 @@
+"""Reference harnesses of SPEC §11 (double-integrator closed loop and observer test).
+
+Not a hot path of any FMU; uses numpy for recording and for the vectorised closed-form disturbance
+integrals.  Plant (SPEC §11): ż1 = z2, ż2 = U + Ud(t) on 5 channels, U held over [t_k, t_k+1),
+stepped exactly::
+
+    z2 += U h + ∫_t^{t+h} Ud,    z1 += z2 h + U h²/2 + ∫_0^h (h−τ) Ud(t+τ) dτ
+
+Order per step (SPEC §11): e, ė from the true state; Ûd_k = estimate(z2_k); U_k; advance(U_k).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .channel_core import ControllerConfig, ControllerCore, tracking_errors
+from .disturbance import Disturbance
+from .observers import make_observer
+from .reference import HelixPath, formation_reference
+
+__all__ = ["run_double_integrator", "run_observer_test", "settling_time", "Z1_0_PAPER62"]
+
+#: Initial state of SPEC §11 / §8 (sec 6.2): x = 52, y = 10, z = 3 m, θ = 0, ψ = 0.5 rad.
+Z1_0_PAPER62 = (52.0, 10.0, 3.0, 0.0, 0.5)
+
+
+def settling_time(t, e, tol: float = 0.01) -> np.ndarray:
+    """Per channel: the first t after which |e| < tol for all remaining samples (SPEC §11).
+
+    ``t`` shape (N,), ``e`` shape (N, 5).  Returns t[0] if always inside, inf if the last sample
+    is outside.
+    """
+    t = np.asarray(t)
+    e = np.abs(np.asarray(e))
+    out = np.empty(e.shape[1])
+    for i in range(e.shape[1]):
+        bad = np.nonzero(e[:, i] >= tol)[0]
+        if bad.size == 0:
+            out[i] = t[0]
+        elif bad[-1] == t.size - 1:
+            out[i] = math.inf
+        else:
+            out[i] = t[bad[-1] + 1]
+    return out
+
+
+def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, T: float = 300.0,
+                          z1_0=Z1_0_PAPER62, z2_0=None, disturbance: Disturbance | None = None,
+                          path: HelixPath | None = None, a: float = 0.0, b: float = 0.0,
+                          core: ControllerCore | None = None) -> dict:
+    """Closed-loop reference harness of SPEC §11 (double integrator, exact ZOH plant step).
+
+    ``cfg``: controller configuration (default [D]); ``h`` [s]; ``T`` [s]; ``z1_0``, ``z2_0``:
+    initial state (default SPEC §11: [52, 10, 3, 0, 0.5], 0); ``disturbance``: default 'paper63';
+    ``path``/(``a``, ``b``): reference (default the leader helix, offset 0); ``core``: use this
+    ControllerCore instead of building one from cfg.
+
+    Returns a dict of numpy arrays sampled at t_k = k h, k = 0..N (N = round(T/h)):
+    t (N+1,), z1, z2, e, e_dot, U, Ud, Ud_hat, rho, eps, s (N+1, 5); and scalars/lists
+    violations, rearms, events, core.  U at the last sample is computed but not applied.
+    """
+    cfg = ControllerConfig() if cfg is None else cfg
+    core = ControllerCore(cfg) if core is None else core
+    dist = Disturbance("paper63") if disturbance is None else disturbance
+    path = HelixPath() if path is None else path
+    N = int(round(T / h))
+    tk = np.arange(N + 1) * h
+    UdA = dist.value_array(tk)
+    I1A, I2A = dist.increment_array(tk, h)
+    I1L = I1A.tolist()
+    I2L = I2A.tolist()
+    z1 = [float(x) for x in z1_0]
+    z2 = [0.0] * 5 if z2_0 is None else [float(x) for x in z2_0]
+    rec = {k: np.empty((N + 1, 5)) for k in ("z1", "z2", "e", "e_dot", "U", "Ud_hat", "rho", "eps", "s")}
+    R_z1, R_z2, R_e, R_ed = rec["z1"], rec["z2"], rec["e"], rec["e_dot"]
+    R_U, R_Ud, R_rho, R_eps, R_s = rec["U"], rec["Ud_hat"], rec["rho"], rec["eps"], rec["s"]
+    hh = 0.5 * h * h
+    for k in range(N + 1):
+        t = k * h
+        z1d, z2d, z1dd = formation_reference(t, path, a, b)
+        e, ed = tracking_errors(z1, z2, z1d, z2d)
+        res = core.step(t, e, ed, z1dd, z2)
+        U = res.U
+        R_z1[k] = z1
+        R_z2[k] = z2
+        R_e[k] = e
+        R_ed[k] = ed
+        R_U[k] = U
+        R_Ud[k] = res.Ud_hat
+        R_rho[k] = res.rho
+        R_eps[k] = res.eps
+        R_s[k] = res.s
+        if k == N:
+            break
+        core.advance(U, h)
+        i1 = I1L[k]
+        i2 = I2L[k]
+        for i in range(5):
+            u = U[i]
+            z1[i] = z1[i] + z2[i] * h + u * hh + i2[i]
+            z2[i] = z2[i] + u * h + i1[i]
+    out = dict(rec)
+    out.update(t=tk, Ud=UdA, violations=core.violations, rearms=core.rearms,
+               events=list(core.events), core=core,
+               viol_per_channel=[int(env.violations) for env in core.envelopes],
+               rearms_per_channel=[int(env.rearms) for env in core.envelopes])
+    return out
+
+
+def run_observer_test(observer: str = "ftsmdo_implicit", h: float = 0.01, T: float = 1000.0,
+                      disturbance: Disturbance | None = None, t_band: float = 20.0,
+                      **gains) -> dict:
+    """Observer test harness of SPEC §11: plant input U = −0.25 z1 − z2 (no compensation),
+    z(0) = 0, exact ZOH plant step, residual Ud − Ûd.
+
+    ``observer`` and ``gains`` as for :func:`observers.make_observer`; ``disturbance`` default
+    'paper61' with u_i = 1.  Returns dict: t, residual (N+1, 5), band_lo, band_hi, rms (5 each,
+    over t ≥ t_band), finite (bool).
+    """
+    dist = Disturbance("paper61") if disturbance is None else disturbance
+    obs = [make_observer(observer, **gains) for _ in range(5)]
+    N = int(round(T / h))
+    tk = np.arange(N + 1) * h
+    UdA = dist.value_array(tk)
+    I1A, I2A = dist.increment_array(tk, h)
+    I1L = I1A.tolist()
+    I2L = I2A.tolist()
+    z1 = [0.0] * 5
+    z2 = [0.0] * 5
+    est = np.empty((N + 1, 5))
+    hh = 0.5 * h * h
+    row = [0.0] * 5
+    for k in range(N + 1):
+        for i in range(5):
+            row[i] = obs[i].estimate(z2[i])
+        est[k] = row
+        if k == N:
+            break
+        i1 = I1L[k]
+        i2 = I2L[k]
+        for i in range(5):
+            u = -0.25 * z1[i] - z2[i]
+            obs[i].advance(u, h)
+            z1[i] = z1[i] + z2[i] * h + u * hh + i2[i]
+            z2[i] = z2[i] + u * h + i1[i]
+    resid = UdA - est
+    m = tk >= t_band - 1e-9
+    rb = resid[m]
+    finite = bool(np.all(np.isfinite(resid)))
+    return dict(t=tk, residual=resid, band_lo=rb.min(axis=0), band_hi=rb.max(axis=0),
+                rms=np.sqrt(np.mean(rb ** 2, axis=0)), finite=finite)
