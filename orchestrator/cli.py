@@ -1,0 +1,206 @@
+"""Command line: ``pppauv-cosim``.
+
+::
+
+    pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
+    pppauv-cosim run SCENARIO.toml ...          (the same)
+    pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
+    pppauv-cosim build [--force] [NAME ...]      build the built-in FMUs
+    pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
+
+Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
+
+SUBCOMMANDS = ("run", "check", "build", "sweep", "export-ssp", "crosscheck")
+LAZY = {"sweep": "orchestrator.sweep", "export-ssp": "orchestrator.export_ssp",
+        "crosscheck": "orchestrator.crosscheck"}
+PROG = "pppauv-cosim"
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_SETUP)
+
+
+def _scenario_args(p):
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any dotted key, value parsed as TOML (repeatable), "
+                        "e.g. --set simulation.stop=200")
+    p.add_argument("--stop", type=float, default=None, metavar="T",
+                   help="shorthand for --set simulation.stop=T")
+
+
+def _parser():
+    top = _Parser(prog=PROG, description="FMI co-simulation of prescribed-performance AUV "
+                  "formation control. `pppauv-cosim SCENARIO.toml` runs a scenario.")
+    sub = top.add_subparsers(dest="command", parser_class=_Parser)
+    run = sub.add_parser("run", help="run a scenario (the default command)")
+    _scenario_args(run)
+    run.add_argument("--out", default=None, metavar="DIR",
+                     help="run folder (refused if it exists and is not empty)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="with --out: replace an earlier run folder")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
+    run.add_argument("--no-postprocess", action="store_true",
+                     help="skip metrics and plots after the run")
+    chk = sub.add_parser("check", help="setup checks only (no step is taken)")
+    _scenario_args(chk)
+    chk.add_argument("-q", "--quiet", action="store_true", help="print only problems")
+    b = sub.add_parser("build", help="build the built-in FMUs into build/")
+    b.add_argument("names", nargs="*", help="FMUs to build (default: all)")
+    b.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    for name in LAZY:
+        sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
+    return top
+
+
+def _err(text):
+    print(f"error: {text}", file=sys.stderr)
+
+
+def _warn(text):
+    print(text if text.startswith("warning:") else f"warning: {text}", file=sys.stderr)
+
+
+def _info_log(quiet):
+    """Messages of the setup phase (FMU builds); silent with --quiet; 'up to date' dropped."""
+    def log(text=""):
+        text = str(text)
+        if quiet or "up to date" in text:
+            return
+        print(text, file=sys.stderr)
+    return log
+
+
+def _overrides(args):
+    ov = list(args.overrides)
+    if args.stop is not None:
+        ov.append(f"simulation.stop={args.stop!r}")
+    return ov
+
+
+def _cmd_check(args) -> int:
+    from .master import setup
+
+    system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
+    for w in system.warnings:
+        _warn(w)
+    if not args.quiet:
+        sim = system.simulation
+        print(f"{args.scenario}: ok -- {len(system.instances)} instances, "
+              f"{len(system.connections)} connections, {len(system.signals)} recorded signals")
+        print(f"  {sim.algorithm}, t = {sim.start!r} .. {sim.start + sim.n_steps * sim.step!r} s, "
+              f"h = {sim.step!r} s ({sim.n_steps} steps), output every {sim.record_every} steps")
+        print(f"  order: {' -> '.join(system.order)}")
+        for v in system.vehicles:
+            print(f"  vehicle {v.name}: plant={v.plant} controller={v.controller} "
+                  f"reference={v.reference} disturbance={v.disturbance}")
+        for k, f in system.fmus.items():
+            print(f"  fmu {k}: {f.model_name} ({f.path}, sha256 {f.sha256[:12]})")
+    return EXIT_OK
+
+
+def _cmd_run(args) -> int:
+    from .master import run_system, setup
+
+    system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
+    for w in system.warnings:
+        _warn(w)
+    res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
+                     log=_warn, postprocess=not args.no_postprocess,
+                     argv=[PROG] + list(getattr(args, "_argv", [])))
+    sim = system.simulation
+    done = res.steps_done * sim.step
+    speed = done / res.wall_time if res.wall_time > 0 else float("inf")
+    if res.status != "ok":
+        print(f"{PROG}: run {res.status}: {res.message}", file=sys.stderr)
+    if not args.quiet:
+        print(f"run folder: {res.run_dir}")
+        print(f"status: {res.status}" + ("" if res.ok else f" ({res.message})"))
+        print(f"wall time: {res.wall_time:.3f} s; simulated {done:.6g} s "
+              f"({speed:.3g} simulated s per wall s)")
+    return res.exit_code
+
+
+def _cmd_build(args) -> int:
+    try:
+        from . import build as buildmod
+
+        ensure = buildmod.ensure_built
+    except (ImportError, AttributeError) as exc:
+        _err(f"orchestrator.build is not available yet ({exc})")
+        return EXIT_SETUP
+    paths = ensure(names=args.names or None, force=args.force, log=print)
+    for name, p in (paths or {}).items():
+        print(f"{name}: {p}")
+    return EXIT_OK
+
+
+def _cmd_lazy(name, rest) -> int:
+    import importlib
+
+    mod = LAZY[name]
+    try:
+        m = importlib.import_module(mod)
+    except ModuleNotFoundError as exc:
+        if exc.name == mod:
+            _err(f"`{PROG} {name}` is not available yet ({mod} is missing)")
+            return EXIT_SETUP
+        raise
+    rc = m.main(list(rest))
+    return int(rc or 0)
+
+
+def main(argv=None) -> int:
+    """Entry point; returns the exit status (never raises for user errors)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        _parser().print_help(sys.stderr)
+        return EXIT_SETUP
+    if argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+        argv = ["run"] + argv
+    if argv[0] in LAZY:
+        try:
+            return _cmd_lazy(argv[0], argv[1:])
+        except ScenarioError as exc:
+            _err(str(exc))
+            return EXIT_SETUP
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else EXIT_SETUP
+    args._argv = argv
+    try:
+        if args.command == "check":
+            return _cmd_check(args)
+        if args.command == "build":
+            return _cmd_build(args)
+        return _cmd_run(args)
+    except ScenarioError as exc:
+        _err(str(exc))
+        return EXIT_SETUP
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug: one line, the traceback on request
+        if os.environ.get("PPPAUV_DEBUG"):
+            raise
+        _err(f"internal error: {type(exc).__name__}: {exc} (set PPPAUV_DEBUG=1 for the "
+             "traceback; please report it)")
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":  # python -m orchestrator.cli
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""Exceptions and exit codes of pppauv-cosim.
+
+* :class:`ScenarioError` -- anything wrong with the scenario or the FMUs it names, found before the
+  first step. Its ``str()`` is ONE line ``<file>: <key>: <what is wrong>; <what to do>``; the CLI
+  prints it and exits with :data:`EXIT_SETUP` (2), without a traceback.
+* :class:`RunFailure` -- the run stopped during execution (FMI error/discard status, a Python
+  exception, a non-finite output, an interruption). Carries instance, variable and time; the
+  results recorded so far are on disk. CLI exit :data:`EXIT_FAILED` (1) or
+  :data:`EXIT_INTERRUPTED` (130).
+"""
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_SETUP = 2
+EXIT_INTERRUPTED = 130
+
+
+class CosimError(Exception):
+    """Base class of the errors pppauv-cosim raises on purpose."""
+
+
+class ScenarioError(CosimError):
+    """A setup problem: one line naming the file, the key and the fix.
+
+    ``file``: the scenario file as the user named it (or ``<dict>`` / ``--set ...``);
+    ``key``: dotted key of the offending entry (``connections[3].to``), may be ``None``;
+    ``message``: what is wrong; ``hint``: what to do (optional).
+    """
+
+    exit_code = EXIT_SETUP
+
+    def __init__(self, message: str, *, file: str | None = None, key: str | None = None,
+                 hint: str | None = None):
+        self.message = " ".join(str(message).split())  # guarantee a single line
+        self.file = file
+        self.key = key
+        self.hint = " ".join(str(hint).split()) if hint else None
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        parts = [p for p in (self.file, self.key) if p]
+        head = ": ".join(parts)
+        text = f"{head}: {self.message}" if head else self.message
+        if self.hint:
+            text += f"; {self.hint}"
+        return text
+
+
+class RunFailure(CosimError):
+    """The run stopped early. ``status`` is ``"failed"`` or ``"interrupted"``."""
+
+    def __init__(self, message: str, *, status: str = "failed", instance: str | None = None,
+                 variable: str | None = None, time: float | None = None,
+                 value: float | None = None, fmi_status: int | None = None,
+                 log: list[str] | None = None):
+        self.message = message
+        self.status = status
+        self.instance = instance
+        self.variable = variable
+        self.time = time
+        self.value = value
+        self.fmi_status = fmi_status
+        self.log = list(log or [])
+        super().__init__(message)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_INTERRUPTED if self.status == "interrupted" else EXIT_FAILED
+
+
+def did_you_mean(word: str, candidates, n: int = 1, cutoff: float = 0.6) -> str:
+    """`` did you mean 'x'?`` (with the leading '; ') or '' -- difflib based."""
+    import difflib
+
+    cands = [str(c) for c in candidates]
+    matches = difflib.get_close_matches(str(word), cands, n=n, cutoff=cutoff)
+    if not matches:
+        lower = {c.lower(): c for c in cands}
+        if str(word).lower() in lower:
+            matches = [lower[str(word).lower()]]
+    if not matches:
+        return ""
+    if len(matches) == 1:
+        return f"did you mean '{matches[0]}'?"
+    return "did you mean " + " or ".join(f"'{m}'" for m in matches) + "?"

@@ -1,0 +1,264 @@
+"""Results folder of one run.
+
+Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
+
+* ``timeseries.csv`` -- header ``time,inst.var,...``; one row per output sample, floats in full
+  precision (``repr``). Written incrementally as ``timeseries.partial.csv`` (flushed about once a
+  second) and renamed when the run ends (ok, failed or interrupted); after a hard kill only the
+  clearly partial file is left.
+* ``timeseries.parquet`` -- if ``outputs.format = "parquet"`` (needs pyarrow), written at the end.
+* ``metadata.json`` -- resolved scenario, FMU sha256 checksums, package versions, seed, wall time,
+  python/platform.
+* ``status.json`` -- ``running`` while the run goes on, then ``ok`` | ``failed`` | ``interrupted``
+  with message, instance, variable, time and steps done.
+* ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
+
+JSON files are written atomically (temporary file + ``os.replace``).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+
+PARTIAL_NAME = "timeseries.partial.csv"
+CSV_NAME = "timeseries.csv"
+PARQUET_NAME = "timeseries.parquet"
+RUN_MARKERS = ("status.json", "metadata.json")
+
+
+# ----------------------------------------------------------------------------------------------
+# folder
+
+
+def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Path:
+    """Create the run folder. ``out``: exact folder (refused if it exists and is not empty,
+    unless ``overwrite`` and it looks like a run folder). Else a fresh
+    ``directory/<stem>-<YYYYmmdd-HHMMSS>[-N]`` -- an existing folder is never reused."""
+    if out is not None:
+        p = Path(out)
+        if p.exists():
+            if not p.is_dir():
+                raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
+                                    hint="pick another folder")
+            if any(p.iterdir()):
+                if not overwrite:
+                    raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
+                                        hint="pick another folder or add --overwrite")
+                if not any((p / m).exists() for m in RUN_MARKERS):
+                    raise ScenarioError(f"'{p}' is not empty and does not look like a "
+                                        "pppauv-cosim run folder (no status.json)", file="--out",
+                                        hint="refusing to delete it; pick another folder")
+                import shutil
+
+                shutil.rmtree(p)
+        p.mkdir(parents=True, exist_ok=True)
+        return p
+    base = Path(directory)
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(f"cannot create '{base}': {exc.strerror}", key="outputs.directory",
+                            hint="pick a writable folder") from None
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    name = f"{stem}-{stamp}"
+    n = 1
+    while True:
+        p = base / (name if n == 1 else f"{name}-{n}")
+        try:
+            p.mkdir(exist_ok=False)
+            return p
+        except FileExistsError:
+            n += 1
+
+
+# ----------------------------------------------------------------------------------------------
+# JSON
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.ndarray,)):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    if isinstance(o, (set, tuple)):
+        return list(o)
+    return repr(o)
+
+
+def _clean(o):
+    """Non-finite floats -> strings (strict JSON)."""
+    if isinstance(o, float) and not math.isfinite(o):
+        return repr(o)
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    return o
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    text = json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_json(path: Path):
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+# ----------------------------------------------------------------------------------------------
+# time series
+
+
+class TimeseriesRecorder:
+    """Incremental CSV writer plus a bounded, decimated in-memory copy for metrics/plots.
+
+    ``columns``: signal names (without ``time``); ``kinds``: 'R' | 'I' | 'B' per column.
+    ``expected_rows``: number of rows the run will write (sizes the in-memory copy).
+    ``memory_limit``: bytes for the in-memory copy; beyond it every other row is dropped (the
+    in-memory stride doubles; the CSV keeps every row).
+    """
+
+    def __init__(self, run_dir: Path, columns: list, kinds: list | None = None,
+                 expected_rows: int = 1024, fmt: str = "csv", memory_limit: int = 512 << 20,
+                 flush_seconds: float = 1.0):
+        self.run_dir = Path(run_dir)
+        self.columns = list(columns)
+        self.kinds = list(kinds or ["R"] * len(columns))
+        self.fmt = fmt
+        self.partial = self.run_dir / PARTIAL_NAME
+        self.final = self.run_dir / CSV_NAME
+        self._fh = open(self.partial, "w", encoding="utf-8", newline="", buffering=1 << 16)
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(["time"] + self.columns)
+        self._fh.write(buf.getvalue())
+        self._fh.flush()
+        self.rows = 0
+        self.last_time = None
+        self._flush_seconds = flush_seconds
+        self._last_flush = time.monotonic()
+        ncol = len(self.columns) + 1
+        cap_by_mem = max(256, memory_limit // (8 * ncol))
+        self._cap = int(min(max(expected_rows, 16), cap_by_mem))
+        self._mem = np.empty((self._cap, ncol), dtype=np.float64)
+        self._mrows = 0
+        self._mstride = 1
+        self.closed = False
+
+    def write(self, t: float, values) -> None:
+        """Append one row (``values`` in column order)."""
+        self._fh.write(f"{t!r},{','.join(map(repr, values))}\n" if values else f"{t!r}\n")
+        if self.rows % self._mstride == 0:
+            if self._mrows == self._cap:
+                self._thin()
+            if self.rows % self._mstride == 0:
+                r = self._mem[self._mrows]
+                r[0] = t
+                r[1:] = values
+                self._mrows += 1
+        self.rows += 1
+        self.last_time = t
+        now = time.monotonic()
+        if now - self._last_flush >= self._flush_seconds:
+            self._fh.flush()
+            self._last_flush = now
+
+    def _thin(self):
+        keep = self._mem[: self._mrows : 2].copy()
+        self._mrows = len(keep)
+        self._mem[: self._mrows] = keep
+        self._mstride *= 2
+
+    def flush(self) -> None:
+        if not self.closed:
+            self._fh.flush()
+
+    def close(self) -> Path:
+        """Flush, fsync and rename to timeseries.csv (complete with respect to what was
+        recorded). Returns the final path."""
+        if self.closed:
+            return self.final
+        self._fh.flush()
+        try:
+            os.fsync(self._fh.fileno())
+        except OSError:
+            pass
+        self._fh.close()
+        os.replace(self.partial, self.final)
+        self.closed = True
+        return self.final
+
+    @property
+    def memory_stride(self) -> int:
+        """Every how many recorded rows the in-memory copy keeps one."""
+        return self._mstride
+
+    def series(self) -> dict:
+        """{'time': ndarray, 'inst.var': ndarray, ...} of the in-memory (decimated) copy."""
+        m = self._mem[: self._mrows]
+        out = {"time": m[:, 0].copy()}
+        for j, name in enumerate(self.columns):
+            out[name] = m[:, j + 1].copy()
+        return out
+
+    def write_parquet(self) -> Path | None:
+        """Convert the final CSV to Parquet (streaming). Returns the path, or raises ImportError
+        if pyarrow is missing."""
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+        import pyarrow.parquet as pq
+
+        types = {"time": pa.float64()}
+        for name, k in zip(self.columns, self.kinds):
+            types[name] = pa.float64() if k == "R" else pa.int64()
+        tmp = self.run_dir / f".{PARQUET_NAME}.tmp"
+        reader = pacsv.open_csv(self.final, convert_options=pacsv.ConvertOptions(column_types=types),
+                                read_options=pacsv.ReadOptions(block_size=1 << 24))
+        writer = None
+        try:
+            for batch in reader:
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, batch.schema)
+                writer.write_batch(batch)
+            if writer is None:
+                schema = pa.schema([(n, t) for n, t in types.items()])
+                writer = pq.ParquetWriter(tmp, schema)
+        finally:
+            if writer is not None:
+                writer.close()
+        final = self.run_dir / PARQUET_NAME
+        os.replace(tmp, final)
+        return final
+
+
+def read_timeseries(path) -> dict:
+    """Read a timeseries.csv back into {'time': ndarray, name: ndarray} (tests, tools)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / CSV_NAME if (path / CSV_NAME).exists() else path / PARTIAL_NAME
+    with open(path, encoding="utf-8", newline="") as fh:
+        header = next(csv.reader([fh.readline()]))
+        rows = [line.rstrip("\n").split(",") for line in fh if line.strip()]
+    good = [r for r in rows if len(r) == len(header)]
+    arr = np.array([[float(x) for x in r] for r in good], dtype=np.float64).reshape(-1, len(header))
+    return {name: arr[:, j] for j, name in enumerate(header)}

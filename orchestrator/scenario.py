@@ -1,0 +1,841 @@
+"""Scenario files: TOML loading, schema and defaults, ``--set`` overrides, formation expansion.
+
+The result is a :class:`Scenario`: plain data (no FMU is opened here). :mod:`orchestrator.system`
+turns it into a checked system against the FMUs' modelDescriptions.
+
+Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
+
+    description = "free text"
+    [simulation]  start, stop, step, algorithm = "gauss-seidel" | "jacobi", output_interval,
+                  seed, order = [instance names], timeout = wall-clock seconds (0 = none)
+    [fmus]        NAME = "builtin:AuvPlant" | "path/relative/to/this/file.fmu"
+    [instances.NAME]  fmu = "NAME in [fmus]" (required), rate = k (step every k macro steps),
+                      parameters = {var = value}, start = {input = value}
+    [[connections]]      from = "inst.var", to = "inst.var", gain = 1.0, offset = 0.0
+    [[connect_by_name]]  from = "inst", to = "inst", exclude = ["var", ...]
+    [formation]   followers, R_f, beta_f, current_speed, current_direction, disturbance,
+                  leader = {plant parameters}, initial_ranges = {x = [lo, hi], ...}, sides,
+                  controller = {...}, plant = {...}, reference = {...}, disturbance_params = {...},
+                  plant_fmu, controller_fmu, reference_fmu, disturbance_fmu (names in [fmus];
+                  missing ones are added as the built-ins)
+    [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
+                  directory = "runs"
+
+Relative FMU paths are relative to the scenario file; ``outputs.directory`` is relative to the
+current working directory.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError, did_you_mean
+
+BUILTIN_PREFIX = "builtin:"
+STATE_NAMES = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
+
+# ----------------------------------------------------------------------------------------------
+# schema
+
+
+@dataclass(frozen=True)
+class Field:
+    kind: str  # number | int | str | bool | str_list | int_list | table | params | ranges | number_or_list
+    default: Any = None
+    doc: str = ""
+    choices: tuple | None = None
+
+
+SIMULATION = {
+    "start": Field("number", 0.0, "start time [s]"),
+    "stop": Field("number", 1500.0, "stop time [s]"),
+    "step": Field("number", 0.01, "macro (communication) step h [s]"),
+    "algorithm": Field("str", "gauss-seidel", "master algorithm", ("gauss-seidel", "jacobi")),
+    "output_interval": Field("number", None, "recording interval [s] (default max(0.1, step))"),
+    "seed": Field("int", 1, "seed of numpy.random.default_rng for drawn initial states"),
+    "order": Field("str_list", None, "explicit Gauss-Seidel order (all instance names)"),
+    "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
+}
+INSTANCE = {
+    "fmu": Field("str", None, "name of an entry of [fmus] (required)"),
+    "rate": Field("int", 1, "step every `rate` macro steps with h*rate"),
+    "parameters": Field("params", None, "parameter values"),
+    "start": Field("params", None, "start values of inputs"),
+}
+CONNECTION = {
+    "from": Field("str", None, "'instance.output' (required)"),
+    "to": Field("str", None, "'instance.input' (required)"),
+    "gain": Field("number", 1.0, "to = gain*from + offset"),
+    "offset": Field("number", 0.0, "to = gain*from + offset"),
+}
+CONNECT_BY_NAME = {
+    "from": Field("str", None, "source instance (required)"),
+    "to": Field("str", None, "destination instance (required)"),
+    "exclude": Field("str_list", None, "variable names not to connect"),
+}
+FORMATION = {
+    "followers": Field("int", 2, "number of followers f1..fN"),
+    "R_f": Field("number_or_list", 5.0, "formation radius [m] (one value or one per follower)"),
+    "beta_f": Field("number_or_list", math.pi / 4, "formation bearing [rad] (one or per follower)"),
+    "current_speed": Field("number", 0.5, "ocean current speed [m/s] (plant input start)"),
+    "current_direction": Field("number", 0.5235987755982988,
+                               "direction the current flows toward, from north [rad]"),
+    "disturbance": Field("str", "paper63", "OceanDisturbance profile"),
+    "leader": Field("params", {"x0": 60.0, "y0": 0.0, "z0": 0.0, "theta0": 0.0,
+                               "psi0": math.pi / 2},
+                    "plant parameters of the leader (default: on its path at t=0)"),
+    "initial_ranges": Field("ranges", {"x": [55.0, 65.0], "y": [-10.0, 10.0], "z": [-1.0, 0.0],
+                                       "theta": [0.0, 0.3], "psi": [0.0, 3.14159],
+                                       "u": [0.0, 0.5]},
+                            "follower initial states drawn uniformly (state name -> [lo, hi])"),
+    "sides": Field("int_list", None, "slot side per follower, +1 starboard / -1 port "
+                                     "(default +1, -1, +1, ...)"),
+    "controller": Field("params", None, "parameters of every PPController"),
+    "plant": Field("params", None, "parameters of every AuvPlant"),
+    "reference": Field("params", None, "parameters of every FormationReference"),
+    "disturbance_params": Field("params", None, "parameters of every OceanDisturbance"),
+    "plant_fmu": Field("str", "plant", "name in [fmus] of the plant FMU"),
+    "controller_fmu": Field("str", "controller", "name in [fmus] of the controller FMU"),
+    "reference_fmu": Field("str", "reference", "name in [fmus] of the reference FMU"),
+    "disturbance_fmu": Field("str", "disturbance", "name in [fmus] of the disturbance FMU"),
+}
+FORMATION_BUILTINS = {"plant_fmu": "AuvPlant", "controller_fmu": "PPController",
+                      "reference_fmu": "FormationReference",
+                      "disturbance_fmu": "OceanDisturbance"}
+OUTPUTS = {
+    "signals": Field("str_list", ["*"], "glob patterns over 'instance.variable' "
+                                        "('*' = every output)"),
+    "interval": Field("number", None, "recording interval [s] (default simulation.output_interval)"),
+    "format": Field("str", "csv", "time-series format (parquet also writes the csv)",
+                    ("csv", "parquet")),
+    "directory": Field("str", "runs", "folder of the run folders (relative to the cwd)"),
+}
+TOP = ("description", "simulation", "fmus", "instances", "connections", "connect_by_name",
+       "formation", "outputs")
+
+#: the defaults table (section -> key -> default); None = derived or required
+DEFAULTS = {
+    "simulation": {k: f.default for k, f in SIMULATION.items()},
+    "instances.NAME": {k: f.default for k, f in INSTANCE.items()},
+    "connections": {k: f.default for k, f in CONNECTION.items()},
+    "connect_by_name": {k: f.default for k, f in CONNECT_BY_NAME.items()},
+    "formation": {k: f.default for k, f in FORMATION.items()},
+    "outputs": {k: f.default for k, f in OUTPUTS.items()},
+}
+
+MAX_STEPS = 200_000_000
+
+# ----------------------------------------------------------------------------------------------
+# data
+
+
+@dataclass
+class InstanceSpec:
+    name: str
+    fmu: str
+    rate: int = 1
+    parameters: dict = field(default_factory=dict)
+    start: dict = field(default_factory=dict)
+    key: str = ""                                    # where it was declared
+    param_keys: dict = field(default_factory=dict)   # var -> key of the value's origin
+    start_keys: dict = field(default_factory=dict)
+
+
+@dataclass
+class ConnectionSpec:
+    src: str        # "inst.var"
+    dst: str
+    gain: float = 1.0
+    offset: float = 0.0
+    has_gain: bool = False
+    key: str = ""
+
+
+@dataclass
+class ByNameSpec:
+    src: str        # instance
+    dst: str
+    exclude: tuple = ()
+    key: str = ""
+
+
+@dataclass
+class VehicleSpec:
+    name: str
+    plant: str
+    controller: str | None = None
+    reference: str | None = None
+    disturbance: str | None = None
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "plant": self.plant, "controller": self.controller,
+                "reference": self.reference, "disturbance": self.disturbance}
+
+
+@dataclass
+class SimulationSpec:
+    start: float
+    stop: float
+    step: float
+    algorithm: str
+    output_interval: float
+    seed: int
+    order: list | None
+    timeout: float
+    n_steps: int = 0
+    record_every: int = 1
+
+
+@dataclass
+class Scenario:
+    file: str                       # label used in messages
+    path: Path | None               # None for dicts
+    base_dir: Path
+    stem: str
+    simulation: SimulationSpec
+    fmus: dict                      # name -> spec string
+    instances: dict                 # name -> InstanceSpec (declaration order)
+    connections: list
+    by_name: list
+    outputs: dict
+    vehicles: list                  # VehicleSpec, from [formation] (else inferred by system.py)
+    formation: dict | None
+    description: str = ""
+    overrides: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+    override_keys: dict = field(default_factory=dict)
+
+    def error(self, key: str | None, message: str, hint: str | None = None) -> ScenarioError:
+        return _error(self.file, self.override_keys, key, message, hint)
+
+    def resolved(self) -> dict:
+        """The fully resolved scenario (defaults, overrides and formation applied), JSON-able."""
+        sim = self.simulation
+        return {
+            "description": self.description,
+            "simulation": {"start": sim.start, "stop": sim.stop, "step": sim.step,
+                           "algorithm": sim.algorithm, "output_interval": sim.output_interval,
+                           "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
+                           "n_steps": sim.n_steps},
+            "fmus": dict(self.fmus),
+            "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
+                              "start": dict(i.start)} for n, i in self.instances.items()},
+            "connections": [{"from": c.src, "to": c.dst, "gain": c.gain, "offset": c.offset}
+                            for c in self.connections],
+            "connect_by_name": [{"from": b.src, "to": b.dst, "exclude": list(b.exclude)}
+                                for b in self.by_name],
+            "formation": copy.deepcopy(self.formation),
+            "outputs": dict(self.outputs),
+            "vehicles": [v.as_dict() for v in self.vehicles],
+            "overrides": list(self.overrides),
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+
+
+def _error(file, override_keys, key, message, hint=None) -> ScenarioError:
+    label = file
+    if key and override_keys:
+        for ok, text in override_keys.items():
+            if key == ok or key.startswith(ok + ".") or key.startswith(ok + "["):
+                label = f"{file} (--set {text})"
+                break
+    return ScenarioError(message, file=label, key=key, hint=hint)
+
+
+def _tname(v) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, int):
+        return "an integer"
+    if isinstance(v, float):
+        return "a float"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, dict):
+        return "a table"
+    return f"a {type(v).__name__}"
+
+
+def _show(v) -> str:
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+class _Ctx:
+    def __init__(self, file, override_keys):
+        self.file = file
+        self.override_keys = override_keys
+
+    def err(self, key, message, hint=None):
+        return _error(self.file, self.override_keys, key, message, hint)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_value(ctx: _Ctx, key: str, f: Field, v):
+    """Type-check one schema value and return it normalized."""
+    k = f.kind
+    if k == "number":
+        if not _is_number(v):
+            raise ctx.err(key, f"expected a number, got {_tname(v)} {_show(v)}",
+                          f"write e.g. {key.split('.')[-1]} = {f.default if f.default is not None else 1.0}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise ctx.err(key, f"must be finite, got {v}", "give a finite number")
+        return v
+    if k == "int":
+        if isinstance(v, float) and v.is_integer():
+            return int(v)
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise ctx.err(key, f"expected an integer, got {_tname(v)} {_show(v)}",
+                          f"write e.g. {key.split('.')[-1]} = {f.default if f.default is not None else 1}")
+        return v
+    if k == "str":
+        if not isinstance(v, str):
+            raise ctx.err(key, f"expected a string, got {_tname(v)} {_show(v)}",
+                          "put the value in double quotes")
+        if f.choices and v not in f.choices:
+            dym = did_you_mean(v, f.choices)
+            raise ctx.err(key, f"'{v}' is not one of " + ", ".join(f"'{c}'" for c in f.choices),
+                          dym or "pick one of them")
+        return v
+    if k == "bool":
+        if not isinstance(v, bool):
+            raise ctx.err(key, f"expected true or false, got {_tname(v)} {_show(v)}")
+        return v
+    if k in ("str_list", "int_list"):
+        want = str if k == "str_list" else int
+        if not isinstance(v, list) or not all(isinstance(x, want) and not isinstance(x, bool)
+                                              for x in v):
+            what = "strings" if want is str else "integers"
+            raise ctx.err(key, f"expected an array of {what}, got {_show(v)}",
+                          'write e.g. ["a", "b"]' if want is str else "write e.g. [1, -1]")
+        return list(v)
+    if k == "number_or_list":
+        if _is_number(v):
+            return _check_value(ctx, key, Field("number", f.default), v)
+        if isinstance(v, list) and v and all(_is_number(x) for x in v):
+            return [_check_value(ctx, f"{key}[{i}]", Field("number"), x) for i, x in enumerate(v)]
+        raise ctx.err(key, f"expected a number or an array of numbers, got {_show(v)}")
+    if k == "params":
+        if not isinstance(v, dict):
+            raise ctx.err(key, f"expected a table of name = value, got {_tname(v)} {_show(v)}",
+                          "write e.g. " + key.split(".")[-1] + " = { k = 1.0 }")
+        for name, val in v.items():
+            _check_param_value(ctx, f"{key}.{name}", val)
+        return dict(v)
+    if k == "ranges":
+        if not isinstance(v, dict):
+            raise ctx.err(key, f"expected a table of state = [lo, hi], got {_show(v)}")
+        out = {}
+        for name, rng in v.items():
+            sub = f"{key}.{name}"
+            if name not in STATE_NAMES:
+                raise ctx.err(sub, f"'{name}' is not a state name ({' '.join(STATE_NAMES)})",
+                              did_you_mean(name, STATE_NAMES) or "use one of them")
+            if (not isinstance(rng, list) or len(rng) != 2 or not all(_is_number(x) for x in rng)):
+                raise ctx.err(sub, f"expected [lo, hi], got {_show(rng)}", "write e.g. [0.0, 1.0]")
+            lo, hi = float(rng[0]), float(rng[1])
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                raise ctx.err(sub, "bounds must be finite")
+            if lo > hi:
+                raise ctx.err(sub, f"lower bound {lo} > upper bound {hi}", "swap them")
+            out[name] = [lo, hi]
+        return out
+    if k == "table":
+        if not isinstance(v, dict):
+            raise ctx.err(key, f"expected a table, got {_tname(v)} {_show(v)}")
+        return dict(v)
+    raise AssertionError(k)
+
+
+def _check_param_value(ctx, key, val):
+    if isinstance(val, (bool, int, str)):
+        return
+    if isinstance(val, float):
+        if not math.isfinite(val):
+            raise ctx.err(key, f"must be finite, got {val}", "give a finite number")
+        return
+    if isinstance(val, list):
+        raise ctx.err(key, f"arrays are not FMI 2.0 values, got {_show(val)}",
+                      "set one scalar variable per element (e.g. k_1, k_2)")
+    raise ctx.err(key, f"expected a number, boolean or string, got {_tname(val)} {_show(val)}")
+
+
+def _validate_table(ctx: _Ctx, table, schema: dict, prefix: str, *, fill: bool = True,
+                    required=()) -> dict:
+    if not isinstance(table, dict):
+        raise ctx.err(prefix, f"expected a table, got {_tname(table)} {_show(table)}",
+                      f"write it as [{prefix}]" if "[" not in prefix else None)
+    out = {}
+    for k, v in table.items():
+        key = f"{prefix}.{k}"
+        if k not in schema:
+            raise ctx.err(key, "unknown key",
+                          did_you_mean(k, schema) or ("known keys: " + ", ".join(schema)))
+        out[k] = _check_value(ctx, key, schema[k], v)
+    for k in required:
+        if k not in out:
+            raise ctx.err(prefix, f"missing key '{k}'", f"add {k} = ... ({schema[k].doc})")
+    if fill:
+        for k, f in schema.items():
+            if k not in out:
+                out[k] = copy.deepcopy(f.default)
+    return out
+
+
+def _split_ref(ctx, key, ref: str):
+    inst, dot, var = ref.partition(".")
+    if not dot or not inst or not var:
+        raise ctx.err(key, f"'{ref}' is not of the form 'instance.variable'",
+                      "write e.g. \"leader_ctrl.tau_X\"")
+    return inst, var
+
+
+# ----------------------------------------------------------------------------------------------
+# --set overrides
+
+
+def parse_override(text: str):
+    """``'simulation.stop=200'`` -> (['simulation', 'stop'], 200). The value is parsed as TOML;
+    if it is not valid TOML it is taken as a plain string (so ``algorithm=jacobi`` works)."""
+    key, eq, value = text.partition("=")
+    key = key.strip()
+    if not eq or not key:
+        raise ScenarioError(f"'{text}' is not of the form key=value", file="--set",
+                            hint="write e.g. --set simulation.stop=200")
+    parts = [p.strip() for p in key.split(".")]
+    if any(not p for p in parts):
+        raise ScenarioError(f"'{key}' is not a dotted key", file="--set",
+                            hint="write e.g. --set instances.leader.parameters.x0=3.0")
+    value = value.strip()
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value
+    return parts, parsed
+
+
+def _override_error_key(parts) -> str:
+    out = ""
+    for p in parts:
+        if p.isdigit():
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + p
+    return out
+
+
+def apply_overrides(data: dict, overrides, file: str) -> dict:
+    """Apply ``--set`` overrides (list of 'k=v' strings) to the raw TOML data; returns the
+    map error-key -> original text (for messages)."""
+    origin = {}
+    for text in overrides or ():
+        parts, value = parse_override(text)
+        cur = data
+        for i, p in enumerate(parts):
+            last = i == len(parts) - 1
+            where = ".".join(parts[: i + 1])
+            if isinstance(cur, list):
+                if not p.isdigit():
+                    raise ScenarioError(f"'{'.'.join(parts[:i])}' is an array; index it with a "
+                                        "number", file=f"{file} (--set {text})", key=where)
+                idx = int(p)
+                if idx >= len(cur):
+                    raise ScenarioError(f"there are only {len(cur)} entries",
+                                        file=f"{file} (--set {text})", key=where,
+                                        hint=f"use an index below {len(cur)}")
+                if last:
+                    cur[idx] = value
+                else:
+                    cur = cur[idx]
+            elif isinstance(cur, dict):
+                if last:
+                    cur[p] = value
+                else:
+                    if p not in cur:
+                        cur[p] = {}
+                    cur = cur[p]
+            else:
+                raise ScenarioError(f"'{'.'.join(parts[:i])}' is a value, not a table",
+                                    file=f"{file} (--set {text})", key=where)
+        origin[_override_error_key(parts)] = text
+    return origin
+
+
+# ----------------------------------------------------------------------------------------------
+# loading
+
+
+def read_toml(path: Path, label: str) -> dict:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError("scenario file not found", file=label,
+                            hint="check the path") from None
+    except IsADirectoryError:
+        raise ScenarioError("is a directory, not a scenario file", file=label,
+                            hint="give the path of a .toml file") from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read: {exc.strerror}", file=label) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"not UTF-8 text (byte {exc.start})", file=label,
+                            hint="save the file as UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"TOML syntax error: {exc}", file=label,
+                            hint="fix the TOML at that line") from None
+
+
+def load_scenario(source, overrides=None) -> Scenario:
+    """Load, override, validate and expand a scenario.
+
+    ``source``: path (str/Path) of a TOML file, or a dict with the same structure (relative FMU
+    paths are then relative to the current directory). ``overrides``: list of ``'k=v'`` strings.
+    Raises :class:`ScenarioError` on every problem.
+    """
+    if isinstance(source, dict):
+        data = copy.deepcopy(source)
+        path = None
+        label = "<dict>"
+        base_dir = Path.cwd()
+        stem = str(data.get("name", "scenario")) if isinstance(data.get("name"), str) else "scenario"
+        data.pop("name", None) if isinstance(data.get("name"), str) else None
+    else:
+        path = Path(source)
+        label = str(source)
+        data = read_toml(path, label)
+        base_dir = path.resolve().parent
+        stem = path.stem
+    override_keys = apply_overrides(data, overrides, label)
+    ctx = _Ctx(label, override_keys)
+    return _build(ctx, data, path, label, base_dir, stem, list(overrides or []), override_keys)
+
+
+def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> Scenario:
+    warnings: list[str] = []
+    for k in data:
+        if k not in TOP:
+            raise ctx.err(k, "unknown top-level key",
+                          did_you_mean(k, TOP) or ("known sections: " + ", ".join(TOP)))
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ctx.err("description", f"expected a string, got {_tname(description)}")
+
+    # --- simulation
+    sim = _validate_table(ctx, data.get("simulation", {}), SIMULATION, "simulation")
+    simulation = _check_simulation(ctx, sim, warnings)
+
+    # --- fmus
+    fmus_raw = data.get("fmus", {})
+    if not isinstance(fmus_raw, dict):
+        raise ctx.err("fmus", f"expected a table of name = path, got {_tname(fmus_raw)}",
+                      'write [fmus] and lines like plant = "builtin:AuvPlant"')
+    fmus = {}
+    for name, spec in fmus_raw.items():
+        if not isinstance(spec, str) or not spec.strip():
+            raise ctx.err(f"fmus.{name}", f"expected a path or \"builtin:NAME\", got {_show(spec)}",
+                          'write e.g. plant = "builtin:AuvPlant"')
+        fmus[name] = spec.strip()
+
+    # --- formation
+    instances: dict[str, InstanceSpec] = {}
+    by_name: list[ByNameSpec] = []
+    vehicles: list[VehicleSpec] = []
+    formation = None
+    if "formation" in data:
+        formation = _validate_table(ctx, data["formation"], FORMATION, "formation")
+        instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed)
+
+    # --- instances (explicit tables override / extend the expanded ones)
+    inst_raw = data.get("instances", {})
+    if not isinstance(inst_raw, dict):
+        raise ctx.err("instances", f"expected tables [instances.NAME], got {_tname(inst_raw)}")
+    for name, table in inst_raw.items():
+        key = f"instances.{name}"
+        _check_instance_name(ctx, key, name)
+        t = _validate_table(ctx, table, INSTANCE, key, fill=False)
+        if name in instances:
+            spec = instances[name]
+            if "fmu" in t:
+                spec.fmu = t["fmu"]
+            if "rate" in t:
+                spec.rate = t["rate"]
+            spec.key = key
+        else:
+            if "fmu" not in t:
+                raise ctx.err(key, "missing key 'fmu'", "add fmu = \"NAME\" naming an entry of [fmus]")
+            spec = InstanceSpec(name=name, fmu=t["fmu"], rate=t.get("rate", 1), key=key)
+            instances[name] = spec
+        for var, val in (t.get("parameters") or {}).items():
+            spec.parameters[var] = val
+            spec.param_keys[var] = f"{key}.parameters.{var}"
+        for var, val in (t.get("start") or {}).items():
+            spec.start[var] = val
+            spec.start_keys[var] = f"{key}.start.{var}"
+        if spec.rate < 1:
+            raise ctx.err(f"{key}.rate", f"must be an integer >= 1, got {spec.rate}",
+                          "rate = k steps the instance every k macro steps")
+    for spec in instances.values():
+        if spec.fmu not in fmus:
+            k = f"{spec.key}.fmu" if spec.key.startswith("instances.") else spec.key
+            raise ctx.err(k, f"'{spec.fmu}' is not an entry of [fmus]",
+                          did_you_mean(spec.fmu, fmus) or
+                          f"add {spec.fmu} = \"builtin:...\" or a path under [fmus]")
+    if not instances:
+        raise ctx.err("instances", "the scenario has no instances",
+                      "add [instances.NAME] tables or a [formation] section")
+
+    # --- connections
+    conns = []
+    conn_raw = data.get("connections", [])
+    if not isinstance(conn_raw, list):
+        raise ctx.err("connections", f"expected an array of tables, got {_tname(conn_raw)}",
+                      "write each connection as a [[connections]] table")
+    for i, c in enumerate(conn_raw):
+        key = f"connections[{i}]"
+        t = _validate_table(ctx, c, CONNECTION, key, fill=False, required=("from", "to"))
+        _split_ref(ctx, f"{key}.from", t["from"])
+        _split_ref(ctx, f"{key}.to", t["to"])
+        conns.append(ConnectionSpec(src=t["from"], dst=t["to"], gain=t.get("gain", 1.0),
+                                    offset=t.get("offset", 0.0), has_gain="gain" in t, key=key))
+    bn_raw = data.get("connect_by_name", [])
+    if not isinstance(bn_raw, list):
+        raise ctx.err("connect_by_name", f"expected an array of tables, got {_tname(bn_raw)}",
+                      "write each one as a [[connect_by_name]] table")
+    for i, c in enumerate(bn_raw):
+        key = f"connect_by_name[{i}]"
+        t = _validate_table(ctx, c, CONNECT_BY_NAME, key, fill=False, required=("from", "to"))
+        by_name.append(ByNameSpec(src=t["from"], dst=t["to"], exclude=tuple(t.get("exclude") or ()),
+                                  key=key))
+
+    # --- outputs
+    outputs = _validate_table(ctx, data.get("outputs", {}), OUTPUTS, "outputs")
+    if outputs["interval"] is None:
+        outputs["interval"] = simulation.output_interval
+    else:
+        simulation.output_interval = outputs["interval"]
+        _check_interval(ctx, simulation, "outputs.interval", warnings)
+    if not outputs["directory"].strip():
+        raise ctx.err("outputs.directory", "must not be empty", 'write e.g. directory = "runs"')
+
+    if simulation.order is not None:
+        seen = set()
+        for i, n in enumerate(simulation.order):
+            if n not in instances:
+                raise ctx.err(f"simulation.order[{i}]", f"'{n}' is not an instance",
+                              did_you_mean(n, instances) or "list instance names")
+            if n in seen:
+                raise ctx.err(f"simulation.order[{i}]", f"'{n}' is listed twice",
+                              "list every instance once")
+            seen.add(n)
+        missing = [n for n in instances if n not in seen]
+        if missing:
+            raise ctx.err("simulation.order", "does not list " + ", ".join(f"'{n}'" for n in missing),
+                          "list every instance once (or remove order for the automatic one)")
+
+    return Scenario(file=label, path=path, base_dir=base_dir, stem=stem, simulation=simulation,
+                    fmus=fmus, instances=instances, connections=conns, by_name=by_name,
+                    outputs=outputs, vehicles=vehicles, formation=formation,
+                    description=description, overrides=overrides, warnings=warnings,
+                    override_keys=override_keys)
+
+
+def _check_instance_name(ctx, key, name):
+    if not name or "." in name or any(ch.isspace() for ch in name):
+        raise ctx.err(key, f"instance name '{name}' must be non-empty, without dots or spaces",
+                      "rename it, e.g. leader_ctrl")
+
+
+def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
+    start, stop, step = sim["start"], sim["stop"], sim["step"]
+    if step <= 0.0:
+        raise ctx.err("simulation.step", f"must be > 0, got {step}", "write e.g. step = 0.01")
+    if stop <= start:
+        raise ctx.err("simulation.stop", f"must be > start ({start}), got {stop}",
+                      "increase stop or decrease start")
+    span = stop - start
+    if step > span:
+        raise ctx.err("simulation.step", f"{step} is longer than the run ({span} s)",
+                      "use a step below stop - start")
+    n = math.floor(span / step + 1e-9)
+    if n > MAX_STEPS:
+        raise ctx.err("simulation.step", f"{step} gives {n:.3g} steps (limit {MAX_STEPS:.0e})",
+                      "use a larger step or a shorter run")
+    end = start + n * step
+    if abs(end - stop) > 1e-9 * max(1.0, abs(stop)):
+        warnings.append(f"{ctx.file}: simulation.stop: stop - start = {span} is not a multiple "
+                        f"of step = {step}; the run ends at {end!r}")
+    if sim["seed"] < 0:
+        raise ctx.err("simulation.seed", f"must be >= 0, got {sim['seed']}")
+    if sim["timeout"] < 0:
+        raise ctx.err("simulation.timeout", f"must be >= 0 (0 = none), got {sim['timeout']}")
+    oi = sim["output_interval"]
+    s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
+                       output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
+                       order=sim["order"], timeout=sim["timeout"], n_steps=n)
+    _check_interval(ctx, s, "simulation.output_interval", warnings)
+    return s
+
+
+def _check_interval(ctx, s: SimulationSpec, key, warnings):
+    oi = s.output_interval
+    if oi <= 0.0:
+        raise ctx.err(key, f"must be > 0, got {oi}", f"write e.g. {key.split('.')[-1]} = 0.1")
+    if oi < s.step * (1 - 1e-9):
+        raise ctx.err(key, f"{oi} is shorter than the step {s.step}",
+                      "record at most once per step: use a multiple of simulation.step")
+    k = max(1, round(oi / s.step))
+    if abs(k * s.step - oi) > 1e-9 * oi:
+        warnings.append(f"{ctx.file}: {key}: {oi} is not a multiple of step = {s.step}; "
+                        f"recording every {k} steps ({k * s.step!r} s)")
+    s.record_every = k
+
+
+# ----------------------------------------------------------------------------------------------
+# formation
+
+
+def follower_names(n: int) -> list[str]:
+    return [f"f{i}" for i in range(1, n + 1)]
+
+
+def _expand_formation(ctx, f: dict, fmus: dict, seed: int):
+    import numpy as np
+
+    n = f["followers"]
+    if n < 0:
+        raise ctx.err("formation.followers", f"must be >= 0, got {n}")
+    if n > 1000:
+        raise ctx.err("formation.followers", f"{n} followers is more than 1000",
+                      "use fewer followers")
+    sides = f["sides"]
+    if sides is None:
+        sides = [1 if i % 2 == 0 else -1 for i in range(n)]
+        f["sides"] = sides
+    if len(sides) != n:
+        raise ctx.err("formation.sides", f"has {len(sides)} entries for {n} followers",
+                      "give one side (+1 or -1) per follower")
+    for i, s in enumerate(sides):
+        if s not in (1, -1):
+            raise ctx.err(f"formation.sides[{i}]", f"must be +1 or -1, got {s}")
+
+    def per_follower(name):
+        v = f[name]
+        if isinstance(v, list):
+            if len(v) != n:
+                raise ctx.err(f"formation.{name}", f"has {len(v)} entries for {n} followers",
+                              "give one value or one per follower")
+            return list(v)
+        return [v] * n
+
+    R_f = per_follower("R_f")
+    beta_f = per_follower("beta_f")
+    for i, r in enumerate(R_f):
+        if r < 0:
+            raise ctx.err("formation.R_f", f"must be >= 0, got {r}")
+
+    # FMU entries: add built-ins for missing names
+    for role, builtin in FORMATION_BUILTINS.items():
+        name = f[role]
+        if name not in fmus:
+            fmus[name] = BUILTIN_PREFIX + builtin
+
+    rng = np.random.default_rng(seed)
+    ranges = f["initial_ranges"]
+    draws = []
+    for _ in range(n):
+        d = {}
+        for s in STATE_NAMES:
+            if s in ranges:
+                lo, hi = ranges[s]
+                d[s + "0"] = float(rng.uniform(lo, hi))
+        draws.append(d)
+    f["drawn_initial_states"] = {fn: d for fn, d in zip(follower_names(n), draws)}
+
+    instances: dict[str, InstanceSpec] = {}
+    by_name: list[ByNameSpec] = []
+    vehicles: list[VehicleSpec] = []
+    common = {"plant": f["plant"] or {}, "controller": f["controller"] or {},
+              "reference": f["reference"] or {}, "disturbance_params": f["disturbance_params"] or {}}
+
+    def inst(name, role_fmu, params: dict, param_keys: dict, start=None, start_keys=None):
+        spec = InstanceSpec(name=name, fmu=f[role_fmu], rate=1, key="formation",
+                            parameters=dict(params), param_keys=dict(param_keys),
+                            start=dict(start or {}), start_keys=dict(start_keys or {}))
+        instances[name] = spec
+        return spec
+
+    def with_common(role, own: dict, own_key: str):
+        params, keys = {}, {}
+        for k, v in common[role].items():
+            params[k] = v
+            keys[k] = f"formation.{role}.{k}"
+        for k, v in own.items():
+            params[k] = v
+            keys[k] = own_key.format(k=k)
+        return params, keys
+
+    vnames = ["leader"] + follower_names(n)
+    for i, V in enumerate(vnames):
+        if i == 0:
+            own, okey = dict(f["leader"] or {}), "formation.leader.{k}"
+            side = 0
+            rf = f["R_f"] if not isinstance(f["R_f"], list) else (R_f[0] if n else 0.0)
+            bf = f["beta_f"] if not isinstance(f["beta_f"], list) else (beta_f[0] if n else 0.0)
+        else:
+            own, okey = draws[i - 1], "formation.initial_ranges (drawn {k})"
+            side, rf, bf = sides[i - 1], R_f[i - 1], beta_f[i - 1]
+        p, pk = with_common("plant", own, okey)
+        inst(V, "plant_fmu", p, pk,
+             start={"current_speed": f["current_speed"],
+                    "current_direction": f["current_direction"]},
+             start_keys={"current_speed": "formation.current_speed",
+                         "current_direction": "formation.current_direction"})
+        p, pk = with_common("reference", {"R_f": rf, "beta_f": bf, "side": side},
+                            "formation.{k}")
+        if i == 0:
+            pk["side"] = "formation (leader side = 0)"
+        else:
+            pk["side"] = f"formation.sides[{i - 1}]"
+            if isinstance(f["R_f"], list):
+                pk["R_f"] = f"formation.R_f[{i - 1}]"
+            if isinstance(f["beta_f"], list):
+                pk["beta_f"] = f"formation.beta_f[{i - 1}]"
+        inst(f"{V}_ref", "reference_fmu", p, pk)
+        p, pk = with_common("controller", {}, "")
+        inst(f"{V}_ctrl", "controller_fmu", p, pk)
+        p, pk = with_common("disturbance_params", {"profile": f["disturbance"]},
+                            "formation.disturbance")
+        inst(f"{V}_dist", "disturbance_fmu", p, pk)
+        for a, b in ((f"{V}_ref", f"{V}_ctrl"), (V, f"{V}_ctrl"), (f"{V}_ctrl", V),
+                     (f"{V}_dist", V)):
+            by_name.append(ByNameSpec(src=a, dst=b, key=f"formation ({a} -> {b})"))
+        vehicles.append(VehicleSpec(name=V, plant=V, controller=f"{V}_ctrl",
+                                    reference=f"{V}_ref", disturbance=f"{V}_dist"))
+    return instances, by_name, vehicles
+
+
+def builtin_name(spec: str) -> str | None:
+    """'builtin:AuvPlant' -> 'AuvPlant', else None."""
+    return spec[len(BUILTIN_PREFIX):].strip() if spec.startswith(BUILTIN_PREFIX) else None
+
+
+def resolve_fmu_path(scenario: Scenario, spec: str) -> Path:
+    p = Path(os.path.expanduser(spec))
+    return p if p.is_absolute() else (scenario.base_dir / p)
