@@ -101,24 +101,61 @@ def builtin_path(name: str) -> Path:
     return ensure_built([name], log=None)[name]
 
 
+def _common_hash() -> str:
+    """Hash of the code every FMU bundles (pppmath + the slave base): names the bundled modules."""
+    h = hashlib.sha256()
+    for f in [MODELS / c for c in _COMMON] + sorted(
+            p for p in MATH.rglob("*.py") if "__pycache__" not in p.parts):
+        h.update(str(f.relative_to(FMU_SRC)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:10]
+
+
 def _build_one(name: str, dest: Path) -> None:
-    """Child-process worker: run the pythonfmu builder and stamp the FMU."""
+    """Child-process worker: run the pythonfmu builder and stamp the FMU.
+
+    pythonfmu imports every model by module name into the host's single interpreter, so two FMUs
+    that bundle different versions of the same module would silently share the first one loaded.
+    The bundled modules are therefore renamed with a hash of their sources:
+    ``pppmath`` -> ``pppmath_<h>``, ``pppauv_fmu_base`` -> ``pppauv_fmu_base_<h>`` and the model
+    script ``pppauv_x`` -> ``pppauv_x_<h>`` (the modelIdentifier stays the class name).
+    """
+    import re
+    import shutil
+    import tempfile
     from pythonfmu.builder import FmuBuilder
-    sys.path.insert(0, str(FMU_SRC))   # so the builder can import `pppmath` and the base
-    sys.path.insert(0, str(MODELS))
-    tmp = dest.with_name(dest.name + ".tmp")
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    if tmp.exists():
-        tmp.unlink()
-    built = FmuBuilder.build_FMU(
-        MODELS / BUILTIN_FMUS[name], dest=tmp.parent / (name + ".tmp.fmu"),
-        project_files=[MATH] + [MODELS / c for c in _COMMON],
-        canGetAndSetFMUstate=True, canSerializeFMUstate=True, needsExecutionTool=True,
-    )
-    stamp = {"source_sha256": source_hash(name), "name": name}
-    with zipfile.ZipFile(built, "a") as z:
-        z.writestr(STAMP, json.dumps(stamp, indent=1))
-    os.replace(built, dest)     # atomic: a crash never leaves a half-written FMU at dest
+    h = _common_hash()
+    tmp_src = Path(tempfile.mkdtemp(prefix="pppauv_build_"))
+    try:
+        math_dst = tmp_src / f"pppmath_{h}"
+        shutil.copytree(MATH, math_dst, ignore=shutil.ignore_patterns("__pycache__"))
+        rename = {"pppmath": f"pppmath_{h}"}
+        for c in _COMMON:
+            rename[Path(c).stem] = f"{Path(c).stem}_{h}"
+        pattern = re.compile(r"\b(" + "|".join(map(re.escape, rename)) + r")\b")
+        project = [math_dst]
+        for c in _COMMON:
+            text = pattern.sub(lambda m: rename[m.group(1)], (MODELS / c).read_text())
+            dst = tmp_src / f"{Path(c).stem}_{h}.py"
+            dst.write_text(text)
+            project.append(dst)
+        script = MODELS / BUILTIN_FMUS[name]
+        script_dst = tmp_src / f"{script.stem}_{h}.py"
+        script_dst.write_text(pattern.sub(lambda m: rename[m.group(1)], script.read_text()))
+        sys.path.insert(0, str(tmp_src))   # so the builder can import the renamed modules
+        tmp = dest.with_name(name + ".tmp.fmu")
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        if tmp.exists():
+            tmp.unlink()
+        built = FmuBuilder.build_FMU(
+            script_dst, dest=tmp, project_files=project,
+            canGetAndSetFMUstate=True, canSerializeFMUstate=True, needsExecutionTool=True,
+        )
+        stamp = {"source_sha256": source_hash(name), "name": name, "module_suffix": h}
+        with zipfile.ZipFile(built, "a") as z:
+            z.writestr(STAMP, json.dumps(stamp, indent=1))
+        os.replace(built, dest)     # atomic: a crash never leaves a half-written FMU at dest
+    finally:
+        shutil.rmtree(tmp_src, ignore_errors=True)
 
 
 def main(argv=None) -> int:

@@ -9,21 +9,38 @@ from fmu_src.pppmath import vehicle as V
 STATE = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r"]
 
 
-def test_tau_zero_in_current_drifts_with_current(fmus):
-    """With τ = 0, no disturbance and a current, the vehicle's velocity over ground tends to the
-    current and its position drifts along it (REMUS is slightly buoyant, so z rises a little)."""
+def test_tau_zero_moving_with_the_current_drifts_exactly_with_it(fmus):
+    """τ = 0, neutral buoyancy, zero relative velocity: an equilibrium, η̇ = V_c for ever (SPEC §1:
+    all hydrodynamics act on ν_r = ν − ν_c)."""
     speed, direction = 0.5, math.radians(30)
-    p = Loaded(fmus["AuvPlant"]).init()
+    p = Loaded(fmus["AuvPlant"]).init(B=299.0, u0=speed * math.cos(direction),
+                                      v0=speed * math.sin(direction))
     p.set({"current_speed": speed, "current_direction": direction})
-    for _ in range(3000):
-        p.step(0.1)
-    x, y = p.get("x", "y")
-    xd, yd = p.get("x_dot", "y_dot")
+    for _ in range(100):
+        p.step(1.0)
+    x, y, z, theta, psi = p.get("x", "y", "z", "theta", "psi")
     p.free()
-    assert xd == pytest.approx(speed * math.cos(direction), abs=0.02)
-    assert yd == pytest.approx(speed * math.sin(direction), abs=0.02)
-    # direction of the drift is the current's direction
-    assert math.atan2(y, x) == pytest.approx(direction, abs=0.05)
+    assert x == pytest.approx(100 * speed * math.cos(direction), rel=1e-9)
+    assert y == pytest.approx(100 * speed * math.sin(direction), rel=1e-9)
+    assert abs(z) < 1e-9 and abs(theta) < 1e-9 and abs(psi) < 1e-9
+
+
+def test_tau_zero_from_rest_is_carried_along_by_the_current(fmus):
+    """From rest over ground, drag accelerates the vehicle toward the current's velocity."""
+    speed, direction = 0.5, math.radians(30)
+    p = Loaded(fmus["AuvPlant"]).init(B=299.0)
+    p.set({"current_speed": speed, "current_direction": direction})
+    vc = (speed * math.cos(direction), speed * math.sin(direction))
+    gaps = []
+    for _ in range(4):
+        for _ in range(50):
+            p.step(1.0)
+        xd, yd = p.get("x_dot", "y_dot")
+        gaps.append(math.hypot(xd - vc[0], yd - vc[1]))
+    x, y = p.get("x", "y")
+    p.free()
+    assert gaps == sorted(gaps, reverse=True) and gaps[-1] < 0.25 * speed
+    assert math.atan2(y, x) == pytest.approx(direction, abs=0.15)
 
 
 def test_plant_matches_math_module(fmus):
@@ -85,16 +102,17 @@ def test_instances_are_independent(fmus):
 
 
 def test_theta_beyond_theta_max_is_an_error_not_a_crash(fmus):
-    from fmpy.fmi2 import FMICallException
+    from fmpy.fmi1 import FMICallException
     p = Loaded(fmus["AuvPlant"], logging=True)
     p.set({"theta0": 1.3})
+    p.fmu.exitInitializationMode()
     with pytest.raises(FMICallException):
-        p.fmu.exitInitializationMode()
+        p.step(0.01)
     p.fmu.freeInstance()   # must not crash after the error
 
 
 def test_non_finite_input_is_refused(fmus):
-    from fmpy.fmi2 import FMICallException
+    from fmpy.fmi1 import FMICallException
     p = Loaded(fmus["AuvPlant"], logging=True).init()
     p.set({"tau_X": float("nan")})
     with pytest.raises(FMICallException):

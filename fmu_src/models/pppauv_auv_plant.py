@@ -51,7 +51,7 @@ class AuvPlant(PppauvSlave):
         for name, (val, unit, desc) in REMUS100.items():
             self._real(name, "parameter", val, f"{desc} (REMUS 100 default, FMU-CONTRACT §5)", unit)
         for n, u in zip(TAU, TAU_UNITS):
-            self._real(f"{n}_max", "parameter", 1.0e4,
+            self._real(f"{n}_max", "parameter", 1.0e9,
                        f"saturation |{n}| <= {n}_max applied by the plant", u, vmin=0.0)
         self._real("max_internal_step", "parameter", 0.01,
                    "largest RK4 sub-step inside doStep", "s", vmin=1e-9)

@@ -6,9 +6,10 @@ What pythonfmu 0.7.0 does not do and this base adds (see ../shared/HOSTS.md):
 * ``<InitialUnknowns>`` in the ModelStructure, so ``fmpy validate`` is clean;
 * a real get/set FMU state: the subclass lists its internal state and the base restores it
   together with every variable value (pythonfmu's default restores nothing);
-* no Python exception ever crosses into the C layer from ``do_step`` (a free after such an
-  exception can segfault the host): errors are logged with status error and ``do_step`` returns
-  False, which the C layer reports as a non-OK status; later calls keep failing until reset;
+* no Python exception ever crosses into the C layer from ``exit_initialization_mode`` or
+  ``do_step`` (pythonfmu reports it as fmi2Fatal and a later free segfaults the host): errors are
+  logged with status error and ``do_step`` returns False, which pythonfmu reports as
+  fmi2Discard; every later doStep is refused the same way, naming the first error;
 * an FMI call-sequence guard: doStep before initialization, a non-positive step, a non-finite
   input are refused with a logged message.
 
@@ -135,16 +136,16 @@ class PppauvSlave(Fmi2Slave):
         self._phase = "initialization"
 
     def exit_initialization_mode(self):
+        # pythonfmu 0.7.0 turns a Python exception into fmi2Fatal, and a later fmi2FreeInstance
+        # then segfaults (measured: 5 of 5 test sessions). So the error is logged with status
+        # error here and every following doStep is refused with fmi2Discard, naming it again.
         try:
             self._initialize()
             self._phase = "step"
         except ModelError as exc:
-            self._error(str(exc))
-            # the C layer turns this exception into fmi2Error; the message is logged above
-            raise
+            self._error(f"initialization failed: {exc}")
         except Exception as exc:  # noqa: BLE001 - report every model error
             self._error(f"initialization failed: {exc!r}")
-            raise
 
     def do_step(self, current_time, step_size):
         if self._failed is not None:

@@ -1,0 +1,254 @@
+"""PPController FMU: prescribed-performance controller with disturbance observer (FMU-CONTRACT §2).
+
+At doStep(t, h) the controller samples its inputs at t (SPEC §7): z2 = J(η)ν, the tracking errors
+(ψ wrapped), the observer estimate Ûd, the envelope bookkeeping (auto ρ0, violation, re-arm), the
+law U, the exact feedback-linearization inverse τ(η, ν, U) with the nominal vehicle model, the
+saturation, and the observer update with the U that τ_sat really produces. τ is held over
+[t, t+h). Law and observer are selected by the String parameters ``law`` and ``observer``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+from pppauv_fmu_base import PppauvSlave, ModelError
+from pppmath.channel_core import ControllerConfig, ControllerCore, tracking_errors, CHANNELS
+from pppmath.envelope import validate_parameters
+from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
+
+CH = CHANNELS
+STATE_IN = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
+STATE_UNITS = ("m", "m", "m", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s")
+POS_UNITS = ("m", "m", "m", "rad", "rad")
+VEL_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
+ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
+TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
+TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
+
+#: ControllerConfig field -> (unit, description). Every gain is an FMU parameter (FMU-CONTRACT §2).
+PARAM_DOC = {
+    "law": ("", "control law: pp_iftsmc (SPEC §6.1) | aftsmc | ftsmc | ntsmc (SPEC §6.2)"),
+    "pp_variant": ("", "PP-IFTSMC terminal term: exact (regularized, SPEC §6.1) | paper62 (sec 6.2 tanh form)"),
+    "compensate": ("", "use -Ud_hat in the law (false: the observer runs but is not used)"),
+    "observer": ("", "disturbance observer: ftsmdo_implicit (default) | ftsmdo_explicit | smdo | eso | none (SPEC §5.2)"),
+    "gamma_o": ("m/s2", "observer switching gain gamma_o; finite-time reaching needs gamma_o > sup|Ud| (SPEC §5.1)"),
+    "a1": ("1/s", "FT-SMDO linear gain a1 (explicit form stable for a1*h < 2)"),
+    "a2": ("1", "FT-SMDO power-term gain a2"),
+    "m": ("1", "FT-SMDO power numerator m (odd, m < n)"),
+    "n": ("1", "FT-SMDO power denominator n (odd)"),
+    "eso_omega0": ("rad/s", "ESO bandwidth omega0 (varpi1 = 2 omega0, varpi2 = omega0^2, SPEC §5.2c)"),
+    "smdo_lpf_tau": ("s", "ordinary SMDO low-pass time constant (0 = raw switching estimate)"),
+    "alpha": ("1/s", "sliding surface gain alpha (s = alpha eps + eps_dot + beta sig^(q/p)(eps))"),
+    "beta": ("1/s", "terminal term gain beta"),
+    "kappa1": ("1", "reaching law gain kappa1 (atan term, P60)"),
+    "kappa2": ("1", "reaching law gain kappa2 (|s| asinh term, P60)"),
+    "kappa3": ("1/s", "reaching law linear gain kappa3 (> 1/2, SPEC §9 P8)"),
+    "p": ("1", "terminal power denominator p (odd, q < p)"),
+    "q": ("1", "terminal power numerator q (odd)"),
+    "n1": ("1", "reaching law atan scale n1"),
+    "n2": ("1", "reaching law asinh scale n2"),
+    "lam": ("1", "tanh width lambda (sec 6.2 forms)"),
+    "mu": ("1", "regularization width of the terminal term in eps units ('exact', SPEC §6.1)"),
+    "performance": ("", "performance function: improved (t_f-settable, P39-P41) | exponential (P29)"),
+    "rho0": ("1", "configured rho0 (SPEC §3); with auto_rho0 raised per channel to |e(t0)|/w0 (P1)"),
+    "rho_inf": ("1", "final envelope rho_inf = rho(t_f) of channel {ch} (m or rad); must respect the P2 floor"),
+    "sigma": ("1/s", "performance decay rate sigma"),
+    "t_f": ("s", "prescribed convergence time t_f (improved function)"),
+    "delta": ("1", "envelope asymmetry delta in [0, 1]; 1 = symmetric funnel (SPEC §9 P3)"),
+    "w0": ("1", "auto-rho0 target |w(t0)| (SPEC §9 P1)"),
+    "rearm_margin": ("1", "violation margin m of the envelope guard (SPEC §9 P4)"),
+    "auto_rho0": ("", "raise rho0 per channel so that e(t0) is inside the envelope (SPEC §9 P1)"),
+    "rearm": ("", "re-arm a channel whose error leaves the envelope (SPEC §9 P4)"),
+    "Ud_dot_max": ("1", "sup|dUd/dt| of channel {ch} used for the rho_inf floor (SPEC §9 P2)"),
+    "floor_ks": ("1", "safety factor k_s of the rho_inf floor (SPEC §9 P2)"),
+    "floor_policy": ("", "rho_inf below the P2 floor: error | warn | off"),
+}
+_CMP_DOC = "comparison law gain (SPEC §6.2)"
+#: config fields whose names clash with the state inputs (q) are renamed in the FMU
+FMU_NAME = {"p": "pp_p", "q": "pp_q", "m": "obs_m", "n": "obs_n"}
+
+
+def _kind(val):
+    if isinstance(val, bool):
+        return "Boolean"
+    if isinstance(val, int):
+        return "Integer"
+    if isinstance(val, float):
+        return "Real"
+    if isinstance(val, str):
+        return "String"
+    return None
+
+
+class PPController(PppauvSlave):
+    """PP-IFTSMC / AFTSMC / FTSMC / NTSMC with FT-SMDO / SMDO / ESO (FMU-CONTRACT §2)."""
+
+    description = ("Prescribed-performance fast terminal sliding-mode controller with finite-time "
+                   "disturbance observer and exact feedback linearization (SPEC §1, §3-§9)")
+    feedthrough = True
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for n, u in zip(STATE_IN, STATE_UNITS):
+            self._real(n, "input", 0.0, f"measured {n} (connect from the plant output {n})", u)
+        for c, u in zip(CH, POS_UNITS):
+            self._real(f"{c}_d", "input", 0.0, f"desired {c} (z1d)", u)
+        for c, u in zip(CH, VEL_UNITS):
+            self._real(f"{c}_d_dot", "input", 0.0, f"desired d{c}/dt (z2d)", u)
+        for c, u in zip(CH, ACC_UNITS):
+            self._real(f"{c}_d_ddot", "input", 0.0, f"desired d2{c}/dt2 (z1d_ddot)", u)
+        for n, u in zip(TAU, TAU_UNITS):
+            self._real(n, "output", 0.0, f"generalized force {n[-1]} for the plant (after the inverse "
+                       "and saturation, SPEC §1)", u)
+        for c, u in zip(CH, ACC_UNITS):
+            self._real(f"U_{c}", "output", 0.0, f"virtual control U_{c} (eta_ddot coordinates, SPEC §6)", u)
+        for c, u in zip(CH, ACC_UNITS):
+            self._real(f"Ud_hat_{c}", "output", 0.0, f"disturbance estimate Ud_hat_{c} (SPEC §5)", u)
+        for c, u in zip(CH, POS_UNITS):
+            self._real(f"e_{c}", "output", 0.0, f"tracking error e_{c} = z1 - z1d (psi wrapped)", u)
+        for c, u in zip(CH, POS_UNITS):
+            self._real(f"rho_{c}", "output", 0.0, f"performance envelope rho_{c} (SPEC §3)", u)
+        for c in CH:
+            self._real(f"eps_{c}", "output", 0.0, f"transformed error eps_{c} (SPEC §4)", "1")
+        for c in CH:
+            self._real(f"s_{c}", "output", 0.0, f"sliding variable s_{c} (SPEC §6)", "1")
+        self._var("Integer", "violations", "output", 0, "envelope violations so far, all channels (SPEC §9 P4)")
+        self._var("Integer", "rearms", "output", 0, "envelope re-arms so far, all channels (SPEC §9 P4)")
+        # every ControllerConfig field as a parameter
+        self._cfg_fields = []
+        defaults = ControllerConfig()
+        for f in fields(ControllerConfig):
+            val = getattr(defaults, f.name)
+            unit, desc = PARAM_DOC.get(f.name, ("1", _CMP_DOC))
+            if isinstance(val, list):
+                per = POS_UNITS if f.name == "rho_inf" else ACC_UNITS
+                for c, v, u in zip(CH, val, per):
+                    self._real(f"{f.name}_{c}", "parameter", float(v), desc.format(ch=c),
+                               u if f.name in ("rho_inf",) else f"{u}/s")
+                self._cfg_fields.append((f.name, "list"))
+            elif val is None:
+                continue   # optional fields (Ud_max) are not exposed
+            else:
+                kind = _kind(val)
+                unit = unit or None
+                fname = FMU_NAME.get(f.name, f.name)
+                if kind == "Real":
+                    self._real(fname, "parameter", val, desc, unit)
+                else:
+                    self._var(kind, fname, "parameter", val, desc)
+                self._cfg_fields.append((f.name, kind))
+        # nominal vehicle of the inverse (same equations as the plant, FMU-CONTRACT §5)
+        for name, (val, unit, desc) in REMUS100.items():
+            self._real(f"nom_{name}", "parameter", val, f"nominal model for the inverse: {desc}", unit)
+        self._var("Boolean", "current_known", "parameter", False,
+                  "the inverse knows the current (else it appears in Ud and the observer estimates it)")
+        self._real("nom_current_speed", "parameter", 0.0, "current speed assumed by the inverse", "m/s")
+        self._real("nom_current_direction", "parameter", 0.0, "current direction assumed by the inverse", "rad")
+        for n, u in zip(TAU, TAU_UNITS):
+            self._real(f"{n}_max", "parameter", 1.0e9, f"controller saturation |{n}| <= {n}_max; the "
+                       "observer is fed the U that the saturated tau produces (SPEC §1)", u, vmin=0.0)
+        self._real("theta_max", "parameter", THETA_MAX_DEFAULT,
+                   "|theta| or |theta_d| >= theta_max is an error (SPEC §1)", "rad", vmin=0.0, vmax=1.5)
+        self._core = None
+        self._veh = None
+        self._validated_h = None
+
+    # ------------------------------------------------------------------
+    def config(self) -> ControllerConfig:
+        kw = {}
+        for name, kind in self._cfg_fields:
+            if kind == "list":
+                kw[name] = [float(getattr(self, f"{name}_{c}")) for c in CH]
+            else:
+                kw[name] = getattr(self, FMU_NAME.get(name, name))
+        return ControllerConfig(**kw)
+
+    def _build(self):
+        cfg = self.config()
+        try:
+            core = ControllerCore(cfg)
+        except ValueError as exc:
+            raise ModelError(f"invalid parameter: {exc}") from None
+        veh = Vehicle(VehicleParams(**{n: getattr(self, f"nom_{n}") for n in REMUS100}))
+        return core, veh
+
+    def _initialize(self):
+        problems = validate_parameters(self.config())
+        params = VehicleParams(**{n: getattr(self, f"nom_{n}") for n in REMUS100})
+        problems += [f"nominal vehicle (nom_*): {p}" for p in params.problems()]
+        if problems:
+            raise ModelError("parameter validation failed (SPEC §9 P8): " + "; ".join(problems))
+        self._core, self._veh = self._build()
+        self._validated_h = None
+        e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
+        for c, v in zip(CH, e):
+            setattr(self, f"e_{c}", v)
+
+    def _z1(self):
+        return [self.x, self.y, self.z, self.theta, self.psi]
+
+    def _z1d(self):
+        return [self.x_d, self.y_d, self.z_d, self.theta_d, self.psi_d]
+
+    def _step(self, t, h):
+        core = self._core
+        if self._validated_h != h:
+            problems = core.validate(h)
+            if problems:
+                raise ModelError("infeasible configuration for step h = %g s: %s"
+                                 % (h, "; ".join(problems)))
+            for w in core.validation_warnings:
+                self.log(f"[{self.instance_name}] warning: {w}")
+            self._validated_h = h
+        eta = self._z1()
+        nu = [self.u, self.v, self.w, self.q, self.r]
+        if not abs(eta[3]) < self.theta_max:
+            raise ModelError(f"|theta| = {abs(eta[3]):.6g} rad >= theta_max = {self.theta_max} (SPEC §1)")
+        if not abs(self.theta_d) < self.theta_max:
+            raise ModelError(f"|theta_d| = {abs(self.theta_d):.6g} rad >= theta_max = {self.theta_max}")
+        z2 = j_apply(eta, nu)
+        z1d = self._z1d()
+        z2d = [self.x_d_dot, self.y_d_dot, self.z_d_dot, self.theta_d_dot, self.psi_d_dot]
+        zdd = [self.x_d_ddot, self.y_d_ddot, self.z_d_ddot, self.theta_d_ddot, self.psi_d_ddot]
+        e, e_dot = tracking_errors(eta, z2, z1d, z2d)
+        res = core.step(t, e, e_dot, zdd, z2)
+        U = res.U
+        for v in U:
+            if not math.isfinite(v):
+                raise ModelError(f"control law produced a non-finite U = {U} at t = {t}")
+        cs, cd = (self.nom_current_speed, self.nom_current_direction) if self.current_known else (0.0, 0.0)
+        veh = self._veh
+        tau = veh.inverse(eta, nu, U, cs, cd)
+        sat = False
+        for i, n in enumerate(TAU):
+            lim = getattr(self, f"{n}_max")
+            if tau[i] > lim:
+                tau[i], sat = lim, True
+            elif tau[i] < -lim:
+                tau[i], sat = -lim, True
+        U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
+        core.advance(U_applied, h)
+        (self.tau_X, self.tau_Y, self.tau_Z, self.tau_M, self.tau_N) = tau
+        for i, c in enumerate(CH):
+            setattr(self, f"U_{c}", U[i])
+            setattr(self, f"Ud_hat_{c}", res.Ud_hat[i])
+            setattr(self, f"e_{c}", res.e[i])
+            setattr(self, f"rho_{c}", res.rho[i])
+            setattr(self, f"eps_{c}", res.eps[i])
+            setattr(self, f"s_{c}", res.s[i])
+        self.violations = core.violations
+        self.rearms = core.rearms
+        for ev in res.events:
+            self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
+
+    # ------------------------------------------------------------------ FMU state
+    def _internal_state(self):
+        return {"core": self._core.get_state() if self._core is not None else None,
+                "validated_h": self._validated_h}
+
+    def _restore_internal_state(self, st):
+        if st["core"] is not None:
+            if self._core is None:
+                self._core, self._veh = self._build()
+            self._core.set_state(st["core"])
+        self._validated_h = st["validated_h"]
