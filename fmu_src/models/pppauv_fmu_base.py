@@ -125,8 +125,11 @@ class PppauvSlave(Fmi2Slave):
         return root
 
     # ------------------------------------------------------------------ FMI life cycle
-    def _error(self, msg):
-        self._failed = msg
+    def _error(self, msg, sticky=True):
+        """Log ``msg`` with status error; ``sticky``: a model error that refuses every later step
+        (call-sequence errors of the host are not sticky)."""
+        if sticky:
+            self._failed = msg
         self.log(f"[{self.instance_name}] {msg}", Fmi2Status.error)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -153,10 +156,12 @@ class PppauvSlave(Fmi2Slave):
                      Fmi2Status.error)
             return False
         if self._phase != "step":
-            self._error(f"doStep called in phase '{self._phase}' (before exitInitializationMode)")
+            self._error(f"doStep called in phase '{self._phase}' (before exitInitializationMode)",
+                        sticky=False)
             return False
         if not (step_size > 0.0) or not math.isfinite(step_size):
-            self._error(f"doStep with step size {step_size!r} at t = {current_time!r}: must be > 0")
+            self._error(f"doStep with step size {step_size!r} at t = {current_time!r}: must be > 0",
+                        sticky=False)
             return False
         for name in self._inputs_real:
             val = getattr(self, name)
