@@ -42,10 +42,15 @@ def build_dir() -> Path:
     return Path(env) if env else ROOT / "build"
 
 
-def _sources(name: str) -> list[Path]:
-    files = [MODELS / BUILTIN_FMUS[name]] + [MODELS / c for c in _COMMON]
-    files += sorted(p for p in MATH.rglob("*.py") if "__pycache__" not in p.parts)
-    return files
+def _math_files() -> list[tuple[str, Path]]:
+    return [("pppmath/" + p.relative_to(MATH).as_posix(), p)
+            for p in sorted(MATH.rglob("*.py")) if "__pycache__" not in p.parts]
+
+
+def _sources(name: str) -> list[tuple[str, Path]]:
+    """(label, path) of every source the FMU bundles."""
+    files = [(f"models/{f}", MODELS / f) for f in [BUILTIN_FMUS[name]] + _COMMON]
+    return files + _math_files()
 
 
 def source_hash(name: str) -> str:
@@ -54,8 +59,8 @@ def source_hash(name: str) -> str:
     h = hashlib.sha256()
     h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
     h.update(Path(__file__).read_bytes())
-    for f in _sources(name):
-        h.update(str(f.relative_to(FMU_SRC)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for label, f in _sources(name):
+        h.update(label.encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
 
 
@@ -104,9 +109,8 @@ def builtin_path(name: str) -> Path:
 def _common_hash() -> str:
     """Hash of the code every FMU bundles (pppmath + the slave base): names the bundled modules."""
     h = hashlib.sha256()
-    for f in [MODELS / c for c in _COMMON] + sorted(
-            p for p in MATH.rglob("*.py") if "__pycache__" not in p.parts):
-        h.update(str(f.relative_to(FMU_SRC)).encode() + b"\0" + f.read_bytes() + b"\0")
+    for label, f in [(f"models/{c}", MODELS / c) for c in _COMMON] + _math_files():
+        h.update(label.encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()[:10]
 
 
