@@ -189,7 +189,10 @@ class ControllerCore:
 
     Counters ``violations`` and ``rearms`` are totals over channels (SPEC §9 P4).
     ``get_state()``/``set_state()`` restore the core exactly (observer + envelope states).
+    ``events`` keeps the first MAX_EVENTS envelope events (the counters keep counting).
     """
+
+    MAX_EVENTS = 10000
 
     def __init__(self, cfg: ControllerConfig | None = None):
         cfg = ControllerConfig() if cfg is None else cfg
@@ -221,7 +224,7 @@ class ControllerCore:
         }[cfg.law]
         self._cmp = {"aftsmc": aftsmc, "ftsmc": ftsmc, "ntsmc": ntsmc}.get(cfg.law)
         self.validation_warnings: list[str] = []
-        self.events: list = []          # all events so far (not part of the state)
+        self.events: list = []          # events so far, at most MAX_EVENTS (not part of the state)
 
     # -- validation --------------------------------------------------------------------------
     def floor(self, h: float) -> list[float]:
@@ -315,8 +318,8 @@ class ControllerCore:
                 rho[i] = env.rho_at(t)[0]
                 U[i], s[i] = self._cmp(ei, edi, z1d_ddot[i], udc, gains)
                 eps[i] = ei
-        if new_events:
-            self.events.extend(new_events)
+        if new_events and len(self.events) < self.MAX_EVENTS:
+            self.events.extend(new_events[:self.MAX_EVENTS - len(self.events)])
         return StepResult(U, Ud, rho, eps, s, [float(x) for x in e], new_events)
 
     def advance(self, U_applied, h: float) -> None:

@@ -41,8 +41,8 @@ def G_prime(eps: float, delta: float) -> float:
 def _AB(w: float, delta: float, pos: bool) -> tuple[float, float, float]:
     """Return (A, B, A−B) of SPEC §4; A−B is formed directly for accuracy near ε = 0."""
     if pos:
-        return w + delta, 1.0 - w, 2.0 * w + delta - 1.0
-    return w + 1.0, delta - w, 2.0 * w + 1.0 - delta
+        return w + delta, 1.0 - w, 2.0 * w + (delta - 1.0)
+    return w + 1.0, delta - w, 2.0 * w + (1.0 - delta)
 
 
 def phi(w: float, delta: float, pos: bool) -> float:

@@ -59,7 +59,9 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
 
     Returns a dict of numpy arrays sampled at t_k = k h, k = 0..N (N = round(T/h)):
     t (N+1,), z1, z2, e, e_dot, U, Ud, Ud_hat, rho, eps, s (N+1, 5); and scalars/lists
-    violations, rearms, events, core.  U at the last sample is computed but not applied.
+    violations, rearms, viol_per_channel, rearms_per_channel, events, core, and nonfinite_at (the
+    first t at which the plant state is not finite, else None; later samples are NaN).  U at the
+    last sample is computed but not applied.
     """
     cfg = ControllerConfig() if cfg is None else cfg
     core = ControllerCore(cfg) if core is None else core
@@ -77,8 +79,15 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
     R_z1, R_z2, R_e, R_ed = rec["z1"], rec["z2"], rec["e"], rec["e_dot"]
     R_U, R_Ud, R_rho, R_eps, R_s = rec["U"], rec["Ud_hat"], rec["rho"], rec["eps"], rec["s"]
     hh = 0.5 * h * h
+    nonfinite_at = None
+    isfinite = math.isfinite
     for k in range(N + 1):
         t = k * h
+        if not all(isfinite(x) for x in z1) or not all(isfinite(x) for x in z2):
+            nonfinite_at = t
+            for arr in rec.values():
+                arr[k:] = np.nan
+            break
         z1d, z2d, z1dd = formation_reference(t, path, a, b)
         e, ed = tracking_errors(z1, z2, z1d, z2d)
         res = core.step(t, e, ed, z1dd, z2)
@@ -102,7 +111,7 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
             z1[i] = z1[i] + z2[i] * h + u * hh + i2[i]
             z2[i] = z2[i] + u * h + i1[i]
     out = dict(rec)
-    out.update(t=tk, Ud=UdA, violations=core.violations, rearms=core.rearms,
+    out.update(t=tk, Ud=UdA, violations=core.violations, rearms=core.rearms, nonfinite_at=nonfinite_at,
                events=list(core.events), core=core,
                viol_per_channel=[int(env.violations) for env in core.envelopes],
                rearms_per_channel=[int(env.rearms) for env in core.envelopes])
@@ -116,8 +125,8 @@ def run_observer_test(observer: str = "ftsmdo_implicit", h: float = 0.01, T: flo
     z(0) = 0, exact ZOH plant step, residual Ud − Ûd.
 
     ``observer`` and ``gains`` as for :func:`observers.make_observer`; ``disturbance`` default
-    'paper61' with u_i = 1.  Returns dict: t, residual (N+1, 5), band_lo, band_hi, rms (5 each,
-    over t ≥ t_band), finite (bool).
+    'paper61' with u_i = 1.  Returns dict: t, residual (N+1, 5), innovation s = z2 − ẑ2 (N+1, 5;
+    NaN for observers without one), band_lo, band_hi, rms (5 each, over t ≥ t_band), finite (bool).
     """
     dist = Disturbance("paper61") if disturbance is None else disturbance
     obs = [make_observer(observer, **gains) for _ in range(5)]
@@ -130,12 +139,16 @@ def run_observer_test(observer: str = "ftsmdo_implicit", h: float = 0.01, T: flo
     z1 = [0.0] * 5
     z2 = [0.0] * 5
     est = np.empty((N + 1, 5))
+    innov = np.empty((N + 1, 5))
     hh = 0.5 * h * h
     row = [0.0] * 5
+    srow = [0.0] * 5
     for k in range(N + 1):
         for i in range(5):
             row[i] = obs[i].estimate(z2[i])
+            srow[i] = getattr(obs[i], "s", math.nan)
         est[k] = row
+        innov[k] = srow
         if k == N:
             break
         i1 = I1L[k]
@@ -149,5 +162,5 @@ def run_observer_test(observer: str = "ftsmdo_implicit", h: float = 0.01, T: flo
     m = tk >= t_band - 1e-9
     rb = resid[m]
     finite = bool(np.all(np.isfinite(resid)))
-    return dict(t=tk, residual=resid, band_lo=rb.min(axis=0), band_hi=rb.max(axis=0),
+    return dict(t=tk, residual=resid, innovation=innov, band_lo=rb.min(axis=0), band_hi=rb.max(axis=0),
                 rms=np.sqrt(np.mean(rb ** 2, axis=0)), finite=finite)
