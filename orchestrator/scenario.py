@@ -541,6 +541,16 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
     sim = _validate_table(ctx, data.get("simulation", {}), SIMULATION, "simulation")
     simulation = _check_simulation(ctx, sim, warnings)
 
+    # --- outputs
+    outputs = _validate_table(ctx, data.get("outputs", {}), OUTPUTS, "outputs")
+    if outputs["interval"] is None:
+        outputs["interval"] = simulation.output_interval
+    else:
+        simulation.output_interval = outputs["interval"]
+        _check_interval(ctx, simulation, "outputs.interval", warnings)
+    if not outputs["directory"].strip():
+        raise ctx.err("outputs.directory", "must not be empty", 'write e.g. directory = "runs"')
+
     # --- fmus
     fmus_raw = data.get("fmus", {})
     if not isinstance(fmus_raw, dict):
@@ -623,16 +633,6 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
         t = _validate_table(ctx, c, CONNECT_BY_NAME, key, fill=False, required=("from", "to"))
         by_name.append(ByNameSpec(src=t["from"], dst=t["to"], exclude=tuple(t.get("exclude") or ()),
                                   key=key))
-
-    # --- outputs
-    outputs = _validate_table(ctx, data.get("outputs", {}), OUTPUTS, "outputs")
-    if outputs["interval"] is None:
-        outputs["interval"] = simulation.output_interval
-    else:
-        simulation.output_interval = outputs["interval"]
-        _check_interval(ctx, simulation, "outputs.interval", warnings)
-    if not outputs["directory"].strip():
-        raise ctx.err("outputs.directory", "must not be empty", 'write e.g. directory = "runs"')
 
     if simulation.order is not None:
         seen = set()

@@ -323,8 +323,9 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
             xml = zf.read("modelDescription.xml")
     except ScenarioError:
         raise
-    except (zipfile.BadZipFile, OSError, RuntimeError, EOFError, ValueError) as exc:
-        raise err(f"{shown} is a corrupt zip archive ({exc})", "re-export or re-copy the FMU")
+    except Exception as exc:  # BadZipFile, zlib.error, CRC errors, truncated archives ...
+        raise err(f"{shown} is a corrupt zip archive ({type(exc).__name__}: "
+                  f"{' '.join(str(exc).split())[:200]})", "re-export or re-copy the FMU")
     if not xml.strip():
         raise err(f"{shown} has an empty modelDescription.xml", "re-export the FMU")
     warn = None
@@ -610,6 +611,10 @@ def build_system(scenario: Scenario, log=None) -> System:
                                  f" of {dst.model_name}, not an input",
                                  f"set it under instances.{dst.name}.parameters instead"
                                  if dv.causality == "parameter" else "connect to an input")
+        dkey = (dst.name, dv.name)
+        if dkey in taken:
+            raise scenario.error(key, f"input '{dref}' is connected twice (also by {taken[dkey]})",
+                                 "remove one of the two connections")
         st = "Integer" if sv.type == "Enumeration" else sv.type
         dt = "Integer" if dv.type == "Enumeration" else dv.type
         if st != dt:
@@ -625,10 +630,6 @@ def build_system(scenario: Scenario, log=None) -> System:
             raise scenario.error(key, f"unit mismatch: '{sref}' is in {sv.unit}, '{dref}' in "
                                  f"{dv.unit}", "add gain = <factor> to convert (an explicit "
                                  "gain, even 1.0, accepts the connection)")
-        dkey = (dst.name, dv.name)
-        if dkey in taken:
-            raise scenario.error(key, f"input '{dref}' is connected twice (also by {taken[dkey]})",
-                                 "remove one of the two connections")
         taken[dkey] = key
         connections.append(Connection(src.name, sv, dst.name, dv, gain, offset, key))
 
