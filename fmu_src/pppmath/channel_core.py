@@ -47,7 +47,8 @@ class ControllerConfig:
         compensate: use −Ûd in the law (False = observer runs, but its estimate is not used).
     Observer (SPEC §5)
         observer: 'ftsmdo_implicit' | 'ftsmdo_explicit' | 'smdo' | 'eso' | 'none';
-        gamma_o [m/s²], a1 [1/s], a2, m, n (odd, m < n);  eso_omega0 [rad/s];
+        gamma_o [m/s²], a1 [1/s], a2, m, n (odd, m < n);  eso_omega0 [rad/s];  eso_zero_init
+        (True: literal x_0 = 0 of SPEC §5.2c; default False: x̂2_0 = z2_0);
         smdo_lpf_tau [s] (0 = raw switching estimate).
     PP-IFTSMC (SPEC §6, §6.1)
         alpha, beta, kappa1, kappa2, kappa3, p, q (odd, q < p), n1, n2, lam (tanh width), mu
@@ -75,6 +76,7 @@ class ControllerConfig:
     m: int = 3
     n: int = 5
     eso_omega0: float = 5.0
+    eso_zero_init: bool = False
     smdo_lpf_tau: float = 0.0
     # PP-IFTSMC
     alpha: float = 0.5
@@ -142,20 +144,23 @@ class ControllerConfig:
                        self.n1, self.n2, self.lam, self.mu)
 
     def aftsmc_gains(self) -> AFTSMCGains:
+        """The AFTSMC gains (SPEC §6.2)."""
         return AFTSMCGains(self.aftsmc_alpha, self.aftsmc_beta, self.aftsmc_k1, self.aftsmc_k2,
                            self.aftsmc_p, self.aftsmc_q, self.aftsmc_lam)
 
     def ftsmc_gains(self) -> FTSMCGains:
+        """The FTSMC gains (SPEC §6.2)."""
         return FTSMCGains(self.ftsmc_alpha, self.ftsmc_beta, self.ftsmc_phi, self.ftsmc_gamma,
                           self.ftsmc_p, self.ftsmc_q, self.ftsmc_m, self.ftsmc_n, self.ftsmc_mu)
 
     def ntsmc_gains(self) -> NTSMCGains:
+        """The NTSMC gains (SPEC §6.2)."""
         return NTSMCGains(self.ntsmc_beta, self.ntsmc_phi, self.ntsmc_p, self.ntsmc_q, self.ntsmc_lam)
 
     def observer_gains(self) -> dict:
         """Keyword gains for :func:`observers.make_observer`."""
         return dict(a1=self.a1, a2=self.a2, m=self.m, n=self.n, gamma_o=self.gamma_o,
-                    lpf_tau=self.smdo_lpf_tau, omega0=self.eso_omega0)
+                    lpf_tau=self.smdo_lpf_tau, omega0=self.eso_omega0, zero_init=self.eso_zero_init)
 
 
 def tracking_errors(z1, z2, z1d, z2d) -> tuple[list[float], list[float]]:
@@ -313,8 +318,7 @@ class ControllerCore:
                 rho[i] = r
                 eps[i] = conv.eps
             else:
-                if not env.armed:
-                    env._arm(t, ei, new_events)
+                env.arm_for_display(t, ei)
                 rho[i] = env.rho_at(t)[0]
                 U[i], s[i] = self._cmp(ei, edi, z1d_ddot[i], udc, gains)
                 eps[i] = ei

@@ -251,17 +251,18 @@ class EnvelopeChannel:
             return max(self.rho0_cfg, abs(e) / self.w0, 2.0 * self.rho_inf)
         return max(self.rho0_cfg, self.rho_inf)
 
-    def _arm(self, t: float, e: float, events: list) -> None:
-        """(Re-)arm at t: t0 = t, pos = (e ≥ 0), ρ0 by P1, δ by P3 (SPEC §9)."""
+    def _arm(self, t: float, e: float, events: list, p3: bool = True) -> None:
+        """(Re-)arm at t: t0 = t, pos = (e ≥ 0), ρ0 by P1, δ by P3 if ``p3`` (SPEC §9)."""
         self.t0 = float(t)
         self.pos = 1.0 if e >= 0.0 else 0.0
         self.rho0_eff = self._rho0_for(e)
         self.delta_eff = self.delta_cfg
-        if self.delta_cfg == 0.0 and abs(e) < 0.05 * self.rho0_eff:
+        if p3 and self.delta_cfg == 0.0 and abs(e) < 0.05 * self.rho0_eff:
             self.delta_eff = 1.0
-            msg = (f"envelope channel {self.channel}: delta = 0 with |e(t0)| = {abs(e):.3g} < "
-                   f"0.05*rho0 = {0.05 * self.rho0_eff:.3g} at t = {t:g} s; using delta = 1 for this "
-                   "channel (SPEC §9 P3)")
+            # constant text so Python's default warning filter shows it once per channel;
+            # the details (t, e, ρ0) are in the event record
+            msg = (f"envelope channel {self.channel}: delta = 0 with |e(t0)| < 0.05*rho0; using "
+                   "delta = 1 for this channel (SPEC §9 P3)")
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
             events.append(EnvelopeEvent("delta_fallback", self.channel, float(t), e / self.rho0_eff,
                                         False, False, self.rho0_eff))
@@ -327,6 +328,12 @@ class EnvelopeChannel:
             wc = gl
         e_c = e if wc == w else wc * rho
         return EnvelopeSample(rho, rd, rdd, self.delta_eff, bool(self.pos), w, e_c, tuple(events))
+
+    def arm_for_display(self, t: float, e: float) -> None:
+        """Arm (P1 only, no P3, no events) when the envelope is only reported, e.g. for the
+        comparison laws of SPEC §6.2, which do not use it."""
+        if not self.armed:
+            self._arm(t, e, [], p3=False)
 
     def rho_at(self, t: float) -> tuple[float, float, float]:
         """(ρ, ρ̇, ρ̈) at absolute time t for the current arming (no bookkeeping)."""

@@ -361,6 +361,7 @@ class ESO(_Base):
 
     @property
     def ud_hat(self) -> float:
+        """Current estimate Ûd = x[1] [unit/s²]."""
         return self.x2
 
 
