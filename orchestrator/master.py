@@ -105,7 +105,8 @@ class Slot:
         self._out = {"R": [], "I": [], "B": []}
         self._out_names = {"R": [], "I": [], "B": []}
         self._in = {"R": [], "I": [], "B": []}
-        self.links = []          # (dst_buf, c, d, src_slot, kind, a, b, gains|None, offsets|None)
+        self.links = []          # feedthrough links: (dst_buf, c, d, src_buf, a, b, gains, offsets)
+        self.snap_links = []     # snapshot links (read at the start of the macro step)
         self.outs = []           # (fn, vr_arr, n, buf, kind)
         self.ins = []            # (fn, vr_arr, n, buf)
         self.rbuf = None         # Real output buffer (for the finite check)
@@ -189,8 +190,17 @@ class Algorithm:
         raise NotImplementedError
 
 
+def _copy(links):
+    for dbuf, c, d, sbuf, a, b, g, o in links:
+        if g is None:
+            dbuf[c:d] = sbuf[a:b]
+        else:
+            dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+
+
 def _pull_inputs(s):
     """Copy connected source outputs into s's input buffers and set them on the FMU."""
+    _copy(s.snap_links)
     for dbuf, c, d, sbuf, a, b, g, o in s.links:
         if g is None:
             dbuf[c:d] = sbuf[a:b]
@@ -220,14 +230,24 @@ def _read_outputs(s, t):
 
 
 class GaussSeidel(Algorithm):
-    """Instances one after the other in ``system.order``; each reads the latest outputs."""
+    """Snapshot links (from outputs without direct feedthrough, and cut loop links) are read at
+    the start of the macro step (outputs at t); then the instances step one after the other in
+    ``system.order`` and each feedthrough link is read right before its destination steps (after
+    its source stepped, if the source comes first). See docs/ARCHITECTURE.md."""
 
     name = "gauss-seidel"
 
     def step(self, m, t):
         h = self.master.h
         n = self.master.n_steps
-        for s in self.master.schedule(m):
+        active = self.master.schedule(m)
+        for s in active:
+            for dbuf, c, d, sbuf, a, b, g, o in s.snap_links:
+                if g is None:
+                    dbuf[c:d] = sbuf[a:b]
+                else:
+                    dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+        for s in active:
             for dbuf, c, d, sbuf, a, b, g, o in s.links:
                 if g is None:
                     dbuf[c:d] = sbuf[a:b]
@@ -265,7 +285,7 @@ class Jacobi(Algorithm):
         n = self.master.n_steps
         active = self.master.schedule(m)
         for s in active:
-            for dbuf, c, d, sbuf, a, b, g, o in s.links:
+            for dbuf, c, d, sbuf, a, b, g, o in s.all_links:
                 if g is None:
                     dbuf[c:d] = sbuf[a:b]
                 else:
@@ -447,9 +467,9 @@ class Master:
         groups: dict = {}
         for c in sysm.connections:
             k = _KIND_OF[c.src_var.type]
-            groups.setdefault((c.src, c.dst, k), []).append(c)
+            groups.setdefault((c.src, c.dst, k, c.snapshot), []).append(c)
         self._link_specs = []
-        for (src, dst, k), conns in groups.items():
+        for (src, dst, k, snap), conns in groups.items():
             ss, ds = self.slots[src], self.slots[dst]
             a = len(ss._out[k])
             c0 = len(ds._in[k])
@@ -460,7 +480,7 @@ class Master:
             gains = [c.gain for c in conns]
             offs = [c.offset for c in conns]
             trivial = all(g == 1.0 for g in gains) and all(o == 0.0 for o in offs)
-            self._link_specs.append((ds, k, c0, c1, ss, a, b, None if trivial else gains,
+            self._link_specs.append((snap, ds, k, c0, c1, ss, a, b, None if trivial else gains,
                                      None if trivial else offs))
 
     def _instantiate(self):
@@ -487,8 +507,11 @@ class Master:
             fmu.setupExperiment(startTime=self.t0, stopTime=stop)
             self._set_values(s, s.inst.parameters, "parameters")
             self._set_values(s, s.inst.starts, "start values")
-        for ds, k, c0, c1, ss, a, b, g, o in self._link_specs:
-            ds.links.append((ds.in_bufs[k], c0, c1, ss.out_bufs[k], a, b, g, o))
+        for snap, ds, k, c0, c1, ss, a, b, g, o in self._link_specs:
+            link = (ds.in_bufs[k], c0, c1, ss.out_bufs[k], a, b, g, o)
+            (ds.snap_links if snap else ds.links).append(link)
+        for s in self._ordered:
+            s.all_links = s.snap_links + s.links
 
     def _set_values(self, s, settings, what):
         if not settings:

@@ -120,6 +120,14 @@ class Connection:
     gain: float = 1.0
     offset: float = 0.0
     key: str = ""
+    feedthrough: bool = True   # the source output may depend directly on the source's inputs
+    delayed: bool = False      # a feedthrough link cut to break a loop (read at the step start)
+
+    @property
+    def snapshot(self) -> bool:
+        """Gauss-Seidel reads this link from the snapshot at the start of the macro step (the
+        source's outputs at t): links from outputs without direct feedthrough, and cut links."""
+        return self.delayed or not self.feedthrough
 
     @property
     def src_ref(self) -> str:
@@ -151,7 +159,7 @@ class System:
     vehicles: list              # VehicleSpec
     signals: list               # Signal
     warnings: list
-    cycle_breaks: list = field(default_factory=list)   # instances stepped last to break loops
+    cycle_breaks: list = field(default_factory=list)   # "a.y -> b.u" links cut to break loops
 
     @property
     def file(self) -> str:
@@ -631,7 +639,8 @@ def build_system(scenario: Scenario, log=None) -> System:
                                  f"{dv.unit}", "add gain = <factor> to convert (an explicit "
                                  "gain, even 1.0, accepts the connection)")
         taken[dkey] = key
-        connections.append(Connection(src.name, sv, dst.name, dv, gain, offset, key))
+        connections.append(Connection(src.name, sv, dst.name, dv, gain, offset, key,
+                                      feedthrough=sv.name not in src.fmu.no_feedthrough))
 
     for c in scenario.connections:
         s_inst, s_var = resolve(c.src, f"{c.key}.from", "from")
@@ -693,7 +702,7 @@ def build_system(scenario: Scenario, log=None) -> System:
         order = list(sim.order)
     else:
         order = compute_order(list(instances), connections, {v.plant for v in vehicles},
-                              instances, breaks, warnings, scenario.file)
+                              breaks, warnings, scenario.file)
 
     # --- signals
     signals = resolve_signals(scenario, instances, warnings)
@@ -732,48 +741,68 @@ def infer_vehicles(instances: dict, connections: list) -> list:
     return out
 
 
-def compute_order(names: list, connections: list, plants: set, instances: dict, breaks: list,
-                  warnings: list, file: str) -> list:
-    """Gauss-Seidel order: sources first, layer by layer (declaration order within a layer).
-    Cycles are broken at plants (their outputs feed back; they are stepped last), else at
-    instances whose connected outputs declare no direct feedthrough, else at the last declared
-    instance of the cycle (with a warning)."""
-    preds = {n: set() for n in names}
-    succs = {n: set() for n in names}
-    for c in connections:
-        if c.src != c.dst:
-            preds[c.dst].add(c.src)
-            succs[c.src].add(c.dst)
-    remaining = list(names)
-    order = []
-    while remaining:
-        rem = set(remaining)
-        ready = [n for n in remaining if not (preds[n] & rem)]
-        if ready:
-            order.extend(ready)
-            done = set(ready)
-            remaining = [n for n in remaining if n not in done]
+def compute_order(names: list, connections: list, plants: set, breaks: list, warnings: list,
+                  file: str) -> list:
+    """Gauss-Seidel order (see docs/ARCHITECTURE.md, "Timing of the master").
+
+    A link from an output without direct feedthrough (ModelStructure ``dependencies=""``: plant
+    states, functions of time) is read from the snapshot at the start of the macro step whatever
+    the order, so only feedthrough links constrain the order. The order is the topological order
+    of all links (sources first) that keeps the declaration order where it can; in a loop the
+    non-feedthrough links are dropped first.
+    A loop of feedthrough links is cut (the cut links become snapshot links, ``delayed``): at the
+    links leaving a vehicle's plant if the loop has one, else at the links whose source comes last
+    in the declaration order (with a warning)."""
+    import heapq
+
+    idx = {n: i for i, n in enumerate(names)}
+    # every link orders (sources first: reference, disturbance -> controller -> plant) but only
+    # feedthrough links must: in a loop the others are dropped first, silently
+    active = [c for c in connections if c.src != c.dst]
+    indeg = {n: 0 for n in names}
+    out_links = {n: [] for n in names}
+    for c in active:
+        indeg[c.dst] += 1
+        out_links[c.src].append(c)
+    heap = [idx[n] for n in names if indeg[n] == 0]
+    heapq.heapify(heap)
+    order, placed = [], set()
+    live = set(map(id, active))
+
+    def drop(c):
+        live.discard(id(c))
+        indeg[c.dst] -= 1
+        if indeg[c.dst] == 0:
+            heapq.heappush(heap, idx[c.dst])
+
+    while len(order) < len(names):
+        if heap:
+            n = names[heapq.heappop(heap)]
+            order.append(n)
+            placed.add(n)
+            for c in out_links[n]:
+                if id(c) in live:
+                    drop(c)
             continue
-        on_cycle = [n for n in remaining if (preds[n] & rem) and (succs[n] & rem)]
-        cands = [n for n in on_cycle if n in plants]
-        if not cands:
-            def no_ft(n):
-                inst = instances[n]
-                outs = {c.src_var.name for c in connections if c.src == n}
-                return bool(outs) and outs <= inst.fmu.no_feedthrough
-            cands = [n for n in on_cycle if no_ft(n)]
-        if not cands:
-            cands = [on_cycle[-1]]
-            late = sorted(succs[cands[0]] & rem)
-            warnings.append(f"{file}: simulation.order: the connections form a loop without a "
-                            f"plant; it is broken at '{cands[0]}': stepped last, so "
-                            f"{', '.join(repr(x) for x in late)} read its outputs from the start "
-                            "of each step; set simulation.order to choose")
-        for cnd in cands:
-            for s in list(succs[cnd]):
-                if s in rem:
-                    preds[s].discard(cnd)
-            breaks.append(cnd)
+        loop = [c for c in active if id(c) in live and c.src not in placed]
+        soft = [c for c in loop if not c.feedthrough]
+        if soft:
+            for c in soft:
+                drop(c)
+            continue
+        cut = [c for c in loop if c.src in plants]
+        if not cut:
+            last = max((c.src for c in loop), key=lambda n: idx[n])
+            cut = [c for c in loop if c.src == last]
+            warnings.append(
+                f"{file}: simulation.order: the feedthrough connections form a loop; it is cut at "
+                + ", ".join(f"'{c.src_ref} -> {c.dst_ref}'" for c in cut)
+                + " (read from the start of each step, as in Jacobi); set simulation.order to "
+                "choose another cut")
+        for c in cut:
+            c.delayed = True
+            breaks.append(f"{c.src_ref} -> {c.dst_ref}")
+            drop(c)
     return order
 
 

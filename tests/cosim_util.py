@@ -33,7 +33,7 @@ UNITS = ("m", "m/s")
 _CACHE: dict = {}
 
 
-def _postprocess(fmu: Path, attrs: dict) -> None:
+def _postprocess(fmu: Path, attrs: dict, no_feedthrough: bool = False) -> None:
     with zipfile.ZipFile(fmu) as zf:
         items = [(i, zf.read(i.filename)) for i in zf.infolist()]
     out = []
@@ -45,6 +45,8 @@ def _postprocess(fmu: Path, attrs: dict) -> None:
                 xml, n = re.subn(rf'(<ScalarVariable name="{re.escape(var)}"[^>]*>\s*<Real)',
                                  rf"\g<1>{extra}", xml, count=1)
                 assert n == 1, (fmu, var)
+            if no_feedthrough:
+                xml = re.sub(r'<Unknown index="(\d+)"/>', r'<Unknown index="\1" dependencies=""/>', xml)
             units = "".join(f'<Unit name="{u}"/>' for u in UNITS)
             xml = xml.replace("<LogCategories>",
                               f"<UnitDefinitions>{units}</UnitDefinitions>\n\t<LogCategories>", 1)
@@ -77,6 +79,11 @@ def build_fixture_fmus() -> dict:
         if model in ATTRS:
             _postprocess(path, ATTRS[model])
         _CACHE[model] = path
+    # the clock with its outputs declared without direct feedthrough (dependencies="")
+    noft = out / "FixtureClockNoFT.fmu"
+    noft.write_bytes(_CACHE["FixtureClock"].read_bytes())
+    _postprocess(noft, {}, no_feedthrough=True)
+    _CACHE["FixtureClockNoFT"] = noft
     return dict(_CACHE)
 
 

@@ -99,6 +99,23 @@ def test_open_chain_jacobi_input_is_the_gauss_seidel_input_one_step_late(tmp_pat
     assert list(rev.series["dst.u_seen"]) == list(ja.series["dst.u_seen"])
 
 
+def test_outputs_without_feedthrough_are_read_at_the_start_of_the_step(tmp_path, fixture_fmus):
+    """docs/ARCHITECTURE.md: a source declared with dependencies="" (plant state, function of
+    time) is seen at t by Gauss-Seidel too, whatever the order: GS == Jacobi on such a link."""
+    fx = dict(fixture_fmus, FixtureClock=fixture_fmus["FixtureClockNoFT"])
+    text = chain_toml(fx, tmp_path / "runs").replace(
+        'clock = "', f'clock2 = "{fixture_fmus["FixtureClock"]}"\nclock = "').replace(
+        '[instances.dst]\nfmu = "clock"', '[instances.dst]\nfmu = "clock2"')
+    gs = run(tmp_path, text)
+    ja = run(tmp_path, text, ["simulation.algorithm=jacobi"])
+    assert gs.system.order == ["src", "dst"]
+    assert all(c.snapshot and c.feedthrough is False for c in gs.system.connections)
+    t = [round(m * H, 12) for m in range(N + 1)]
+    assert [round(v, 12) for v in gs.series["dst.u_seen"][1:]] == t[:-1]
+    assert list(gs.series["dst.u_seen"]) == list(ja.series["dst.u_seen"])
+    assert list(gs.series["dst.n_seen"]) == list(ja.series["dst.n_seen"])
+
+
 def test_multi_rate(tmp_path, fixture_fmus):
     text = chain_toml(fixture_fmus, tmp_path / "runs", "").replace(
         '[instances.dst]\nfmu = "clock"', '[instances.dst]\nfmu = "clock"\nrate = 3')

@@ -117,10 +117,14 @@ def test_formation_against_the_real_fmus(tmp_path, fmus):
     # ref->ctrl 15, plant->ctrl 10, ctrl->plant 5, dist->plant 5 per vehicle
     assert len(system.connections) == 3 * 35
     o = system.order
+    assert o[:6] == ["leader_ref", "leader_dist", "f1_ref", "f1_dist", "f2_ref", "f2_dist"]
     for v in ("leader", "f1", "f2"):
         assert o.index(f"{v}_ref") < o.index(f"{v}_ctrl") < o.index(v)
         assert o.index(f"{v}_dist") < o.index(v)
-    assert set(system.cycle_breaks) == {"leader", "f1", "f2"}
+    assert system.cycle_breaks == []
+    # ARCHITECTURE.md timing: only ctrl -> plant (tau) is read after its source stepped
+    late = {(c.src, c.dst) for c in system.connections if not c.snapshot}
+    assert late == {(f"{v}_ctrl", v) for v in ("leader", "f1", "f2")}
     assert [v.name for v in system.vehicles] == ["leader", "f1", "f2"]
     assert system.instances["f1_dist"].value("profile") == "paper63"
     assert not [w for w in system.warnings if "unconnected" in w]
