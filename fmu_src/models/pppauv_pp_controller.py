@@ -12,7 +12,8 @@ import math
 from dataclasses import fields
 
 from pppauv_fmu_base import PppauvSlave, ModelError
-from pppmath.channel_core import ControllerConfig, ControllerCore, tracking_errors, CHANNELS
+from pppmath.channel_core import (ControllerConfig, ControllerCore, tracking_errors, CHANNELS,
+                                  FMU_PARAMETER_NAMES as FMU_NAME, config_from_fmu)
 from pppmath.envelope import validate_parameters
 from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
 
@@ -62,10 +63,9 @@ PARAM_DOC = {
     "Ud_dot_max": ("1", "sup|dUd/dt| of channel {ch} used for the rho_inf floor (SPEC §9 P2)"),
     "floor_ks": ("1", "safety factor k_s of the rho_inf floor (SPEC §9 P2)"),
     "floor_policy": ("", "rho_inf below the P2 floor: error | warn | off"),
+    "eso_zero_init": ("", "ESO starts from x_hat = 0 (SPEC literal) instead of the first measurement"),
 }
 _CMP_DOC = "comparison law gain (SPEC §6.2)"
-#: config fields whose names clash with the state inputs (q) are renamed in the FMU
-FMU_NAME = {"p": "pp_p", "q": "pp_q", "m": "obs_m", "n": "obs_n"}
 
 
 def _kind(val):
@@ -115,7 +115,6 @@ class PPController(PppauvSlave):
         self._var("Integer", "violations", "output", 0, "envelope violations so far, all channels (SPEC §9 P4)")
         self._var("Integer", "rearms", "output", 0, "envelope re-arms so far, all channels (SPEC §9 P4)")
         # every ControllerConfig field as a parameter
-        self._cfg_fields = []
         defaults = ControllerConfig()
         for f in fields(ControllerConfig):
             val = getattr(defaults, f.name)
@@ -125,7 +124,6 @@ class PPController(PppauvSlave):
                 for c, v, u in zip(CH, val, per):
                     self._real(f"{f.name}_{c}", "parameter", float(v), desc.format(ch=c),
                                u if f.name in ("rho_inf",) else f"{u}/s")
-                self._cfg_fields.append((f.name, "list"))
             elif val is None:
                 continue   # optional fields (Ud_max) are not exposed
             else:
@@ -136,7 +134,6 @@ class PPController(PppauvSlave):
                     self._real(fname, "parameter", val, desc, unit)
                 else:
                     self._var(kind, fname, "parameter", val, desc)
-                self._cfg_fields.append((f.name, kind))
         # nominal vehicle of the inverse (same equations as the plant, FMU-CONTRACT §5)
         for name, (val, unit, desc) in REMUS100.items():
             self._real(f"nom_{name}", "parameter", val, f"nominal model for the inverse: {desc}", unit)
@@ -155,13 +152,7 @@ class PPController(PppauvSlave):
 
     # ------------------------------------------------------------------
     def config(self) -> ControllerConfig:
-        kw = {}
-        for name, kind in self._cfg_fields:
-            if kind == "list":
-                kw[name] = [float(getattr(self, f"{name}_{c}")) for c in CH]
-            else:
-                kw[name] = getattr(self, FMU_NAME.get(name, name))
-        return ControllerConfig(**kw)
+        return config_from_fmu(lambda name: getattr(self, name))
 
     def _build(self):
         cfg = self.config()

@@ -24,7 +24,8 @@ from .conversion import convert
 from .envelope import FLOOR_RTOL, EnvelopeChannel, rho_inf_floor, validate_parameters
 from .observers import OBSERVER_NAMES, make_observer
 
-__all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors", "CHANNELS"]
+__all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors", "CHANNELS",
+           "FMU_PARAMETER_NAMES", "config_from_fmu"]
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
 
@@ -369,3 +370,31 @@ class ControllerCore:
             n = EnvelopeChannel.state_size
             env.set_state(state[k:k + n])
             k += n
+
+
+#: ControllerConfig fields whose PPController FMU parameter has another name (the FMU's state
+#: input ``q`` would clash with the terminal power ``q``). List fields become ``<name>_<channel>``.
+FMU_PARAMETER_NAMES = {"p": "pp_p", "q": "pp_q", "m": "obs_m", "n": "obs_n"}
+
+
+def config_from_fmu(get) -> ControllerConfig:
+    """Build a ControllerConfig from PPController FMU parameter values.
+
+    ``get(name)`` returns the FMU parameter's value (or None: the field keeps its default).
+    Used by the FMU itself and by the orchestrator's setup-phase feasibility checks.
+    """
+    kw = {}
+    defaults = ControllerConfig()
+    for f in fields(ControllerConfig):
+        default = getattr(defaults, f.name)
+        if isinstance(default, list):
+            vals = [get(f"{f.name}_{c}") for c in CHANNELS]
+            if all(v is not None for v in vals):
+                kw[f.name] = [float(v) for v in vals]
+        elif default is None:
+            continue
+        else:
+            v = get(FMU_PARAMETER_NAMES.get(f.name, f.name))
+            if v is not None:
+                kw[f.name] = type(default)(v)
+    return ControllerConfig(**kw)

@@ -1,0 +1,130 @@
+"""Setup-phase domain checks of the PPController (SPEC §9 P1-P8), registered with the system.
+
+Every PPController instance of a scenario is checked before any step, so an infeasible
+configuration stops at setup with one line naming the file, the key and the fix (exit 2):
+
+* P8 parameter rules (odd powers, κ3 > ½, 0 ≤ δ ≤ 1, ρ0 > ρ∞ > 0, σ, t_f > 0, ...);
+* the ρ∞ floor of P2 for the instance's actual step h (the floor grows with h);
+* the explicit FT-SMDO stability bound a1·h < 2 (SPEC §5.2a);
+* SPEC §9 finding 1: with ``auto_rho0 = false`` the initial error must lie inside the envelope,
+  |e_i(t0)| < ρ0 (computed from the connected AuvPlant's initial state and FormationReference);
+* |θ0| and |θ_d| below θ_max (SPEC §1).
+
+Third-party blocks (not our built-in models) are skipped where a check needs their internals.
+"""
+from __future__ import annotations
+
+import math
+
+from fmu_src.pppmath.channel_core import (CHANNELS, FMU_PARAMETER_NAMES, ControllerCore,
+                                          config_from_fmu, tracking_errors)
+from fmu_src.pppmath.envelope import validate_parameters
+from fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
+
+from .system import add_feasibility_check
+
+_SPEC_FIX = "see SPEC §9 (robust-product requirements) and README 'Deviations from the paper'"
+
+
+def _key(inst, name):
+    return inst.setting_key(name) or f"{inst.key}.parameters.{name}"
+
+
+def _fmu_name_of(problem: str) -> str | None:
+    """The FMU parameter a validate_parameters()/validate() message is about."""
+    head = problem.split(" ", 1)[0]
+    field = head.split("[", 1)[0]
+    if "[" in head and field in ("rho_inf", "Ud_dot_max"):       # rho_inf[0] (x) -> rho_inf_x
+        try:
+            idx = int(head.split("[", 1)[1].split("]", 1)[0])
+            return f"{field}_{CHANNELS[idx]}"
+        except (ValueError, IndexError):
+            return field
+    return FMU_PARAMETER_NAMES.get(field, field)
+
+
+def _connected(system, inst, var, model):
+    c = system.source_of(inst.name, var)
+    if c is None:
+        return None
+    src = system.instances.get(c.src)
+    if src is None or src.model_name != model:
+        return None
+    return src
+
+
+def check_pp_controller(system, inst):
+    """SPEC §9 checks of one PPController instance (see module docstring)."""
+    get = inst.value
+    try:
+        cfg = config_from_fmu(get)
+    except (TypeError, ValueError) as exc:
+        raise system.error(inst.key, f"invalid PPController parameters: {exc}", _SPEC_FIX)
+    for problem in validate_parameters(cfg):
+        name = _fmu_name_of(problem)
+        raise system.error(_key(inst, name), problem,
+                           "fix the value (SPEC §9 P8 lists the rules)")
+    try:
+        core = ControllerCore(cfg)
+    except ValueError as exc:
+        raise system.error(inst.key, str(exc), _SPEC_FIX)
+    theta_max = get("theta_max") or 1.2
+    plant = _connected(system, inst, "x", "AuvPlant")
+    ref = _connected(system, inst, "x_d", "FormationReference")
+    if plant is not None and ref is not None:
+        _check_initial_state(system, inst, cfg, plant, ref, theta_max)
+    _check_floor(system, inst, core)
+
+
+def _check_floor(system, inst, core):
+    h = system.simulation.step * inst.rate
+    for problem in core.validate(h):
+        name = _fmu_name_of(problem)
+        if name and name.startswith("rho_inf"):
+            raise system.error(
+                _key(inst, name), f"infeasible: {problem}",
+                f"raise it to the floor (auto floor for this step: "
+                f"{', '.join(f'{v:.4g}' for v in core.floor(h))}), use a smaller step, or set "
+                "floor_policy = 'warn' to run anyway (SPEC §9 finding 3: the run then leaves "
+                "the envelope and becomes non-finite)")
+        raise system.error(_key(inst, name), f"infeasible: {problem}", _SPEC_FIX)
+    for w in core.validation_warnings:
+        system.warn(f"{system.file}: {inst.key}: {w}")
+
+
+def _check_initial_state(system, inst, cfg, plant, ref, theta_max):
+    t0 = system.simulation.start
+    z1 = [float(plant.value(f"{c}0") or 0.0) for c in CHANNELS]
+    if not abs(z1[3]) < theta_max:
+        raise system.error(_key(plant, "theta0"),
+                           f"|theta0| = {abs(z1[3]):.4g} rad is not below theta_max = {theta_max} "
+                           "(J(eta) is singular at pi/2, SPEC §1 and §10 erratum 30)",
+                           "draw or set theta0 inside (-theta_max, theta_max)")
+    side = int(ref.value("side") or 0)
+    path = HelixPath(R0=float(ref.value("R0")), period=float(ref.value("period")),
+                     climb=float(ref.value("climb")), x_c=float(ref.value("x_c")),
+                     y_c=float(ref.value("y_c")), z_0=float(ref.value("z_0")))
+    ab = slot_offset(float(ref.value("R_f")), float(ref.value("beta_f")), side) if side else (0.0, 0.0)
+    z1d, _, _ = formation_reference(t0, path, *ab)
+    if not abs(z1d[3]) < theta_max:
+        raise system.error(ref.key, f"the reference pitch |theta_d| = {abs(z1d[3]):.4g} rad is not "
+                           f"below theta_max = {theta_max} (SPEC §1)", "reduce the climb rate")
+    if not cfg.auto_rho0:
+        e, _ = tracking_errors(z1, [0.0] * 5, z1d, [0.0] * 5)
+        rho0 = cfg.rho0
+        bad = [(c, ei) for c, ei in zip(CHANNELS, e) if not abs(ei) < rho0]
+        if bad:
+            lst = ", ".join(f"{c}: |e(t0)| = {abs(ei):.4g}" for c, ei in bad)
+            raise system.error(
+                _key(inst, "auto_rho0"),
+                f"infeasible: the initial tracking error lies outside the envelope rho0 = {rho0} "
+                f"({lst}); the error conversion is undefined at t0 (SPEC §9 finding 1, §10 "
+                "erratum 28)", "set auto_rho0 = true (SPEC §9 P1) or raise rho0 above |e(t0)|")
+        if cfg.delta == 0.0:
+            zero = [c for c, ei in zip(CHANNELS, e) if ei == 0.0]
+            if zero:
+                system.warn(f"{system.file}: {inst.key}: delta = 0 with e(t0) = 0 on "
+                            f"{', '.join(zero)}: that channel falls back to delta = 1 (SPEC §9 P3)")
+
+
+add_feasibility_check(check_pp_controller, model="PPController", name="SPEC §9 PPController")
