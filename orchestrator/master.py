@@ -198,6 +198,18 @@ def _copy(links):
             dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
 
 
+def _split_links(links):
+    """(plain, scaled): plain links (gain 1, offset 0) as (dst_buf, c, d, src_buf, a, b) --
+    a ctypes slice copy is faster than ctypes.memmove for these sizes (measured)."""
+    plain, scaled = [], []
+    for link in links:
+        if link[6] is None:
+            plain.append(link[:6])
+        else:
+            scaled.append(link)
+    return plain, scaled
+
+
 def _pull_inputs(s):
     """Copy connected source outputs into s's input buffers and set them on the FMU."""
     _copy(s.snap_links)
@@ -222,7 +234,7 @@ def _read_outputs(s, t):
                             st, t)
     rb = s.rbuf
     if rb is not None:
-        x = sum(rb)
+        x = sum(rb[:])
         if x - x != 0.0:
             for i, v in enumerate(rb):
                 if not math.isfinite(v):
@@ -242,17 +254,15 @@ class GaussSeidel(Algorithm):
         n = self.master.n_steps
         active = self.master.schedule(m)
         for s in active:
-            for dbuf, c, d, sbuf, a, b, g, o in s.snap_links:
-                if g is None:
-                    dbuf[c:d] = sbuf[a:b]
-                else:
-                    dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+            for dbuf, c, d, sbuf, a, b in s.sn_plain:
+                dbuf[c:d] = sbuf[a:b]
+            for dbuf, c, d, sbuf, a, b, g, o in s.sn_scaled:
+                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
         for s in active:
-            for dbuf, c, d, sbuf, a, b, g, o in s.links:
-                if g is None:
-                    dbuf[c:d] = sbuf[a:b]
-                else:
-                    dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+            for dbuf, c, d, sbuf, a, b in s.ft_plain:
+                dbuf[c:d] = sbuf[a:b]
+            for dbuf, c, d, sbuf, a, b, g, o in s.ft_scaled:
+                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
             comp = s.comp
             for fn, vr, nv, buf in s.ins:
                 st = fn(comp, vr, nv, buf)
@@ -268,7 +278,7 @@ class GaussSeidel(Algorithm):
                     raise _StepFail(s, "fmi2Get*", st, t + hs)
             rb = s.rbuf
             if rb is not None:
-                x = sum(rb)
+                x = sum(rb[:])
                 if x - x != 0.0:
                     for i, v in enumerate(rb):
                         if not math.isfinite(v):
@@ -285,11 +295,10 @@ class Jacobi(Algorithm):
         n = self.master.n_steps
         active = self.master.schedule(m)
         for s in active:
-            for dbuf, c, d, sbuf, a, b, g, o in s.all_links:
-                if g is None:
-                    dbuf[c:d] = sbuf[a:b]
-                else:
-                    dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+            for dbuf, c, d, sbuf, a, b in s.all_plain:
+                dbuf[c:d] = sbuf[a:b]
+            for dbuf, c, d, sbuf, a, b, g, o in s.all_scaled:
+                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
             comp = s.comp
             for fn, vr, nv, buf in s.ins:
                 st = fn(comp, vr, nv, buf)
@@ -309,7 +318,7 @@ class Jacobi(Algorithm):
                     raise _StepFail(s, "fmi2Get*", st, t + hs)
             rb = s.rbuf
             if rb is not None:
-                x = sum(rb)
+                x = sum(rb[:])
                 if x - x != 0.0:
                     for i, v in enumerate(rb):
                         if not math.isfinite(v):
@@ -512,6 +521,9 @@ class Master:
             (ds.snap_links if snap else ds.links).append(link)
         for s in self._ordered:
             s.all_links = s.snap_links + s.links
+            s.sn_plain, s.sn_scaled = _split_links(s.snap_links)
+            s.ft_plain, s.ft_scaled = _split_links(s.links)
+            s.all_plain, s.all_scaled = _split_links(s.all_links)
 
     def _set_values(self, s, settings, what):
         if not settings:
@@ -595,7 +607,7 @@ class Master:
             st = fn(s.comp, vr, n, buf)
             if st > 1:
                 raise _StepFail(s, "fmi2Get* (recording)", st, t)
-            vals.extend(buf)
+            vals.extend(buf[:])
         row = self._rec_perm(vals)
         for a, b, s in self._rec_real:
             x = sum(vals[a:b])

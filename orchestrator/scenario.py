@@ -20,6 +20,8 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   missing ones are added as the built-ins)
     [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
                   directory = "runs"
+    [metrics], [plots]  settings of the results layer (keys of orchestrator.defaults, e.g.
+                  tol_position = 0.01); passed on as Scenario.metrics / Scenario.plots
 
 Relative FMU paths are relative to the scenario file; ``outputs.directory`` is relative to the
 current working directory.
@@ -116,7 +118,8 @@ OUTPUTS = {
     "directory": Field("str", "runs", "folder of the run folders (relative to the cwd)"),
 }
 TOP = ("description", "simulation", "fmus", "instances", "connections", "connect_by_name",
-       "formation", "outputs")
+       "formation", "outputs", "metrics", "plots")
+RESULTS_SECTIONS = ("metrics", "plots")   # settings of the results layer (orchestrator.defaults)
 
 #: the defaults table (section -> key -> default); None = derived or required
 DEFAULTS = {
@@ -209,6 +212,8 @@ class Scenario:
     overrides: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     override_keys: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)   # [metrics] settings (orchestrator.defaults)
+    plots: dict = field(default_factory=dict)     # [plots] settings
 
     def error(self, key: str | None, message: str, hint: str | None = None) -> ScenarioError:
         return _error(self.file, self.override_keys, key, message, hint)
@@ -231,6 +236,8 @@ class Scenario:
                                 for b in self.by_name],
             "formation": copy.deepcopy(self.formation),
             "outputs": dict(self.outputs),
+            "metrics": dict(self.metrics),
+            "plots": dict(self.plots),
             "vehicles": [v.as_dict() for v in self.vehicles],
             "overrides": list(self.overrides),
         }
@@ -551,6 +558,9 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
     if not outputs["directory"].strip():
         raise ctx.err("outputs.directory", "must not be empty", 'write e.g. directory = "runs"')
 
+    # --- [metrics] / [plots]: settings of the results layer, checked against its defaults table
+    results = {sec: _results_section(ctx, data, sec) for sec in RESULTS_SECTIONS}
+
     # --- fmus
     fmus_raw = data.get("fmus", {})
     if not isinstance(fmus_raw, dict):
@@ -653,7 +663,34 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
                     fmus=fmus, instances=instances, connections=conns, by_name=by_name,
                     outputs=outputs, vehicles=vehicles, formation=formation,
                     description=description, overrides=overrides, warnings=warnings,
-                    override_keys=override_keys)
+                    override_keys=override_keys, metrics=results["metrics"],
+                    plots=results["plots"])
+
+
+def _results_section(ctx, data, sec) -> dict:
+    raw = data.get(sec, {})
+    if not isinstance(raw, dict):
+        raise ctx.err(sec, f"expected a table, got {_tname(raw)} {_show(raw)}",
+                      f"write it as [{sec}]")
+    known = None
+    try:
+        from . import defaults as dmod
+
+        known = sorted(k.split(".", 1)[1] for k in dmod.defaults if k.startswith(sec + "."))
+    except Exception:
+        pass
+    out = {}
+    for k, v in raw.items():
+        key = f"{sec}.{k}"
+        if known is not None and k not in known:
+            raise ctx.err(key, "unknown key", did_you_mean(k, known) or
+                          ("known keys: " + ", ".join(known)))
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ctx.err(key, f"must be finite, got {v}")
+        if isinstance(v, dict):
+            raise ctx.err(key, f"expected a value, got a table {_show(v)}")
+        out[k] = v
+    return out
 
 
 def _check_instance_name(ctx, key, name):
@@ -673,10 +710,14 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
     if step > span:
         raise ctx.err("simulation.step", f"{step} is longer than the run ({span} s)",
                       "use a step below stop - start")
-    n = math.floor(span / step + 1e-9)
-    if n > MAX_STEPS:
-        raise ctx.err("simulation.step", f"{step} gives {n:.3g} steps (limit {MAX_STEPS:.0e})",
+    ratio = span / step
+    if not math.isfinite(span) or not math.isfinite(ratio) or ratio > MAX_STEPS:
+        raise ctx.err("simulation.step", f"{step} gives {ratio:.3g} steps (limit {MAX_STEPS:.0e})",
                       "use a larger step or a shorter run")
+    if step < 1e-12 * max(abs(start), abs(stop)):
+        raise ctx.err("simulation.step", f"{step} is below the floating-point resolution of the "
+                      f"times ({start} .. {stop})", "use a larger step or start nearer to 0")
+    n = math.floor(ratio + 1e-9)
     end = start + n * step
     if abs(end - stop) > 1e-9 * max(1.0, abs(stop)):
         warnings.append(f"{ctx.file}: simulation.stop: stop - start = {span} is not a multiple "

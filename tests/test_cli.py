@@ -26,7 +26,7 @@ def run_dirs(tmp_path):
 
 
 def test_run_summary_folder_and_files(tmp_path, loop, capsys):
-    assert main([str(loop)]) == 0
+    assert main([str(loop), "--no-postprocess"]) == 0
     out, err = capsys.readouterr()
     (d,) = run_dirs(tmp_path)
     assert d.name.startswith("loop-") and len(d.name) == len("loop-20260101-120000")
@@ -236,3 +236,11 @@ def test_short_formation_run_with_the_builtin_fmus(tmp_path, fmus, capsys):
     meta = json.loads((d / "metadata.json").read_text())
     assert [v["name"] for v in meta["vehicles"]] == ["leader", "f1", "f2"]
     assert set(meta["fmus"]) == {"plant", "controller", "reference", "disturbance"}
+
+
+def test_progress_bar_observer(tmp_path, loop, capsys):
+    from orchestrator.master import run_scenario
+
+    r = run_scenario(loop, quiet=False, progress=True, postprocess=False)
+    assert r.ok
+    assert "step" in capsys.readouterr().err      # tqdm wrote to stderr

@@ -128,3 +128,45 @@ def test_formation_against_the_real_fmus(tmp_path, fmus):
     assert [v.name for v in system.vehicles] == ["leader", "f1", "f2"]
     assert system.instances["f1_dist"].value("profile") == "paper63"
     assert not [w for w in system.warnings if "unconnected" in w]
+
+
+def test_vehicles_are_inferred_without_a_formation(tmp_path, fmus):
+    """One AUV wired by hand: the vehicle comes from the controller -> plant tau links."""
+    from orchestrator.system import build_system
+
+    p = write(tmp_path, """
+        [simulation]
+        stop = 1.0
+        [fmus]
+        plant = "builtin:AuvPlant"
+        controller = "builtin:PPController"
+        reference = "builtin:FormationReference"
+        disturbance = "builtin:OceanDisturbance"
+        [instances.auv]
+        fmu = "plant"
+        parameters = { x0 = 60.0, psi0 = 1.5707963267948966 }
+        start = { current_speed = 0.2, current_direction = 0.5235987755982988 }
+        [instances.ref]
+        fmu = "reference"
+        [instances.ctrl]
+        fmu = "controller"
+        [instances.dist]
+        fmu = "disturbance"
+        [[connect_by_name]]
+        from = "ref"
+        to = "ctrl"
+        [[connect_by_name]]
+        from = "auv"
+        to = "ctrl"
+        [[connect_by_name]]
+        from = "ctrl"
+        to = "auv"
+        [[connect_by_name]]
+        from = "dist"
+        to = "auv"
+    """)
+    system = build_system(load_scenario(p))
+    assert [v.as_dict() for v in system.vehicles] == [
+        {"name": "auv", "plant": "auv", "controller": "ctrl", "reference": "ref",
+         "disturbance": "dist"}]
+    assert system.order == ["ref", "dist", "ctrl", "auv"]

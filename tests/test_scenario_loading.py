@@ -193,3 +193,12 @@ def test_output_interval_from_outputs_section(tmp_path):
     sc = load_scenario(write(tmp_path, "[simulation]\nstep = 0.2\n" + MINIMAL))
     assert sc.simulation.output_interval == 0.2   # default max(0.1, step)
     assert math.isclose(sc.simulation.step * sc.simulation.record_every, 0.2)
+
+
+def test_metrics_and_plots_sections(tmp_path):
+    sc = load_scenario(write(tmp_path, "[metrics]\ntol_position = 0.05\n[plots]\ndpi = 50\n"
+                                       + MINIMAL))
+    assert sc.metrics == {"tol_position": 0.05} and sc.plots == {"dpi": 50}
+    assert sc.resolved()["metrics"] == {"tol_position": 0.05}
+    msg = err(tmp_path, "[metrics]\ntol_positon = 0.05\n" + MINIMAL)
+    assert "metrics.tol_positon: unknown key" in msg and "did you mean 'tol_position'?" in msg
