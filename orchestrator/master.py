@@ -73,6 +73,35 @@ def extracted_dir(fmu) -> str:
 # runtime of one instance
 
 
+_ACTIVE: list = []        # masters running now (messages go to the innermost)
+_CALLBACKS: list = []     # the one fmi2CallbackFunctions of the process (never freed)
+
+
+def _dispatch_log(env, name, status, category, message):
+    if _ACTIVE:
+        _ACTIVE[-1]._logger(env, name, status, category, message)
+
+
+def _shared_callbacks():
+    """One callbacks struct for every instance of the process, kept alive for ever: instances
+    left unfreed after a failure keep a pointer to it. No fmpy.logging.addLoggerProxy: it keeps
+    the Python logger in a process-global C variable that every FMU loaded later (also with
+    fmpy's default callbacks) then calls. Messages therefore arrive unformatted (printf
+    arguments not expanded); pythonfmu passes the text itself."""
+    if not _CALLBACKS:
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.componentEnvironment = None
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
+
+
 class _StepFail(Exception):
     """Internal: an FMI call returned > fmi2Warning."""
 
@@ -450,22 +479,7 @@ class Master:
             pass
 
     def _make_callbacks(self):
-        from fmpy.fmi1 import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:
-            pass
-        self._callbacks = cb
-        return cb
+        return _shared_callbacks()
 
     def _wire(self):
         sysm = self.system
@@ -649,6 +663,7 @@ class Master:
         failure = None
         wall0 = time.perf_counter()
         self._phase = ("setup", None)
+        _ACTIVE.append(self)
         try:
             self._wire()
             self._build_schedule()
@@ -699,6 +714,8 @@ class Master:
                 except Exception:
                     pass
             self._shutdown(hard=getattr(self, "_hard_interrupt", False))
+            if self in _ACTIVE:
+                _ACTIVE.remove(self)
         if failure is not None:
             raise failure
 
