@@ -1,0 +1,88 @@
+"""Defaults of the results layer (metrics and plots), one table, python-control style.
+
+Keys are ``"module.name"``; :data:`defaults` holds the shipped values and
+:func:`get_param` resolves a value from (1) an explicit argument, (2) a settings mapping (keys
+``"metrics.tol_position"`` or the short ``"tol_position"``), (3) this table::
+
+    from orchestrator import defaults
+    defaults.defaults["metrics.tol_position"] = 0.05      # process-wide
+    compute_metrics(series, system, {"tol_position": 0.05})  # one call
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any, Mapping
+
+#: the shipped values (never edited at run time; :data:`defaults` is the live copy)
+_SHIPPED: dict[str, Any] = {
+    # tolerance of the settling time: |e| < tol for all remaining samples (SPEC §11)
+    "metrics.tol_position": 0.01,       # m, channels x y z
+    "metrics.tol_angle": 0.01,          # rad, channels theta psi
+    # "max |e| after": window t >= start + after, or the last after_fraction of the run when the
+    # run ends before start + after (SPEC §11 uses 200 s of a 300 s run)
+    "metrics.after": 200.0,             # s
+    "metrics.after_fraction": 0.25,
+    # observer residual band Ud - Ud_hat: window t >= start + residual_after, or the last
+    # residual_fraction of the run when it is shorter (SPEC §11 takes the band over t >= 20 s)
+    "metrics.residual_after": 20.0,     # s
+    "metrics.residual_fraction": 0.5,
+    # current / nominal-model comparison (is dist_* the true Ud?)
+    "metrics.current_atol": 1e-9,       # m/s and rad
+    "metrics.nominal_rtol": 1e-9,       # relative, nom_* against the plant's coefficient
+    # comparison parameters shown first in the label of a comparison row
+    "metrics.label_keys": ("law", "observer", "pp_variant", "compensate"),
+    # plots
+    "plots.dpi": 100,
+    "plots.max_vehicles": 12,           # per-vehicle figures for at most this many vehicles
+    "plots.max_points": 6000,           # points per line (min/max-preserving decimation above)
+    "plots.tail_after": None,           # None = same window as metrics.after
+}
+
+defaults: dict[str, Any] = copy.deepcopy(_SHIPPED)
+
+
+def reset_defaults() -> None:
+    """Restore the shipped values."""
+    defaults.clear()
+    defaults.update(copy.deepcopy(_SHIPPED))
+
+
+def get_param(module: str, name: str, value: Any = None,
+              settings: Mapping[str, Any] | None = None) -> Any:
+    """``value`` if not None, else ``settings["module.name"]`` or ``settings["name"]``, else
+    ``defaults["module.name"]`` (KeyError if the key is unknown)."""
+    key = f"{module}.{name}"
+    if key not in defaults:
+        raise KeyError(f"unknown setting {key!r}; known: {', '.join(sorted(defaults))}")
+    if value is not None:
+        return value
+    if settings:
+        if key in settings and settings[key] is not None:
+            return settings[key]
+        if name in settings and settings[name] is not None:
+            return settings[name]
+    return defaults[key]
+
+
+def normalize(settings: Mapping[str, Any] | None, modules=("metrics", "plots")) -> dict:
+    """Settings with full keys: a short key becomes "module.key" for the first module of
+    ``modules`` that has it (unknown short keys are kept as they are)."""
+    out = {}
+    for k, v in (settings or {}).items():
+        if "." not in k:
+            for m in modules:
+                if f"{m}.{k}" in defaults:
+                    k = f"{m}.{k}"
+                    break
+        out[k] = v
+    return out
+
+
+def check_settings(settings: Mapping[str, Any] | None, module: str) -> list[str]:
+    """Names in ``settings`` that are not settings of ``module`` (for a warning)."""
+    bad = []
+    for k in settings or {}:
+        full = k if "." in k else f"{module}.{k}"
+        if full not in defaults:
+            bad.append(k)
+    return bad
