@@ -513,7 +513,8 @@ def load_scenario(source, overrides=None) -> Scenario:
     """Load, override, validate and expand a scenario.
 
     ``source``: path (str/Path) of a TOML file, or a dict with the same structure (relative FMU
-    paths are then relative to the current directory). ``overrides``: list of ``'k=v'`` strings.
+    paths are then relative to the current directory; an extra string key ``name`` names the run
+    folders, default "scenario"). ``overrides``: list of ``'k=v'`` strings.
     Raises :class:`ScenarioError` on every problem.
     """
     if isinstance(source, dict):
@@ -521,8 +522,10 @@ def load_scenario(source, overrides=None) -> Scenario:
         path = None
         label = "<dict>"
         base_dir = Path.cwd()
-        stem = str(data.get("name", "scenario")) if isinstance(data.get("name"), str) else "scenario"
-        data.pop("name", None) if isinstance(data.get("name"), str) else None
+        stem = "scenario"
+        if isinstance(data.get("name"), str):   # dicts may name their run folders
+            stem = "".join(ch if ch.isalnum() or ch in "-_." else "_"
+                           for ch in data.pop("name").strip()) or stem
     else:
         path = Path(source)
         label = str(source)
