@@ -33,6 +33,8 @@ BUILTIN_FMUS = {
     "FormationReference": "pppauv_formation_reference.py",
     "OceanDisturbance": "pppauv_ocean_disturbance.py",
 }
+#: built-ins that are not pythonfmu FMUs: compiled from C by orchestrator.native_build
+NATIVE_FMUS = ("NativeAuvPlant",)
 _COMMON = ["pppauv_fmu_base.py"]
 STAMP = "resources/pppauv_build.json"
 
@@ -78,14 +80,23 @@ def is_stale(name: str, fmu: Path | None = None) -> bool:
 
 
 def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
-    """Build the named built-in FMUs (all by default) if missing, stale or ``force``; return paths."""
+    """Build the named built-in FMUs if missing, stale or ``force``; return their paths.
+
+    ``names=None``: the four pythonfmu FMUs (what scenarios use by default). The native C plant
+    ``NativeAuvPlant`` is built when named (``pppauv-cosim build`` names it too).
+    """
     names = list(BUILTIN_FMUS) if names is None else list(names)
     out = build_dir()
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for name in names:
+        if name in NATIVE_FMUS:
+            from .native_build import build_native_plant
+            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force)
+            continue
         if name not in BUILTIN_FMUS:
-            raise KeyError(f"unknown built-in FMU {name!r}; known: {', '.join(BUILTIN_FMUS)}")
+            known = ", ".join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))
+            raise KeyError(f"unknown built-in FMU {name!r}; known: {known}")
         fmu = out / f"{name}.fmu"
         if force or is_stale(name, fmu):
             if log:
@@ -165,7 +176,8 @@ def _build_one(name: str, dest: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pppauv-cosim build",
                                  description="Build the built-in FMUs into build/ (only when stale).")
-    ap.add_argument("names", nargs="*", help=f"FMUs to build (default: all of {', '.join(BUILTIN_FMUS)})")
+    ap.add_argument("names", nargs="*", help="FMUs to build (default: all of "
+                    f"{', '.join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))})")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
     ap.add_argument("--one", nargs=2, metavar=("NAME", "DEST"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -173,7 +185,8 @@ def main(argv=None) -> int:
         _build_one(args.one[0], Path(args.one[1]))
         return 0
     try:
-        paths = ensure_built(args.names or None, force=args.force)
+        paths = ensure_built(args.names or list(BUILTIN_FMUS) + list(NATIVE_FMUS),
+                             force=args.force)
     except (KeyError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -140,7 +140,12 @@ def _cmd_build(args) -> int:
     except (ImportError, AttributeError) as exc:
         _err(f"orchestrator.build is not available yet ({exc})")
         return EXIT_SETUP
-    paths = ensure(names=args.names or None, force=args.force, log=print)
+    names = args.names or list(buildmod.BUILTIN_FMUS) + list(getattr(buildmod, "NATIVE_FMUS", ()))
+    try:
+        paths = ensure(names=names, force=args.force, log=print)
+    except (KeyError, RuntimeError) as exc:
+        _err(" ".join(str(exc).split()))
+        return EXIT_FAILED
     for name, p in (paths or {}).items():
         print(f"{name}: {p}")
     return EXIT_OK

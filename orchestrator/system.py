@@ -400,7 +400,8 @@ def _builtin_paths(names: list, scenario: Scenario, log) -> dict:
         raise scenario.error("fmus", f"built-in FMUs unavailable: cannot import orchestrator.build "
                              f"({type(exc).__name__}: {exc})",
                              "give FMU paths instead of builtin: names") from None
-    known = getattr(buildmod, "BUILTIN_FMUS", None)
+    known = list(getattr(buildmod, "BUILTIN_FMUS", None) or [])
+    known += list(getattr(buildmod, "NATIVE_FMUS", ()))
     if known:
         for key, n in names:
             if n not in known:

@@ -188,7 +188,7 @@ def test_build_command(capsys, monkeypatch):
 
     monkeypatch.setattr(b, "ensure_built", ensure)
     assert main(["build", "--force"]) == 0
-    assert seen == {"names": None, "force": True}
+    assert seen == {"names": list(b.BUILTIN_FMUS) + list(b.NATIVE_FMUS), "force": True}
     assert "AuvPlant: /x/AuvPlant.fmu" in capsys.readouterr().out
 
 

@@ -479,12 +479,9 @@ def test_formation_scenario_with_the_native_plant(native, tmp_path):
     closed loop (reference, disturbance, controller, plant, 3 vehicles) gives the same plant
     trajectories as with the pythonfmu plant."""
     import csv
-    from orchestrator.build import build_dir
     nat = (ROOT / "scenarios" / "formation_native_plant.toml").read_text()
     py = (ROOT / "scenarios" / "formation.toml").read_text()
-    assert 'plant = "../build/NativeAuvPlant.fmu"' in nat
-    if build_dir().resolve() != (ROOT / "build").resolve():
-        nb.build_native_plant(ROOT / "build", log=None)     # where the scenario looks
+    assert 'plant = "builtin:NativeAuvPlant"' in nat
     # the scenarios differ in the plant line only
     strip = lambda s: [ln for ln in s.splitlines() if ln.strip() and not ln.startswith("#")
                        and not ln.startswith("plant =")]
@@ -507,9 +504,7 @@ def test_formation_scenario_with_the_native_plant(native, tmp_path):
     assert len(cols) == 45
     num = lambda v: float(v) if v != "" else math.nan
     for k, (rn, rp) in enumerate(zip(out["native"][1:], out["python"][1:], strict=True)):
-        # t = 0: the controllers' e_* differ -- they are computed at exitInitializationMode from
-        # the plant outputs seen in initialization mode, which the native plant already sets to
-        # x0 ... r0 (InitialUnknowns) while the pythonfmu plant still reports 0 there
-        idx = cols if k == 0 else range(1, len(hn))
-        for i in idx:
+        # both plants report x0 ... r0 in initialization mode (InitialUnknowns), so every row,
+        # t = 0 included, agrees
+        for i in range(1, len(hn)):
             assert num(rn[i]) == pytest.approx(num(rp[i]), rel=REL_TOL, abs=REL_TOL, nan_ok=True), hn[i]

@@ -82,6 +82,14 @@ class AuvPlant(PppauvSlave):
         self._check_theta(self._start_time if hasattr(self, "_start_time") else 0.0)
         self._publish()
 
+    def _preview(self):
+        try:
+            self._eta = [float(getattr(self, f"{n}0")) for n in ETA]
+            self._nu = [float(getattr(self, f"{n}0")) for n in NU]
+            self._publish()
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            pass
+
     def _check_theta(self, t):
         th = self._eta[3]
         if not abs(th) < self.theta_max:

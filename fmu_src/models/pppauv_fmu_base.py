@@ -60,6 +60,7 @@ class PppauvSlave(Fmi2Slave):
         self._phase = "instantiated"
         self._failed = None      # message of the first fatal model error
         self._start_time = 0.0
+        self._vr_names = {}      # value reference -> attribute name (filled on first use)
 
     # ------------------------------------------------------------------ declaration
     def _var(self, kind, name, causality, start, description, unit=None, vmin=None, vmax=None,
@@ -184,6 +185,46 @@ class PppauvSlave(Fmi2Slave):
     def reset(self):
         """fmi2Reset: back to the instantiated state with the start values."""
         self.__class__.__init__(self, instance_name=self.instance_name, resources=self.resources)
+
+    # ------------------------------------------------------------------ fast value access
+    def _names_of(self, vrs, kind):
+        cache = self._vr_names
+        out = []
+        for vr in vrs:
+            name = cache.get(vr)
+            if name is None:
+                var = self.vars.get(vr)
+                if var is None or self._meta.get(var.name, {}).get("kind") != kind:
+                    # pythonfmu reports the exception as an FMI error status
+                    raise KeyError(f"[{self.instance_name}] no {kind} variable with value "
+                                   f"reference {vr}")
+                name = cache[vr] = var.name
+            out.append(name)
+        return out
+
+    def get_real(self, vrs):
+        """fmi2GetReal: one attribute read per reference (pythonfmu's generic path checks types
+        per call). In initialization mode the outputs are first computed from the values set
+        so far (they are InitialUnknowns)."""
+        if self._phase == "initialization":
+            self._preview()
+        g = self.__dict__
+        return [float(g[n]) for n in self._names_of(vrs, "Real")]
+
+    def set_real(self, vrs, values):
+        g = self.__dict__
+        for n, v in zip(self._names_of(vrs, "Real"), values):
+            g[n] = v
+
+    def get_integer(self, vrs):
+        if self._phase == "initialization":
+            self._preview()
+        g = self.__dict__
+        return [int(g[n]) for n in self._names_of(vrs, "Integer")]
+
+    def _preview(self):
+        """Initialization mode: compute the outputs from the parameters and inputs set so far,
+        without changing any state. Errors are left to exitInitializationMode."""
 
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):

@@ -57,8 +57,20 @@ class FormationReference(PppauvSlave):
         self._ab = slot_offset(self.R_f, self.beta_f, self.side) if self.side else (0.0, 0.0)
         self._publish(self._start_time)
 
+    def _preview(self):
+        try:
+            path = HelixPath(R0=self.R0, period=self.period, climb=self.climb, x_c=self.x_c,
+                             y_c=self.y_c, z_0=self.z_0)
+            ab = slot_offset(self.R_f, self.beta_f, self.side) if self.side else (0.0, 0.0)
+            z1d, z2d, zdd = formation_reference(self._start_time, path, *ab)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return
+        self._set_outputs(z1d, z2d, zdd)
+
     def _publish(self, t):
-        z1d, z2d, zdd = formation_reference(t, self._path, *self._ab)
+        self._set_outputs(*formation_reference(t, self._path, *self._ab))
+
+    def _set_outputs(self, z1d, z2d, zdd):
         for c, a, b, d in zip(CH, z1d, z2d, zdd):
             setattr(self, f"{c}_d", a)
             setattr(self, f"{c}_d_dot", b)

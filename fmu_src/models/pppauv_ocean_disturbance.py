@@ -40,6 +40,11 @@ class OceanDisturbance(PppauvSlave):
         self._dist = self._make()
         self._publish(self._start_time)
 
+    def _preview(self):
+        if self.profile in PROFILES:
+            self._dist = self._make()
+            self._publish(self._start_time)
+
     def _publish(self, t):
         for c, v in zip(CH, self._dist.value(t)):
             setattr(self, f"dist_{c}", v)

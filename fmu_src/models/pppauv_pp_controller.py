@@ -175,6 +175,11 @@ class PPController(PppauvSlave):
         for c, v in zip(CH, e):
             setattr(self, f"e_{c}", v)
 
+    def _preview(self):
+        e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
+        for c, v in zip(CH, e):
+            setattr(self, f"e_{c}", v)
+
     def _z1(self):
         return [self.x, self.y, self.z, self.theta, self.psi]
 
