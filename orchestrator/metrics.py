@@ -153,8 +153,8 @@ def shift_back(t, y, dt: float) -> np.ndarray:
         return y.copy()
     if t.size < 3:
         return np.interp(t - dt, t, y)
-    d1 = np.gradient(y, t)
-    d2 = np.gradient(d1, t)
+    d1 = np.gradient(y, t, edge_order=2)
+    d2 = np.gradient(d1, t, edge_order=2)
     return y - dt * d1 + 0.5 * dt * dt * d2
 
 

@@ -62,6 +62,10 @@ def decimate(t, y, max_points: int):
     return t[idx], y[idx]
 
 
+def _stride(n: int, max_points) -> int:
+    return max(1, int(math.ceil(n / max_points))) if max_points else 1
+
+
 def _safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "vehicle"
 
@@ -149,14 +153,14 @@ def plot_trajectories(ctx: _Ctx, vehicles, path: Path) -> Path | None:
     colors = [f"C{i % 10}" for i in range(len(have))]
     for v, col in zip(have, colors):
         chs = ctx.sig(v)["channels"]
-        x, y, z = (decimate(ctx.t, chs[c]["meas"], ctx.max_points)[1] for c in ("x", "y", "z"))
+        k = _stride(ctx.t.size, ctx.max_points)    # one index set for x, y, z (smooth paths)
+        x, y, z = (chs[c]["meas"][::k] for c in ("x", "y", "z"))
         ax.plot(x, y, z, color=col, lw=1.2, label=v.name)
         ax.scatter([x[0]], [y[0]], [z[0]], color=col, marker="o", s=14)
         ax2.plot(y, x, color=col, lw=1.2, label=v.name)
         ax2.plot([y[0]], [x[0]], "o", color=col, ms=4)
         if all(chs[c]["des"] is not None for c in ("x", "y", "z")):
-            xd, yd, zd = (decimate(ctx.t, chs[c]["des"], ctx.max_points)[1]
-                          for c in ("x", "y", "z"))
+            xd, yd, zd = (chs[c]["des"][::k] for c in ("x", "y", "z"))
             ax.plot(xd, yd, zd, color=col, lw=0.9, ls="--", alpha=0.8)
             ax2.plot(yd, xd, color=col, lw=0.9, ls="--", alpha=0.8)
     ax.set_xlabel("x (north) [m]")
@@ -223,7 +227,7 @@ def plot_control(ctx: _Ctx, v, path: Path) -> Path | None:
     for i, c in enumerate(M.CHANNELS):
         ch = chs[c]
         for j, (y, lab) in enumerate(((ch["tau"], "τ " + TAU_LABEL[c]),
-                                      (ch["U"], f"U_{c} [{ACC_UNIT[c]}]"))):
+                                      (ch["U"], f"U {CH_LABEL[c].split()[0]} [{ACC_UNIT[c]}]"))):
             ax = axes[i, j]
             if y is None:
                 ax.text(0.5, 0.5, "no signal", transform=ax.transAxes, ha="center")
@@ -256,7 +260,7 @@ def plot_disturbance(ctx: _Ctx, v, path: Path) -> Path | None:
         if ch["Ud"] is not None:
             ctx.line(ax, tc, ch["Ud"], color="k", lw=1.0, ls="--",
                      label="Ud (dist_*)" if known else "dist_* (not the full Ud)")
-        ax.set_ylabel(f"{c} [{ACC_UNIT[c]}]")
+        ax.set_ylabel(f"{CH_LABEL[c].split()[0]} [{ACC_UNIT[c]}]")
         ax.grid(True, alpha=0.3)
         if ch["residual"] is not None:
             tr, rr = _tail(tc, ch["residual"], ctx.t_res)
