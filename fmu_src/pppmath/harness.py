@@ -18,9 +18,11 @@ import numpy as np
 from .channel_core import ControllerConfig, ControllerCore, tracking_errors
 from .disturbance import Disturbance
 from .observers import make_observer
-from .reference import HelixPath, formation_reference
+from .reference import HelixPath, formation_reference, slot_offset
+from .vehicle import Vehicle, VehicleParams, j_apply
 
-__all__ = ["run_double_integrator", "run_observer_test", "settling_time", "Z1_0_PAPER62"]
+__all__ = ["run_double_integrator", "run_observer_test", "settling_time", "Z1_0_PAPER62",
+           "run_auv_loop"]
 
 #: Initial state of SPEC §11 / §8 (sec 6.2): x = 52, y = 10, z = 3 m, θ = 0, ψ = 0.5 rad.
 Z1_0_PAPER62 = (52.0, 10.0, 3.0, 0.0, 0.5)
@@ -164,3 +166,52 @@ def run_observer_test(observer: str = "ftsmdo_implicit", h: float = 0.01, T: flo
     finite = bool(np.all(np.isfinite(resid)))
     return dict(t=tk, residual=resid, innovation=innov, band_lo=rb.min(axis=0), band_hi=rb.max(axis=0),
                 rms=np.sqrt(np.mean(rb ** 2, axis=0)), finite=finite)
+
+
+def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, math.pi / 2),
+                 nu0=(0.0, 0.0, 0.0, 0.0, 0.0), cfg: ControllerConfig | None = None,
+                 side: int = 0, R_f: float = 5.0, beta_f: float = math.pi / 4,
+                 path: HelixPath | None = None, disturbance: Disturbance | None = None,
+                 current=(0.0, 0.0), current_known: bool = False, max_internal_step: float = 0.01,
+                 params: VehicleParams | None = None, delay: int = 0) -> dict:
+    """One AUV closed loop as direct calls of the fmu_src math, without FMI (issue 3, 5).
+
+    The same operations, in the same order, as the four FMUs under the orchestrator's master
+    (docs/ARCHITECTURE.md): at t_k the controller samples the plant state, the reference and
+    computes τ_k (SPEC §7 with the exact inverse and the observer fed U_applied); the plant then
+    integrates [t_k, t_k+1) with RK4 sub-steps ≤ ``max_internal_step`` and the disturbance held at
+    U_d(t_k). ``delay=0`` is Gauss–Seidel; ``delay=1`` applies τ_{k−1} (τ_{−1} = 0), which is what a
+    Jacobi master does. Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
+    (e, U, τ computed at t_k; eta, nu the state at t_k).
+    """
+    cfg = ControllerConfig() if cfg is None else cfg
+    core = ControllerCore(cfg)
+    veh = Vehicle(params)
+    path = HelixPath() if path is None else path
+    ab = slot_offset(R_f, beta_f, side) if side else (0.0, 0.0)
+    dist = Disturbance("paper63") if disturbance is None else disturbance
+    cs, cd = current
+    ics, icd = (cs, cd) if current_known else (0.0, 0.0)
+    nsub = max(1, math.ceil(h / max_internal_step - 1e-9))
+    hs = h / nsub
+    eta, nu = [float(x) for x in eta0], [float(x) for x in nu0]
+    N = int(round(T / h))
+    out = {k: np.empty((N, 5)) for k in ("eta", "nu", "e", "U", "tau")}
+    pending = [[0.0] * 5 for _ in range(delay)]
+    for k in range(N):
+        t = k * h
+        z2 = j_apply(eta, nu)
+        z1d, z2d, zdd = formation_reference(t, path, *ab)
+        e, e_dot = tracking_errors(eta, z2, z1d, z2d)
+        res = core.step(t, e, e_dot, zdd, z2)
+        tau = veh.inverse(eta, nu, res.U, ics, icd)
+        core.advance(res.U, h)
+        out["eta"][k], out["nu"][k], out["e"][k], out["U"][k], out["tau"][k] = eta, nu, res.e, res.U, tau
+        if delay:
+            pending.append(tau)
+            tau = pending.pop(0)
+        d = dist.value(t)
+        for _ in range(nsub):
+            eta, nu = veh.rk4_step(eta, nu, tau, d, cs, cd, hs)
+    out["t"] = np.arange(N) * h
+    return out
