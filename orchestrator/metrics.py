@@ -178,16 +178,6 @@ def _value(system, inst_name, var):
         return None
 
 
-def _has_var(system, inst_name, var) -> bool:
-    inst = _instance(system, inst_name)
-    if inst is None:
-        return False
-    try:
-        return var in inst.fmu.variables
-    except Exception:
-        return _value(system, inst_name, var) is not None
-
-
 def _source(system, inst, var):
     try:
         return system.source_of(inst, var)
@@ -277,10 +267,7 @@ def true_disturbance_status(system, vehicle, settings=None) -> tuple[bool, str]:
     atol = get_param("metrics", "current_atol", settings=settings)
     rtol = get_param("metrics", "nominal_rtol", settings=settings)
     plant, ctrl = vehicle.plant, vehicle.controller
-    if vehicle.disturbance is None and _source(system, plant, "dist_x") is None:
-        src = "no disturbance block"
-    else:
-        src = "dist_*"
+    src = "dist_*"
     notes = []
     # current
     for var in ("current_speed", "current_direction"):
@@ -312,20 +299,21 @@ def true_disturbance_status(system, vehicle, settings=None) -> tuple[bool, str]:
                     and n not in ("nom_current_speed", "nom_current_direction")]
         except Exception:
             noms = []
-    if noms:
-        for name in noms:
-            pv = _value(system, plant, name)
-            nv = _value(system, ctrl, "nom_" + name)
-            if pv is None or nv is None:
-                continue
-            try:
-                pv, nv = float(pv), float(nv)
-            except (TypeError, ValueError):
-                continue
-            if abs(pv - nv) > rtol * max(abs(pv), abs(nv), 1e-300):
-                return False, (f"unknown: nominal model differs from the plant "
-                               f"({ctrl}.nom_{name} = {nv:g}, {plant}.{name} = {pv:g})")
-    elif ctrl is not None:
+    compared = 0
+    for name in noms:
+        pv = _value(system, plant, name)
+        nv = _value(system, ctrl, "nom_" + name)
+        if pv is None or nv is None:
+            continue
+        try:
+            pv, nv = float(pv), float(nv)
+        except (TypeError, ValueError):
+            continue
+        compared += 1
+        if abs(pv - nv) > rtol * max(abs(pv), abs(nv), 1e-300):
+            return False, (f"unknown: nominal model differs from the plant "
+                           f"({ctrl}.nom_{name} = {nv:g}, {plant}.{name} = {pv:g})")
+    if ctrl is not None and not compared:
         notes.append("nominal model not checked")
     return True, f"{src} ({', '.join(notes)})"
 
@@ -422,9 +410,19 @@ def vehicle_signals(series: Mapping[str, Any], system, vehicle, settings=None) -
         Ud_raw, uref = _fed(series, system, plant, f"dist_{c}")
         Ud = residual = None
         ud_source = info["ud_source"]
+        if Ud_raw is None and uref is None and plant is not None:
+            # not connected: the plant holds the input's start value (0 unless set)
+            start = _value(system, plant, f"dist_{c}")
+            try:
+                Ud_raw = np.full(t.shape, float(start or 0.0))
+            except (TypeError, ValueError):
+                Ud_raw = None
+            if Ud_raw is not None and Ud_hat is not None and info["ud_known"]:
+                ud_source = info["ud_source"].replace("dist_*", "constant dist_* start value", 1)
         if Ud_raw is not None:
             src = _source(system, plant, f"dist_{c}")
-            dlag = output_lag(system, src.src, src.src_var.name) if hasattr(src, "src_var") else 0.0
+            dlag = (output_lag(system, src.src, src.src_var.name)
+                    if src is not None and hasattr(src, "src_var") else lag)
             Ud = shift_back(t, Ud_raw, lag - dlag) if lag != dlag else Ud_raw
         elif uref:
             missing.append(uref)

@@ -448,3 +448,12 @@ def test_no_vehicles_and_empty_series(tmp_path):
     assert M.compute_metrics(series, system) == []
     assert "no vehicles" in M.compute_and_write(tmp_path, series, system)
     assert M.compute_metrics({"time": np.array([])}, make_fake()[1]) == []
+
+
+def test_no_disturbance_connected_means_the_start_value():
+    series, system = make_fake(names=("a",), laws=("x",))
+    system.connections = [c for c in system.connections if not c.dst_var.name.startswith("dist_")]
+    series["a_ctrl.Ud_hat_x"] = np.full(series["time"].shape, 0.25)
+    a = _rows(M.compute_metrics(series, system), "a")
+    assert a["x"]["ud_source"].startswith("constant dist_* start value (no current")
+    assert a["x"]["residual_lo"] == a["x"]["residual_hi"] == -0.25
