@@ -24,6 +24,20 @@ import traceback
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
+_INF = math.inf
+
+
+def _tuple_getter(names):
+    """``f(dict) -> tuple`` of the values of ``names`` (an empty tuple for no names)."""
+    from operator import itemgetter
+
+    if not names:
+        return lambda d: ()
+    if len(names) == 1:
+        n = names[0]
+        return lambda d: (d[n],)
+    return itemgetter(*names)
+
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUS = {
     "input": Fmi2Causality.input,
@@ -61,6 +75,8 @@ class PppauvSlave(Fmi2Slave):
         self._failed = None      # message of the first fatal model error
         self._start_time = 0.0
         self._vr_names = {}      # value reference -> attribute name (filled on first use)
+        self._vr_lists = {}      # (kind, tuple of value references) -> tuple of names
+        self._inputs_get = None  # itemgetter over the Real inputs (built on the first doStep)
 
     # ------------------------------------------------------------------ declaration
     def _var(self, kind, name, causality, start, description, unit=None, vmin=None, vmax=None,
@@ -145,6 +161,13 @@ class PppauvSlave(Fmi2Slave):
         # error here and every following doStep is refused with fmi2Discard, naming it again.
         try:
             self._initialize()
+            # after the model's own checks (their messages are more specific): no Real parameter
+            # may be NaN or infinite, used or not (else some outputs become NaN with fmi2OK)
+            for name, meta in self._meta.items():
+                if meta["kind"] == "Real" and meta["causality"] == "parameter":
+                    val = getattr(self, name)
+                    if not math.isfinite(val):
+                        raise ModelError(f"parameter {name} = {val!r} is not finite")
             self._phase = "step"
         except ModelError as exc:
             self._error(f"initialization failed: {exc}")
@@ -152,6 +175,27 @@ class PppauvSlave(Fmi2Slave):
             self._error(f"initialization failed: {exc!r}")
 
     def do_step(self, current_time, step_size):
+        # fast path: one comparison chain and one sum over the Real inputs; anything unusual
+        # goes to _do_step_checked, which names the problem
+        if self._failed is None and self._phase == "step" and 0.0 < step_size < _INF:
+            get = self._inputs_get
+            if get is None:
+                get = self._inputs_get = _tuple_getter(self._inputs_real)
+            x = sum(get(self.__dict__))
+            if x - x == 0.0:       # all finite (inf - inf and nan - nan are nan)
+                try:
+                    self._step(float(current_time), float(step_size))
+                except ModelError as exc:
+                    self._error(f"t = {current_time!r}: {exc}")
+                    return False
+                except Exception as exc:  # noqa: BLE001
+                    self._error(f"t = {current_time!r}: model error {exc!r}\n"
+                                f"{traceback.format_exc()}")
+                    return False
+                return True
+        return self._do_step_checked(current_time, step_size)
+
+    def _do_step_checked(self, current_time, step_size):
         if self._failed is not None:
             self.log(f"[{self.instance_name}] doStep refused after an earlier error: {self._failed}",
                      Fmi2Status.error)
@@ -202,6 +246,15 @@ class PppauvSlave(Fmi2Slave):
             out.append(name)
         return out
 
+    def _names_tuple(self, vrs, kind):
+        """Names of the variables ``vrs`` (cached per list of value references: the host asks
+        for the same lists every step)."""
+        key = (kind, tuple(vrs))
+        names = self._vr_lists.get(key)
+        if names is None:
+            names = self._vr_lists[key] = tuple(self._names_of(vrs, kind))
+        return names
+
     def get_real(self, vrs):
         """fmi2GetReal: one attribute read per reference (pythonfmu's generic path checks types
         per call). In initialization mode the outputs are first computed from the values set
@@ -209,18 +262,16 @@ class PppauvSlave(Fmi2Slave):
         if self._phase == "initialization":
             self._preview()
         g = self.__dict__
-        return [float(g[n]) for n in self._names_of(vrs, "Real")]
+        return [float(g[n]) for n in self._names_tuple(vrs, "Real")]
 
     def set_real(self, vrs, values):
-        g = self.__dict__
-        for n, v in zip(self._names_of(vrs, "Real"), values):
-            g[n] = v
+        self.__dict__.update(zip(self._names_tuple(vrs, "Real"), values))
 
     def get_integer(self, vrs):
         if self._phase == "initialization":
             self._preview()
         g = self.__dict__
-        return [int(g[n]) for n in self._names_of(vrs, "Integer")]
+        return [int(g[n]) for n in self._names_tuple(vrs, "Integer")]
 
     def _preview(self):
         """Initialization mode: compute the outputs from the parameters and inputs set so far,
