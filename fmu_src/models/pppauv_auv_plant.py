@@ -18,6 +18,8 @@ ETA_UNITS = ("m", "m", "m", "rad", "rad")
 NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
 TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
 ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
+TAU_MAX = tuple(f"{n}_max" for n in TAU)
+ETA_DOT = tuple(f"{n}_dot" for n in ETA)
 ETA_DESC = ("north position", "east position", "depth (down)", "pitch angle", "heading (continuous)")
 NU_DESC = ("surge velocity", "sway velocity", "heave velocity", "pitch rate", "yaw rate")
 
@@ -98,30 +100,35 @@ class AuvPlant(PppauvSlave):
 
     def _publish(self):
         eta, nu = self._eta, self._nu
-        (self.x, self.y, self.z, self.theta, self.psi) = eta
-        (self.u, self.v, self.w, self.q, self.r) = nu
-        (self.x_dot, self.y_dot, self.z_dot, self.theta_dot, self.psi_dot) = j_apply(eta, nu)
+        d = self.__dict__
+        d.update(zip(ETA, eta))
+        d.update(zip(NU, nu))
+        d.update(zip(ETA_DOT, j_apply(eta, nu)))
 
     def _step(self, t, h):
+        d = self.__dict__
         tau = []
-        for n in TAU:
-            lim = getattr(self, f"{n}_max")
-            val = getattr(self, n)
+        for n, nm in zip(TAU, TAU_MAX):
+            lim = d[nm]
+            val = d[n]
             tau.append(lim if val > lim else (-lim if val < -lim else val))
-        dist = [self.dist_x, self.dist_y, self.dist_z, self.dist_theta, self.dist_psi]
-        cs, cd = self.current_speed, self.current_direction
-        nsub = max(1, math.ceil(h / self.max_internal_step - 1e-9))
+        dist = [d["dist_x"], d["dist_y"], d["dist_z"], d["dist_theta"], d["dist_psi"]]
+        cs, cd = d["current_speed"], d["current_direction"]
+        nsub = max(1, math.ceil(h / d["max_internal_step"] - 1e-9))
         hs = h / nsub
         eta, nu = self._eta, self._nu
         step = self._veh.rk4_step
+        theta_max = d["theta_max"]
         for k in range(nsub):
             eta, nu = step(eta, nu, tau, dist, cs, cd, hs)
-            if not abs(eta[3]) < self.theta_max:
+            if not abs(eta[3]) < theta_max:
                 self._eta, self._nu = eta, nu
                 self._check_theta(t + (k + 1) * hs)
-        for v in eta + nu:
-            if not math.isfinite(v):
-                raise ModelError(f"state became non-finite during [{t}, {t + h}] s")
+        x = sum(eta) + sum(nu)
+        if x - x != 0.0:
+            for v in eta + nu:
+                if not math.isfinite(v):
+                    raise ModelError(f"state became non-finite during [{t}, {t + h}] s")
         self._eta, self._nu = eta, nu
         self._publish()
 

@@ -14,6 +14,9 @@ CH = ("x", "y", "z", "theta", "psi")
 UNITS = ("m", "m", "m", "rad", "rad")
 DUNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
 DDUNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
+OUT_D = tuple(f"{c}_d" for c in CH)
+OUT_D_DOT = tuple(f"{c}_d_dot" for c in CH)
+OUT_D_DDOT = tuple(f"{c}_d_ddot" for c in CH)
 
 
 class FormationReference(PppauvSlave):
@@ -71,10 +74,10 @@ class FormationReference(PppauvSlave):
         self._set_outputs(*formation_reference(t, self._path, *self._ab))
 
     def _set_outputs(self, z1d, z2d, zdd):
-        for c, a, b, d in zip(CH, z1d, z2d, zdd):
-            setattr(self, f"{c}_d", a)
-            setattr(self, f"{c}_d_dot", b)
-            setattr(self, f"{c}_d_ddot", d)
+        d = self.__dict__
+        d.update(zip(OUT_D, z1d))
+        d.update(zip(OUT_D_DOT, z2d))
+        d.update(zip(OUT_D_DDOT, zdd))
 
     def _step(self, t, h):
         self._publish(t + h)

@@ -10,6 +10,7 @@ from pppmath.disturbance import Disturbance
 CH = ("x", "y", "z", "theta", "psi")
 UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
 PROFILES = ("none", "paper61", "paper63")
+OUT = tuple(f"dist_{c}" for c in CH)
 
 
 class OceanDisturbance(PppauvSlave):
@@ -46,8 +47,7 @@ class OceanDisturbance(PppauvSlave):
             self._publish(self._start_time)
 
     def _publish(self, t):
-        for c, v in zip(CH, self._dist.value(t)):
-            setattr(self, f"dist_{c}", v)
+        self.__dict__.update(zip(OUT, self._dist.value(t)))
 
     def _step(self, t, h):
         self._publish(t + h)

@@ -25,6 +25,14 @@ VEL_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
 ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
 TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
 TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
+TAU_MAX = tuple(f"{n}_max" for n in TAU)
+# output names per quantity, precomputed for the step (no f-strings in the hot path)
+OUT_U = tuple(f"U_{c}" for c in CH)
+OUT_UD = tuple(f"Ud_hat_{c}" for c in CH)
+OUT_E = tuple(f"e_{c}" for c in CH)
+OUT_RHO = tuple(f"rho_{c}" for c in CH)
+OUT_EPS = tuple(f"eps_{c}" for c in CH)
+OUT_S = tuple(f"s_{c}" for c in CH)
 
 #: ControllerConfig field -> (unit, description). Every gain is an FMU parameter (FMU-CONTRACT §2).
 PARAM_DOC = {
@@ -172,13 +180,11 @@ class PPController(PppauvSlave):
         self._core, self._veh = self._build()
         self._validated_h = None
         e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
-        for c, v in zip(CH, e):
-            setattr(self, f"e_{c}", v)
+        self.__dict__.update(zip(OUT_E, e))
 
     def _preview(self):
         e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
-        for c, v in zip(CH, e):
-            setattr(self, f"e_{c}", v)
+        self.__dict__.update(zip(OUT_E, e))
 
     def _z1(self):
         return [self.x, self.y, self.z, self.theta, self.psi]
@@ -196,44 +202,49 @@ class PPController(PppauvSlave):
             for w in core.validation_warnings:
                 self.log(f"[{self.instance_name}] warning: {w}")
             self._validated_h = h
-        eta = self._z1()
-        nu = [self.u, self.v, self.w, self.q, self.r]
-        if not abs(eta[3]) < self.theta_max:
-            raise ModelError(f"|theta| = {abs(eta[3]):.6g} rad >= theta_max = {self.theta_max} (SPEC §1)")
-        if not abs(self.theta_d) < self.theta_max:
-            raise ModelError(f"|theta_d| = {abs(self.theta_d):.6g} rad >= theta_max = {self.theta_max}")
+        d = self.__dict__
+        eta = [d["x"], d["y"], d["z"], d["theta"], d["psi"]]
+        nu = [d["u"], d["v"], d["w"], d["q"], d["r"]]
+        theta_max = d["theta_max"]
+        if not abs(eta[3]) < theta_max:
+            raise ModelError(f"|theta| = {abs(eta[3]):.6g} rad >= theta_max = {theta_max} (SPEC §1)")
+        if not abs(d["theta_d"]) < theta_max:
+            raise ModelError(f"|theta_d| = {abs(d['theta_d']):.6g} rad >= theta_max = {theta_max}")
         z2 = j_apply(eta, nu)
-        z1d = self._z1d()
-        z2d = [self.x_d_dot, self.y_d_dot, self.z_d_dot, self.theta_d_dot, self.psi_d_dot]
-        zdd = [self.x_d_ddot, self.y_d_ddot, self.z_d_ddot, self.theta_d_ddot, self.psi_d_ddot]
+        z1d = [d["x_d"], d["y_d"], d["z_d"], d["theta_d"], d["psi_d"]]
+        z2d = [d["x_d_dot"], d["y_d_dot"], d["z_d_dot"], d["theta_d_dot"], d["psi_d_dot"]]
+        zdd = [d["x_d_ddot"], d["y_d_ddot"], d["z_d_ddot"], d["theta_d_ddot"], d["psi_d_ddot"]]
         e, e_dot = tracking_errors(eta, z2, z1d, z2d)
         res = core.step(t, e, e_dot, zdd, z2)
         U = res.U
-        for v in U:
-            if not math.isfinite(v):
-                raise ModelError(f"control law produced a non-finite U = {U} at t = {t}")
-        cs, cd = (self.nom_current_speed, self.nom_current_direction) if self.current_known else (0.0, 0.0)
+        x = sum(U)
+        if x - x != 0.0:
+            for v in U:
+                if not math.isfinite(v):
+                    raise ModelError(f"control law produced a non-finite U = {U} at t = {t}")
+        cs, cd = (d["nom_current_speed"], d["nom_current_direction"]) if d["current_known"] \
+            else (0.0, 0.0)
         veh = self._veh
         tau = veh.inverse(eta, nu, U, cs, cd)
         sat = False
-        for i, n in enumerate(TAU):
-            lim = getattr(self, f"{n}_max")
+        for i, n in enumerate(TAU_MAX):
+            lim = d[n]
             if tau[i] > lim:
                 tau[i], sat = lim, True
             elif tau[i] < -lim:
                 tau[i], sat = -lim, True
         U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
         core.advance(U_applied, h)
-        (self.tau_X, self.tau_Y, self.tau_Z, self.tau_M, self.tau_N) = tau
-        for i, c in enumerate(CH):
-            setattr(self, f"U_{c}", U[i])
-            setattr(self, f"Ud_hat_{c}", res.Ud_hat[i])
-            setattr(self, f"e_{c}", res.e[i])
-            setattr(self, f"rho_{c}", res.rho[i])
-            setattr(self, f"eps_{c}", res.eps[i])
-            setattr(self, f"s_{c}", res.s[i])
-        self.violations = core.violations
-        self.rearms = core.rearms
+        up = d.update
+        up(zip(TAU, tau))
+        up(zip(OUT_U, U))
+        up(zip(OUT_UD, res.Ud_hat))
+        up(zip(OUT_E, res.e))
+        up(zip(OUT_RHO, res.rho))
+        up(zip(OUT_EPS, res.eps))
+        up(zip(OUT_S, res.s))
+        d["violations"] = core.violations
+        d["rearms"] = core.rearms
         for ev in res.events:
             self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
 
