@@ -47,14 +47,34 @@ class ScenarioError(CosimError):
         return text
 
 
+#: how a run failed (``RunFailure.kind``, ``status.json`` ``kind``)
+FAILURE_KINDS = {
+    "fmi_status": "an FMI call returned Discard, Error or Fatal",
+    "non_finite": "a connected or recorded output was NaN or infinite",
+    "exception": "a Python exception in the master or the FMU loader",
+    "timeout": "simulation.timeout (wall seconds of the whole run) was exceeded",
+    "step_timeout": "simulation.step_timeout (wall seconds of one macro step or setup call) was "
+                    "exceeded",
+    "interrupted": "Ctrl-C / SIGTERM",
+    "worker_died": "the worker process running the FMUs ended by a signal or an exit of its own",
+}
+
+
 class RunFailure(CosimError):
-    """The run stopped early. ``status`` is ``"failed"`` or ``"interrupted"``."""
+    """The run stopped early. ``status`` is ``"failed"`` or ``"interrupted"``.
+
+    ``kind``: one of :data:`FAILURE_KINDS`; ``phase``: what the master was doing
+    (``instantiate``, ``initialization``, ``run``, ...); ``model``: the FMU model name of
+    ``instance``; ``how``: details of the kind (``{"signal": "SIGSEGV"}``, ``{"exit_code": 3}``,
+    ``{"limit_s": 1.0}``, ``{"fmi_status": "Error", "call": "fmi2DoStep"}``)."""
 
     def __init__(self, message: str, *, status: str = "failed", instance: str | None = None,
                  variable: str | None = None, time: float | None = None,
                  value: float | None = None, fmi_status: int | None = None,
-                 log: list[str] | None = None):
-        self.message = message
+                 log: list[str] | None = None, kind: str | None = None,
+                 phase: str | None = None, model: str | None = None, how: dict | None = None,
+                 step: int | None = None):
+        self.message = " ".join(str(message).split())   # one line
         self.status = status
         self.instance = instance
         self.variable = variable
@@ -62,7 +82,12 @@ class RunFailure(CosimError):
         self.value = value
         self.fmi_status = fmi_status
         self.log = list(log or [])
-        super().__init__(message)
+        self.kind = kind or ("interrupted" if status == "interrupted" else None)
+        self.phase = phase
+        self.model = model
+        self.how = dict(how or {})
+        self.step = step
+        super().__init__(self.message)
 
     @property
     def exit_code(self) -> int:

@@ -7,7 +7,8 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
 
     description = "free text"
     [simulation]  start, stop, step, algorithm = "gauss-seidel" | "jacobi", output_interval,
-                  seed, order = [instance names], timeout = wall-clock seconds (0 = none)
+                  seed, order = [instance names], timeout = wall-clock seconds of the run
+                  (0 = none), step_timeout = wall-clock seconds of one macro step (0 = none)
     [fmus]        NAME = "builtin:AuvPlant" | "path/relative/to/this/file.fmu"
     [instances.NAME]  fmu = "NAME in [fmus]" (required), rate = k (step every k macro steps),
                       parameters = {var = value}, start = {input = value}
@@ -62,6 +63,8 @@ SIMULATION = {
     "seed": Field("int", 1, "seed of numpy.random.default_rng for drawn initial states"),
     "order": Field("str_list", None, "explicit Gauss-Seidel order (all instance names)"),
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
+    "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
+                                         "of an instance) [s], 0 = none"),
 }
 INSTANCE = {
     "fmu": Field("str", None, "name of an entry of [fmus] (required)"),
@@ -191,6 +194,7 @@ class SimulationSpec:
     order: list | None
     timeout: float
     n_steps: int = 0
+    step_timeout: float = 0.0
     record_every: int = 1
 
 
@@ -226,7 +230,7 @@ class Scenario:
             "simulation": {"start": sim.start, "stop": sim.stop, "step": sim.step,
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
                            "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
-                           "n_steps": sim.n_steps},
+                           "step_timeout": sim.step_timeout, "n_steps": sim.n_steps},
             "fmus": dict(self.fmus),
             "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
                               "start": dict(i.start)} for n, i in self.instances.items()},
@@ -727,12 +731,15 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
                         f"of step = {step}; the run ends at {end!r}")
     if sim["seed"] < 0:
         raise ctx.err("simulation.seed", f"must be >= 0, got {sim['seed']}")
-    if sim["timeout"] < 0:
-        raise ctx.err("simulation.timeout", f"must be >= 0 (0 = none), got {sim['timeout']}")
+    for k in ("timeout", "step_timeout"):
+        if sim[k] < 0:
+            raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
+                          f"write e.g. {k} = 60")
     oi = sim["output_interval"]
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
-                       order=sim["order"], timeout=sim["timeout"], n_steps=n)
+                       order=sim["order"], timeout=sim["timeout"], n_steps=n,
+                       step_timeout=sim["step_timeout"])
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 
