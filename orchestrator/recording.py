@@ -3,9 +3,13 @@
 Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
 
 * ``timeseries.csv`` -- header ``time,inst.var,...``; one row per output sample, floats in full
-  precision (``repr``). Written incrementally as ``timeseries.partial.csv`` (flushed about once a
-  second) and renamed when the run ends (ok, failed or interrupted); after a hard kill only the
-  clearly partial file is left.
+  precision (``repr``). Written incrementally as ``timeseries.partial.csv`` (handed to the OS
+  after every row in a worker process, about once a second in-process) and renamed when the run
+  ends (ok, failed or interrupted). If the worker process dies, the supervisor cuts the partial
+  file after its last complete row and renames it (:func:`recover_partial`). Only when every
+  process of the run is killed at once (``kill -9`` of the process group) is the partial file
+  left: its complete rows are valid and :func:`read_timeseries` ignores an unterminated last
+  line. A file under a final name is always complete.
 * ``timeseries.parquet`` -- if ``outputs.format = "parquet"`` (needs pyarrow), written at the end.
 * ``metadata.json`` -- resolved scenario, FMU sha256 checksums, package versions, seed, wall time,
   python/platform.
@@ -13,7 +17,8 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
   with message, instance, variable, time and steps done.
 * ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
 
-JSON files are written atomically (temporary file + ``os.replace``).
+JSON files are written atomically (temporary ``.NAME.PID.tmp`` + fsync + ``os.replace``): a
+reader sees the old or the new content, never a part.
 """
 from __future__ import annotations
 
@@ -112,13 +117,30 @@ def _clean(o):
 
 def write_json_atomic(path: Path, obj) -> None:
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     text = json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def file_sha256(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def read_json(path: Path):
@@ -137,6 +159,8 @@ class TimeseriesRecorder:
     ``expected_rows``: number of rows the run will write (sizes the in-memory copy).
     ``memory_limit``: bytes for the in-memory copy; beyond it every other row is dropped (the
     in-memory stride doubles; the CSV keeps every row).
+    ``flush_seconds``: how often rows are handed to the OS; 0 = after every row (worker
+    processes: a crash of the process then loses no recorded row).
     """
 
     def __init__(self, run_dir: Path, columns: list, kinds: list | None = None,
@@ -178,6 +202,9 @@ class TimeseriesRecorder:
                 self._mrows += 1
         self.rows += 1
         self.last_time = t
+        if not self._flush_seconds:
+            self._fh.flush()
+            return
         now = time.monotonic()
         if now - self._last_flush >= self._flush_seconds:
             self._fh.flush()
@@ -251,6 +278,33 @@ class TimeseriesRecorder:
         return final
 
 
+def recover_partial(run_dir) -> tuple:
+    """After the process writing ``timeseries.partial.csv`` died: cut the file after its last
+    complete row (a row ends with a newline and has every column) and rename it to
+    ``timeseries.csv``. Returns ``(path or None, rows)``; ``(timeseries.csv, rows)`` if the run had
+    already renamed it, ``(None, 0)`` if neither exists."""
+    run_dir = Path(run_dir)
+    final, part = run_dir / CSV_NAME, run_dir / PARTIAL_NAME
+    if not part.exists():
+        if final.exists():
+            with open(final, "rb") as fh:
+                return final, max(0, sum(1 for _ in fh) - 1)
+        return None, 0
+    with open(part, "r+b") as fh:
+        data = fh.read()
+        end = data.rfind(b"\n") + 1            # drop an unterminated fragment
+        lines = data[:end].split(b"\n")[:-1]
+        ncol = len(next(csv.reader([lines[0].decode("utf-8", "replace")]))) if lines else 0
+        while len(lines) > 1 and lines[-1].count(b",") + 1 != ncol:   # defensive
+            end -= len(lines.pop()) + 1
+        if end != len(data):
+            fh.truncate(end)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(part, final)
+    return final, max(0, len(lines) - 1)
+
+
 def read_timeseries(path) -> dict:
     """Read a timeseries.csv back into {'time': ndarray, name: ndarray} (tests, tools)."""
     path = Path(path)
@@ -258,7 +312,8 @@ def read_timeseries(path) -> dict:
         path = path / CSV_NAME if (path / CSV_NAME).exists() else path / PARTIAL_NAME
     with open(path, encoding="utf-8", newline="") as fh:
         header = next(csv.reader([fh.readline()]))
-        rows = [line.rstrip("\n").split(",") for line in fh if line.strip()]
+        # an unterminated last line (a partial file of a killed run) is not a row
+        rows = [line.rstrip("\n").split(",") for line in fh if line.endswith("\n") and line.strip()]
     good = [r for r in rows if len(r) == len(header)]
     arr = np.array([[float(x) for x in r] for r in good], dtype=np.float64).reshape(-1, len(header))
     return {name: arr[:, j] for j, name in enumerate(header)}
