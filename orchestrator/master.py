@@ -9,8 +9,12 @@
 * observers watch the run: the recorder (decimated samples), the progress bar;
 * a failure (FMI status > warning, a Python exception, a non-finite connected or recorded output,
   a timeout) or Ctrl-C stops the run cleanly: results so far are kept, ``status.json`` names the
-  instance, the variable and the time. An instance whose FMI call failed is neither terminated
-  nor freed (pythonfmu may segfault in fmi2FreeInstance after a model exception).
+  instance, the variable, the time and the kind of failure. An instance whose FMI call failed is
+  neither terminated nor freed (pythonfmu may segfault in fmi2FreeInstance after a model
+  exception), and the results are on disk before any instance is freed;
+* a heartbeat array (phase, macro step, time, index of the instance being called, rows) is
+  updated as the run goes; in a worker process (:mod:`orchestrator.supervisor`) it lives in
+  shared memory and the supervisor watches it for timeouts and names the block a crash hit.
 
 The hot loop calls the FMI functions through fmpy's ctypes function pointers with value-reference
 and value arrays built once (no per-step dict lookups or ctypes allocations).
@@ -67,6 +71,34 @@ def extracted_dir(fmu) -> str:
         extract(str(fmu.path), unzipdir=d)
     _EXTRACTED[fmu.sha256] = d
     return d
+
+
+# ----------------------------------------------------------------------------------------------
+# heartbeat: what the master is doing now (read by the supervisor of a worker process)
+
+#: slots of the heartbeat array (ctypes c_double[16], shared memory in a worker process)
+HB_PHASE, HB_STEP, HB_TIME, HB_INST, HB_ROWS, HB_STOP, HB_STOP_SIG, HB_PID = range(8)
+HB_SIZE = 16
+#: phase codes (HB_PHASE): index in this tuple
+PHASES = ("starting", "setup", "instantiate", "setupExperiment", "setting parameters",
+          "setting start values", "enterInitializationMode",
+          "initialization (propagating initial outputs)", "exitInitializationMode",
+          "reading outputs after initialization", "run", "writing results", "shutdown",
+          "postprocess", "done")
+_PHASE_CODE = {p: i for i, p in enumerate(PHASES)}
+#: coarse phase of a fine one (status.json ``phase``)
+PHASE_GROUP = {p: ("instantiate" if 2 <= i <= 5 else "initialization" if 6 <= i <= 9 else p)
+               for i, p in enumerate(PHASES)}
+#: stop requests (HB_STOP): a signal of this process, the supervisor's interrupt / run timeout
+STOP_SIGNAL, STOP_INTERRUPT, STOP_TIMEOUT = 1, 2, 3
+
+
+def new_heartbeat(buffer=None):
+    """A heartbeat array; over ``buffer`` (e.g. a shared mmap) if given."""
+    typ = ctypes.c_double * HB_SIZE
+    hb = typ.from_buffer(buffer) if buffer is not None else typ()
+    hb[HB_INST] = -1
+    return hb
 
 
 # ----------------------------------------------------------------------------------------------
@@ -281,6 +313,7 @@ class GaussSeidel(Algorithm):
     def step(self, m, t):
         h = self.master.h
         n = self.master.n_steps
+        beat = self.master.beat
         active = self.master.schedule(m)
         for s in active:
             for dbuf, c, d, sbuf, a, b in s.sn_plain:
@@ -293,6 +326,7 @@ class GaussSeidel(Algorithm):
             for dbuf, c, d, sbuf, a, b, g, o in s.ft_scaled:
                 dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
             comp = s.comp
+            beat[HB_INST] = s.index
             for fn, vr, nv, buf in s.ins:
                 st = fn(comp, vr, nv, buf)
                 if st > 1:
@@ -322,8 +356,10 @@ class Jacobi(Algorithm):
     def step(self, m, t):
         h = self.master.h
         n = self.master.n_steps
+        beat = self.master.beat
         active = self.master.schedule(m)
         for s in active:
+            beat[HB_INST] = s.index
             for dbuf, c, d, sbuf, a, b in s.all_plain:
                 dbuf[c:d] = sbuf[a:b]
             for dbuf, c, d, sbuf, a, b, g, o in s.all_scaled:
@@ -335,12 +371,14 @@ class Jacobi(Algorithm):
                     raise _StepFail(s, "fmi2Set*", st, t)
         for s in active:
             hs = s.h if m + s.rate <= n else (n - m) * h
+            beat[HB_INST] = s.index
             st = s.do_step(s.comp, t, hs, 1)
             if st > 1:
                 raise _StepFail(s, "fmi2DoStep", st, t)
         for s in active:
             hs = s.h if m + s.rate <= n else (n - m) * h
             comp = s.comp
+            beat[HB_INST] = s.index
             for fn, vr, nv, buf, k in s.outs:
                 st = fn(comp, vr, nv, buf)
                 if st > 1:
@@ -407,16 +445,18 @@ class ProgressBar(Observer):
 
 
 class _Interrupt:
-    """SIGINT/SIGTERM -> a flag checked once per macro step (never interrupts an FMU call)."""
+    """SIGINT/SIGTERM -> a stop request in the heartbeat, checked once per macro step (never
+    interrupts an FMU call). A second SIGINT raises KeyboardInterrupt (in-process only)."""
 
-    def __init__(self):
-        self.flag = [False]
+    def __init__(self, beat=None, signals=(signal.SIGINT, signal.SIGTERM)):
+        self.flag = beat if beat is not None else new_heartbeat()
         self.signame = None
         self._old = {}
+        self._signals = signals
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in self._signals:
                 try:
                     self._old[sig] = signal.signal(sig, self._handler)
                 except (ValueError, OSError):
@@ -424,10 +464,11 @@ class _Interrupt:
         return self
 
     def _handler(self, signum, frame):
-        if self.flag[0] and signum == signal.SIGINT:
+        if self.flag[HB_STOP] and signum == signal.SIGINT:
             raise KeyboardInterrupt   # second Ctrl-C: stop now
-        self.flag[0] = True
         self.signame = signal.Signals(signum).name
+        self.flag[HB_STOP_SIG] = signum
+        self.flag[HB_STOP] = STOP_SIGNAL
 
     def __exit__(self, *exc):
         for sig, old in self._old.items():
@@ -443,8 +484,9 @@ class Master:
     (row in ``system.signals`` order); observers get the same samples."""
 
     def __init__(self, system: System, recorder=None, observers=(), algorithm: Algorithm | None = None,
-                 log=None, message_sink=None):
+                 log=None, message_sink=None, beat=None):
         self.system = system
+        self.beat = beat if beat is not None else new_heartbeat()
         sim = system.simulation
         self.recorder = recorder
         self.observers = list(observers)
@@ -461,6 +503,26 @@ class Master:
         self._ordered: list = []
         self._callbacks = None
         self.rows = 0
+        self.step_timeout = getattr(sim, "step_timeout", 0.0) or 0.0
+        self._phase_v = ("starting", None)
+        self._shut = False
+        self._hard_interrupt = False
+
+    @property
+    def _phase(self):
+        return self._phase_v
+
+    @_phase.setter
+    def _phase(self, value):
+        """(what, slot): also published in the heartbeat (phase code, instance index)."""
+        self._phase_v = value
+        what, s = value
+        code = _PHASE_CODE.get(what)
+        if code is None:
+            code = _PHASE_CODE["setting parameters"] if what.startswith("setting") else \
+                _PHASE_CODE["setup"]
+        self.beat[HB_PHASE] = code
+        self.beat[HB_INST] = s.index if s is not None else -1
 
     # setup ----------------------------------------------------------------------------------
     def _logger(self, env, name, status, category, message):
@@ -617,7 +679,9 @@ class Master:
 
     def _sample(self, t):
         vals = []
+        beat = self.beat
         for s, fn, vr, n, buf, k in self._rec_calls:
+            beat[HB_INST] = s.index
             st = fn(s.comp, vr, n, buf)
             if st > 1:
                 raise _StepFail(s, "fmi2Get* (recording)", st, t)
@@ -635,6 +699,7 @@ class Master:
         for ob in self.observers:
             ob.sample(t, row)
         self.rows += 1
+        beat[HB_ROWS] = self.rows
 
     def _rec_perm_index(self, concat_pos):
         return self._rec_order[concat_pos]
@@ -658,8 +723,15 @@ class Master:
             self.schedule = lambda m: [s for s in ordered if m % s.rate == 0]
 
     # run ------------------------------------------------------------------------------------
-    def run(self, interrupt: _Interrupt | None = None, timeout: float = 0.0):
-        """Run to the end. Returns None on success; raises RunFailure (after cleanup)."""
+    def _slot_fields(self, s):
+        return {"instance": s.name if s is not None else None,
+                "model": s.inst.model_name if s is not None else None,
+                "log": list(s.log) if s is not None else []}
+
+    def run(self, interrupt: _Interrupt | None = None, timeout: float = 0.0, shutdown: bool = True):
+        """Run to the end. Returns None on success; raises RunFailure (after cleanup).
+        ``shutdown=False``: leave the instances alive; call :meth:`shutdown` later (after the
+        results are safe on disk: pythonfmu may crash in fmi2FreeInstance)."""
         failure = None
         wall0 = time.perf_counter()
         self._phase = ("setup", None)
@@ -672,6 +744,7 @@ class Master:
             self._initialize()
             for ob in self.observers:
                 ob.start(self)
+            self._phase = ("reading outputs after initialization", None)
             self._sample(self.t0)
             self._phase = ("run", None)
             self._loop(interrupt, timeout, wall0)
@@ -681,22 +754,32 @@ class Master:
             failure = RunFailure(
                 f"{e.slot.name} ({e.slot.inst.model_name}): {e.func} returned status "
                 f"{_status_name(e.status)} at t = {tt!r}" + _last_log(e.slot),
-                instance=e.slot.name, time=tt, fmi_status=e.status, log=list(e.slot.log))
+                time=tt, fmi_status=e.status, kind="fmi_status",
+                phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
+                how={"call": e.func, "fmi_status": _status_name(e.status)},
+                **self._slot_fields(e.slot))
         except _NonFinite as e:
             failure = RunFailure(
                 f"{e.slot.name}.{e.var} is {e.value!r} at t = {e.t!r} (non-finite output)",
-                instance=e.slot.name, variable=e.var, time=e.t, value=e.value,
-                log=list(e.slot.log))
+                variable=e.var, time=e.t, value=e.value, kind="non_finite",
+                phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
+                how={"value": repr(e.value)}, **self._slot_fields(e.slot))
         except RunFailure as e:
             failure = e
+            if failure.phase is None:
+                failure.phase = PHASE_GROUP.get(self._phase[0], self._phase[0])
+            if failure.step is None:
+                failure.step = self.steps_done
         except KeyboardInterrupt:
             failure = RunFailure(f"interrupted (Ctrl-C) at t = {self.time!r}",
-                                 status="interrupted", time=self.time)
+                                 status="interrupted", time=self.time, kind="interrupted",
+                                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]),
+                                 step=self.steps_done, how={"signal": "SIGINT"})
             self._hard_interrupt = True
         except Exception as e:
             from fmpy.fmi1 import FMICallException
 
-            what, s = getattr(self, "_phase", ("run", None))
+            what, s = self._phase
             if s is not None and (isinstance(e, FMICallException) or what == "instantiate"):
                 s.healthy = False
             name = s.name if s is not None else None
@@ -704,8 +787,9 @@ class Master:
             failure = RunFailure(
                 f"{name or 'master'}{model}: {what} failed at t = {self.time!r}: "
                 f"{type(e).__name__}: {e}" + (_last_log(s) if s is not None else ""),
-                instance=name, time=self.time,
-                fmi_status=getattr(e, "status", None), log=list(s.log) if s else [])
+                time=self.time, fmi_status=getattr(e, "status", None), kind="exception",
+                phase=PHASE_GROUP.get(what, what), step=self.steps_done,
+                how={"exception": type(e).__name__}, **self._slot_fields(s))
             failure.traceback = traceback.format_exc()
         finally:
             for ob in self.observers:
@@ -713,28 +797,53 @@ class Master:
                     ob.finish("failed" if failure else "ok")
                 except Exception:
                     pass
-            self._shutdown(hard=getattr(self, "_hard_interrupt", False))
-            if self in _ACTIVE:
-                _ACTIVE.remove(self)
+            if shutdown:
+                self.shutdown()
         if failure is not None:
             raise failure
+
+    def _stop_requested(self, interrupt, t):
+        code = int(self.beat[HB_STOP])
+        sig = int(self.beat[HB_STOP_SIG])
+        try:
+            signame = signal.Signals(sig).name if sig else None
+        except ValueError:
+            signame = f"signal {sig}"
+        if code == STOP_TIMEOUT:
+            lim = self.system.simulation.timeout
+            return RunFailure(f"timeout: the run took longer than simulation.timeout = {lim} s of "
+                              f"wall time (t = {t!r})", time=t, kind="timeout",
+                              how={"limit_s": lim})
+        if code == STOP_INTERRUPT:
+            return RunFailure(f"interrupted ({signame or 'signal'} to the supervisor) at t = {t!r}",
+                              status="interrupted", time=t, kind="interrupted",
+                              how={"signal": signame})
+        signame = (interrupt.signame if interrupt is not None else None) or signame or "signal"
+        return RunFailure(f"interrupted ({signame}) at t = {t!r}", status="interrupted", time=t,
+                          kind="interrupted", how={"signal": signame})
 
     def _loop(self, interrupt, timeout, wall0):
         step = self.algorithm.step
         self.algorithm.bind(self)
         t0, h, n = self.t0, self.h, self.n_steps
         rec = self.record_every
-        flag = interrupt.flag if interrupt is not None else [False]
+        beat = self.beat
+        st_to = self.step_timeout
+        clock = time.perf_counter
         progress = [ob for ob in self.observers if type(ob).progress is not Observer.progress]
         pstride = max(1, n // 500)
         next_rec = rec
         next_prog = pstride
+        c0 = 0.0
         for m in range(n):
-            if flag[0]:
-                raise RunFailure(f"interrupted ({interrupt.signame or 'signal'}) at t = "
-                                 f"{t0 + m * h!r}", status="interrupted", time=t0 + m * h)
             t = t0 + m * h
+            if beat[HB_STOP]:
+                raise self._stop_requested(interrupt, t)
             self.time = t
+            beat[HB_STEP] = m
+            beat[HB_TIME] = t
+            if st_to:
+                c0 = clock()
             step(m, t)
             m1 = m + 1
             self.steps_done = m1
@@ -743,14 +852,35 @@ class Master:
                 self.time = tn
                 self._sample(tn)
                 next_rec += rec
-                if timeout and time.perf_counter() - wall0 > timeout:
+                if timeout and clock() - wall0 > timeout:
                     raise RunFailure(f"timeout: the run took longer than simulation.timeout = "
-                                     f"{timeout} s of wall time (t = {tn!r})", time=tn)
+                                     f"{timeout} s of wall time (t = {tn!r})", time=tn,
+                                     kind="timeout", how={"limit_s": timeout})
+            if st_to:
+                took = clock() - c0
+                if took > st_to:
+                    raise RunFailure(
+                        f"step_timeout: macro step {m} (t = {t!r}) took {took:.3g} s of wall time, "
+                        f"more than simulation.step_timeout = {st_to} s", time=t,
+                        kind="step_timeout", how={"limit_s": st_to, "took_s": took})
             if m1 == next_prog:
                 next_prog += pstride
                 for ob in progress:
                     ob.progress(m1)
         self.time = t0 + n * h
+        beat[HB_STEP] = n
+        beat[HB_TIME] = self.time
+
+    def shutdown(self):
+        """Terminate and free the healthy instances (once)."""
+        if self._shut:
+            return
+        self._shut = True
+        try:
+            self._shutdown(hard=self._hard_interrupt)
+        finally:
+            if self in _ACTIVE:
+                _ACTIVE.remove(self)
 
     def _shutdown(self, hard=False):
         if hard:
@@ -758,6 +888,7 @@ class Master:
         for s in self._ordered:
             if s.fmu is None or not s.instantiated or not s.healthy:
                 continue
+            self.beat[HB_INST] = s.index
             try:
                 s.fmu.terminate()
             except Exception:
@@ -767,6 +898,7 @@ class Master:
                 s.fmu.freeInstance()
             except Exception:
                 pass
+        self.beat[HB_INST] = -1
 
 
 def _status_name(st):
@@ -896,90 +1028,148 @@ def setup(source, overrides=None, log=None) -> System:
 
 
 def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=None,
-               postprocess=True, progress=None, argv=None) -> RunResult:
-    """Run a checked system; record into a new run folder. See :func:`run_scenario`."""
+               postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
+    """Run a checked system; record into a new run folder. See :func:`run_scenario`.
+
+    ``isolate=True``: run the FMUs in a worker process supervised by this one
+    (:mod:`orchestrator.supervisor`): a crashing, hanging or self-killing FMU cannot take this
+    process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
+    names the block, the time and how it failed. ``False``: everything in this process."""
     from . import recording
 
     emit = log or (lambda msg: None)
     sc = system.scenario
     run_dir = recording.make_run_dir(sc.outputs["directory"], sc.stem, out=out_dir,
                                      overwrite=overwrite)
+    use_worker = False
+    if isolate:
+        from . import supervisor
+
+        use_worker = supervisor.available()
+        if not use_worker:
+            emit("warning: no os.fork on this platform; running the FMUs in this process")
     meta = metadata_for(system, run_dir, argv)
+    meta["execution"] = "worker" if use_worker else "in-process"
     recording.write_json_atomic(run_dir / "metadata.json", meta)
     status = {"status": "running", "message": "", "instance": None, "variable": None,
               "time": None, "steps_done": 0, "steps_total": system.simulation.n_steps,
-              "pid": os.getpid()}
+              "pid": os.getpid(), "execution": meta["execution"]}
     recording.write_json_atomic(run_dir / "status.json", status)
+    show_bar = progress if progress is not None else (not quiet and sys.stderr.isatty())
+    if use_worker:
+        return supervisor.run_supervised(system, run_dir, meta, emit=emit,
+                                         postprocess=postprocess, show_bar=show_bar)
+    return execute(system, run_dir, meta, emit=emit, postprocess=postprocess,
+                   observers=[ProgressBar()] if show_bar else [])
 
+
+def failure_fields(failure: RunFailure | None) -> dict:
+    """The status.json fields describing a failure (all None for a successful run)."""
+    f = failure
+    return {"instance": f.instance if f else None,
+            "model": f.model if f else None,
+            "variable": f.variable if f else None,
+            "value": repr(f.value) if f and f.value is not None else None,
+            "fmi_status": f.fmi_status if f else None,
+            "kind": f.kind if f else None,
+            "phase": f.phase if f else None,
+            "how": dict(f.how) if f else None,
+            "step": f.step if f else None,
+            "log": list(f.log) if f else []}
+
+
+def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess=True,
+            observers=(), beat=None, flush_seconds: float = 1.0, signals=None) -> RunResult:
+    """Run ``system`` in this process into the prepared ``run_dir`` (metadata.json written).
+
+    Order of the end (a crash in an FMU's fmi2FreeInstance must not lose anything): close and
+    rename the time series, write status.json, then terminate/free the instances, then the
+    metrics/plots hooks (status.json updated with their errors). ``beat``: the heartbeat array
+    (shared with a supervisor); ``flush_seconds``: see TimeseriesRecorder; ``signals``: those
+    turned into a clean stop (default SIGINT and SIGTERM)."""
+    from . import recording
+
+    emit = emit or (lambda msg: None)
+    sc = system.scenario
+    beat = beat if beat is not None else new_heartbeat()
     msg_file = [None]
 
     def sink(inst, line):
-        if msg_file[0] is None:
-            msg_file[0] = open(run_dir / "fmu_messages.log", "a", encoding="utf-8")
-        msg_file[0].write(f"{inst}: {line}\n")
+        if msg_file[0] is None:   # line-buffered: a crash right after a message keeps it
+            msg_file[0] = open(run_dir / "fmu_messages.log", "a", encoding="utf-8", buffering=1)
+        msg_file[0].write(f"{inst}: {' '.join(line.splitlines())}\n")
 
     kinds = [_KIND_OF[s.var.type] for s in system.signals]
     n_rows = system.simulation.n_steps // system.simulation.record_every + 2
     rec = recording.TimeseriesRecorder(run_dir, system.signal_names, kinds, expected_rows=n_rows,
-                                       fmt=sc.outputs["format"])
-    observers = []
-    show_bar = progress if progress is not None else (not quiet and sys.stderr.isatty())
-    if show_bar:
-        observers.append(ProgressBar())
-    master = Master(system, recorder=rec, observers=observers, log=emit, message_sink=sink)
+                                       fmt=sc.outputs["format"], flush_seconds=flush_seconds)
+    master = Master(system, recorder=rec, observers=list(observers), log=emit, message_sink=sink,
+                    beat=beat)
     failure = None
+    warnings = list(system.warnings)
     wall0 = time.perf_counter()
-    with _Interrupt() as intr:
+    sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
+    with _Interrupt(beat, signals=sig) as intr:
         try:
-            master.run(interrupt=intr, timeout=system.simulation.timeout)
-        except RunFailure as f:
-            failure = f
-        finally:
+            try:
+                master.run(interrupt=intr, timeout=system.simulation.timeout, shutdown=False)
+            except RunFailure as f:
+                failure = f
             wall = time.perf_counter() - wall0
+            beat[HB_PHASE] = _PHASE_CODE["writing results"]
             rec.close()
+            if sc.outputs["format"] == "parquet":
+                try:
+                    rec.write_parquet()
+                except ImportError:
+                    warnings.append("outputs.format: parquet needs pyarrow (pip install pyarrow); "
+                                    "only timeseries.csv was written")
+                    emit("warning: " + warnings[-1])
+                except Exception as exc:
+                    warnings.append(f"outputs.format: writing parquet failed: {exc}")
+                    emit("warning: " + warnings[-1])
+            st = "ok" if failure is None else failure.status
+            msg = "completed" if failure is None else failure.message
+            sim_t = master.time - system.simulation.start
+            status = {"status": st, "message": msg,
+                      "time": failure.time if failure else master.time,
+                      **failure_fields(failure),
+                      "steps_done": master.steps_done, "steps_total": system.simulation.n_steps,
+                      "sim_time": master.time, "rows": rec.rows,
+                      "memory_stride": rec.memory_stride, "wall_time": wall,
+                      "realtime_factor": (sim_t / wall) if wall > 0 else None,
+                      "timeseries": recording.CSV_NAME,
+                      "timeseries_sha256": recording.file_sha256(rec.final),
+                      "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+            if failure is not None and getattr(failure, "traceback", None):
+                status["traceback"] = failure.traceback
+            recording.write_json_atomic(run_dir / "status.json", status)
+            beat[HB_PHASE] = _PHASE_CODE["shutdown"]
+            master.shutdown()
+        finally:
+            if not rec.closed:      # an exception above: keep what was recorded
+                try:
+                    rec.close()
+                except Exception:
+                    pass
+            master.shutdown()
             if msg_file[0] is not None:
                 msg_file[0].close()
-    warnings = list(system.warnings)
-    if sc.outputs["format"] == "parquet":
-        try:
-            rec.write_parquet()
-        except ImportError:
-            warnings.append("outputs.format: parquet needs pyarrow (pip install pyarrow); "
-                            "only timeseries.csv was written")
-            emit("warning: " + warnings[-1])
-        except Exception as exc:
-            warnings.append(f"outputs.format: writing parquet failed: {exc}")
-            emit("warning: " + warnings[-1])
-    st = "ok" if failure is None else failure.status
-    msg = "completed" if failure is None else failure.message
     series = rec.series()
-    sim_t = master.time - system.simulation.start
-    status = {"status": st, "message": msg,
-              "instance": failure.instance if failure else None,
-              "variable": failure.variable if failure else None,
-              "value": repr(failure.value) if failure and failure.value is not None else None,
-              "time": failure.time if failure else master.time,
-              "fmi_status": failure.fmi_status if failure else None,
-              "steps_done": master.steps_done, "steps_total": system.simulation.n_steps,
-              "sim_time": master.time, "rows": rec.rows, "memory_stride": rec.memory_stride,
-              "wall_time": wall, "realtime_factor": (sim_t / wall) if wall > 0 else None,
-              "log": failure.log if failure else [],
-              "timeseries": recording.CSV_NAME}
-    if failure is not None and getattr(failure, "traceback", None):
-        status["traceback"] = failure.traceback
-    post = []
     result = RunResult(status=st, run_dir=run_dir, series=series, system=system, wall_time=wall,
                        message=msg, failure=failure, steps_done=master.steps_done,
                        warnings=warnings)
     if failure is None and postprocess:
+        beat[HB_PHASE] = _PHASE_CODE["postprocess"]
         post = _postprocess(run_dir, series, system, emit)
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
+            recording.write_json_atomic(run_dir / "status.json", status)
     meta["wall_time"] = wall
     meta["warnings"] = warnings
     recording.write_json_atomic(run_dir / "metadata.json", meta)
-    recording.write_json_atomic(run_dir / "status.json", status)
+    beat[HB_PHASE] = _PHASE_CODE["done"]
     return result
 
 
@@ -1011,7 +1201,8 @@ def _postprocess(run_dir, series, system, emit) -> list:
 
 
 def run_scenario(path_or_dict, overrides=None, out_dir=None, quiet=True, *, overwrite=False,
-                 log=None, postprocess=True, progress=None, argv=None) -> RunResult:
+                 log=None, postprocess=True, progress=None, argv=None,
+                 isolate=False) -> RunResult:
     """Load, check and run a scenario; returns a :class:`RunResult`.
 
     ``path_or_dict``: a TOML path or an equivalent dict; ``overrides``: ``['k=v', ...]`` as
@@ -1019,6 +1210,8 @@ def run_scenario(path_or_dict, overrides=None, out_dir=None, quiet=True, *, over
     Raises :class:`~orchestrator.errors.ScenarioError` for setup problems; run failures and
     interruptions are reported in the result (``status``, ``failure``), never raised.
     ``log``: callable for warnings/messages (default: print to stderr unless ``quiet``).
+    ``isolate``: run the FMUs in a supervised worker process (the CLI's default; see
+    :func:`run_system`); the default here is this process.
     """
     if log is None:
         log = (lambda msg="": None) if quiet else (lambda msg="": print(msg, file=sys.stderr))
@@ -1027,4 +1220,4 @@ def run_scenario(path_or_dict, overrides=None, out_dir=None, quiet=True, *, over
     for w in system.warnings:
         log("warning: " + w)
     return run_system(system, out_dir=out_dir, overwrite=overwrite, quiet=quiet, log=log,
-                      postprocess=postprocess, progress=progress, argv=argv)
+                      postprocess=postprocess, progress=progress, argv=argv, isolate=isolate)
