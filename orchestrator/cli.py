@@ -3,12 +3,17 @@
 ::
 
     pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
+                 [--in-process]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
     pppauv-cosim build [--force] [NAME ...]      build the built-in FMUs
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
 
 Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
+
+A run executes the FMUs in a worker process supervised by the CLI process
+(:mod:`orchestrator.supervisor`): a crashing or hanging FMU fails the run with a status.json
+naming the block, never the CLI. ``--in-process`` runs them in the CLI process itself.
 """
 from __future__ import annotations
 
@@ -53,6 +58,9 @@ def _parser():
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--no-postprocess", action="store_true",
                      help="skip metrics and plots after the run")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the FMUs in this process instead of a supervised worker process "
+                          "(no protection against a crashing or hanging FMU)")
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
     _scenario_args(chk)
     chk.add_argument("-q", "--quiet", action="store_true", help="print only problems")
@@ -118,7 +126,8 @@ def _cmd_run(args) -> int:
         _warn(w)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
                      log=_warn, postprocess=not args.no_postprocess,
-                     argv=[PROG] + list(getattr(args, "_argv", [])))
+                     argv=[PROG] + list(getattr(args, "_argv", [])),
+                     isolate=not args.in_process)
     sim = system.simulation
     done = res.steps_done * sim.step
     speed = done / res.wall_time if res.wall_time > 0 else float("inf")

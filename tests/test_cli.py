@@ -2,6 +2,7 @@
 metadata and status files, CSV/Parquet, determinism, metrics/plots hooks, a short formation run."""
 import importlib.machinery
 import json
+import os
 import subprocess
 import sys
 import types
@@ -148,7 +149,7 @@ def test_metrics_and_plots_hooks(tmp_path, loop, monkeypatch):
 
     fake("orchestrator.metrics", "compute_and_write")
     fake("orchestrator.plots", "make_plots")
-    assert main([str(loop), "-q"]) == 0
+    assert main([str(loop), "-q", "--in-process"]) == 0
     assert [c[0] for c in calls] == ["orchestrator.metrics", "orchestrator.plots"]
     _, run_dir, series, system = calls[0]
     assert set(series) == {"time", "ctrl.y", "ctrl.steps", "plant.x"}
@@ -156,12 +157,18 @@ def test_metrics_and_plots_hooks(tmp_path, loop, monkeypatch):
     # a failing hook is reported, the run stays ok
     m = sys.modules["orchestrator.plots"]
     m.make_plots = lambda *a: 1 / 0
-    assert main([str(loop), "-q"]) == 0
+    assert main([str(loop), "-q"]) == 0            # in the worker process
     st = json.loads((sorted(run_dirs(tmp_path))[-1] / "status.json").read_text())
     assert st["status"] == "ok" and "ZeroDivisionError" in st["postprocess_errors"][0]
     calls.clear()
-    assert main([str(loop), "-q", "--no-postprocess"]) == 0
+    assert main([str(loop), "-q", "--no-postprocess", "--in-process"]) == 0
     assert calls == []
+    # the worker runs the hooks too (they see the worker's in-memory series)
+    m.make_plots = lambda run_dir, series, system: (run_dir / "hook.txt").write_text(
+        f"{len(series['time'])} {os.getpid()}")
+    assert main([str(loop), "-q"]) == 0
+    rows, pid = (sorted(run_dirs(tmp_path))[-1] / "hook.txt").read_text().split()
+    assert rows == "11" and int(pid) != os.getpid()
 
 
 def test_lazy_subcommands(capsys, monkeypatch):

@@ -1,0 +1,559 @@
+"""Worker-process execution: the FMUs run in a forked worker, this process supervises it.
+
+Why: an FMU runs native code (and pythonfmu FMUs run Python inside the host's interpreter). A
+segfault, an ``os._exit`` or a SIGKILL inside an FMU ends the process it runs in, an endless loop
+inside ``fmi2DoStep`` cannot be interrupted from the same process, and a Python exception inside
+a pythonfmu model can corrupt the interpreter for later FMU loads. So the CLI (and
+``run_scenario(..., isolate=True)``) forks a worker after the setup phase and stays out of the
+FMUs itself.
+
+Design:
+
+* **fork after setup**: the supervisor has loaded and checked the scenario, created the run
+  folder, written ``metadata.json`` and a ``running`` ``status.json`` and extracted the FMUs (the
+  extracted folder is cleaned up by the supervisor, also after a crash). ``os.fork`` costs a few
+  milliseconds; the worker needs no re-import and no second setup.
+* **heartbeat**: a 16-double array in an anonymous shared ``mmap`` (see ``HB_*`` in
+  :mod:`orchestrator.master`): phase (instantiate, initialization, run, ...), the macro step
+  being executed, its time, the index of the instance being called, the rows recorded, and a
+  stop-request word written by the supervisor (interrupt / run timeout). Writing it costs the
+  worker a few ctypes stores per instance and step.
+* **pipe**: the worker sends JSON lines -- messages to print (``emit``) and its final summary;
+  EOF on the pipe wakes the supervisor at once when the worker ends.
+* **watching** (every ``poll`` seconds): ``simulation.step_timeout`` -- the macro step counter
+  (or, before the loop, the phase/instance pair) has not moved for that long: the worker is
+  killed (SIGKILL); ``simulation.timeout`` -- a stop request first (the worker stops cleanly at
+  the next macro step and writes its results itself), SIGKILL after ``grace`` seconds if it is
+  stuck; Ctrl-C / SIGTERM to the supervisor -- the same (a second Ctrl-C kills at once). The
+  worker is in its own process group (terminal signals reach only the supervisor) and gets
+  SIGTERM if the supervisor dies (Linux ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread).
+* **after a death or a kill**: ``timeseries.partial.csv`` (the worker hands every row to the OS
+  at once) is cut after its last complete row and renamed to ``timeseries.csv``; ``status.json``
+  is written atomically naming the block (instance and model), the phase, the macro step and
+  time, and how it ended (``kind`` = ``worker_died`` with the signal or exit code, ``step_timeout``,
+  ``timeout`` or ``interrupted``), with the FMU's last log lines.
+* if the worker finished the run (final ``status.json``) and died later -- e.g. in
+  ``fmi2FreeInstance`` or a plot -- the results stand; ``status.json`` gets ``worker_exit``.
+"""
+from __future__ import annotations
+
+import json
+import mmap
+import os
+import select
+import signal
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+from .errors import RunFailure
+
+EXIT_INTERNAL = 70     # the worker caught an internal error (reported in its summary)
+EXIT_ORPHAN = 71       # the worker ended itself after its supervisor died
+GRACE = 2.0            # seconds between a stop request and SIGKILL
+
+
+def available() -> bool:
+    """Whether worker-process execution is possible here (POSIX fork)."""
+    return hasattr(os, "fork") and sys.platform != "win32"
+
+
+def signal_name(num: int) -> str:
+    try:
+        return signal.Signals(num).name
+    except ValueError:
+        return f"signal {num}"
+
+
+def _describe_signal(num: int) -> str:
+    name = signal_name(num)
+    try:
+        text = signal.strsignal(num)
+    except (ValueError, AttributeError):
+        text = None
+    return f"{name} ({text.lower()})" if text and text.lower() != name.lower() else name
+
+
+class LazySeries(Mapping):
+    """``{'time': ndarray, 'inst.var': ndarray}`` read from the run's timeseries.csv on first use
+    (a supervised run's results live in the worker's files, not in this process's memory)."""
+
+    def __init__(self, run_dir):
+        self._dir = Path(run_dir)
+        self._data = None
+
+    def _load(self):
+        if self._data is None:
+            from .recording import CSV_NAME, PARTIAL_NAME, read_timeseries
+
+            d = self._dir
+            if (d / CSV_NAME).exists() or (d / PARTIAL_NAME).exists():
+                self._data = read_timeseries(d)
+            else:
+                self._data = {}
+        return self._data
+
+    def __getitem__(self, key):
+        return self._load()[key]
+
+    def __iter__(self):
+        return iter(self._load())
+
+    def __len__(self):
+        return len(self._load())
+
+
+# ----------------------------------------------------------------------------------------------
+# worker side
+
+
+def _send(fd, obj) -> None:
+    data = (json.dumps(obj, default=str) + "\n").encode("utf-8", "replace")
+    try:
+        while data:
+            n = os.write(fd, data)
+            data = data[n:]
+    except OSError:
+        pass   # the supervisor is gone
+
+
+def _arm_parent_death(ppid, beat) -> None:
+    """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread ends the worker if it
+    is still inside the simulation a while after that (e.g. stuck in an FMU call)."""
+    from .master import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL
+
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)   # PR_SET_PDEATHSIG
+        except Exception:
+            pass
+    run_code = PHASES.index("run")
+
+    def watch():
+        gone_at = None
+        while True:
+            time.sleep(0.5)
+            if os.getppid() == ppid:
+                continue
+            if gone_at is None:
+                gone_at = time.monotonic()
+                if not beat[HB_STOP]:
+                    beat[HB_STOP_SIG] = int(signal.SIGTERM)
+                    beat[HB_STOP] = STOP_SIGNAL
+            elif time.monotonic() - gone_at > 10.0 and beat[HB_PHASE] <= run_code:
+                os._exit(EXIT_ORPHAN)
+
+    threading.Thread(target=watch, daemon=True, name="pppauv-parent-watch").start()
+    if os.getppid() != ppid:    # died before prctl took effect
+        beat[HB_STOP_SIG] = int(signal.SIGTERM)
+        beat[HB_STOP] = STOP_SIGNAL
+
+
+def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
+    from .master import HB_PID, execute
+
+    try:
+        os.setpgid(0, 0)     # terminal signals go to the supervisor only
+    except OSError:
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
+    beat[HB_PID] = os.getpid()
+    _arm_parent_death(ppid, beat)
+    res = execute(system, run_dir, meta, emit=lambda msg="": _send(wfd, {"emit": str(msg)}),
+                  postprocess=postprocess, beat=beat, flush_seconds=0.0,
+                  signals=(signal.SIGTERM,))
+    _send(wfd, {"result": {"status": res.status, "message": res.message,
+                           "steps_done": res.steps_done, "wall_time": res.wall_time,
+                           "warnings": list(res.warnings)}})
+    return res.exit_code
+
+
+def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid):
+    code = EXIT_INTERNAL
+    try:
+        os.close(rfd)
+        code = _worker(system, run_dir, meta, beat, wfd, postprocess, ppid)
+    except BaseException as exc:   # noqa: BLE001 - reported to the supervisor, never a traceback
+        import traceback
+
+        _send(wfd, {"internal": f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                    "traceback": traceback.format_exc()})
+        code = EXIT_INTERNAL
+    finally:
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except Exception:
+                pass
+        os._exit(code)   # no interpreter finalization (pythonfmu: use-after-free at exit)
+
+
+# ----------------------------------------------------------------------------------------------
+# supervisor side
+
+
+class _Signals:
+    """SIGINT/SIGTERM to the supervisor: counted, handled by the watch loop."""
+
+    def __init__(self):
+        self.count = 0
+        self.last = None
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    self._old[sig] = signal.signal(sig, self._handler)
+                except (ValueError, OSError):
+                    pass
+        return self
+
+    def _handler(self, signum, frame):
+        self.count += 1
+        self.last = signum
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            try:
+                signal.signal(sig, old)
+            except (ValueError, OSError):
+                pass
+        return False
+
+
+def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=True,
+                   show_bar=False, grace: float = GRACE, poll: float = 0.05):
+    """Run ``system`` in a forked worker (see the module docstring); returns a RunResult."""
+    from . import master as M
+
+    emit = emit or (lambda msg="": None)
+    sim = system.simulation
+    for f in system.fmus.values():     # extract here: the folder outlives a crashed worker
+        M.extracted_dir(f)
+    mm = mmap.mmap(-1, mmap.PAGESIZE)
+    beat = M.new_heartbeat(mm)
+    rfd, wfd = os.pipe()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except Exception:
+            pass
+    wall0 = time.perf_counter()
+    ppid = os.getpid()
+    pid = os.fork()
+    if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
+        _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid)
+    os.close(wfd)
+    bar = None
+    if show_bar:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=sim.n_steps, unit="step", file=sys.stderr, mininterval=0.5,
+                       dynamic_ncols=True, leave=False, desc=system.scenario.stem)
+        except Exception:
+            bar = None
+    run_code = M.PHASES.index("run")
+    shut_code = M.PHASES.index("shutdown")
+    writing_code = M.PHASES.index("writing results")
+    watched = set(range(M.PHASES.index("instantiate"), run_code + 1)) | {shut_code}
+    buf = bytearray()
+    messages = []
+    killed = None          # why the supervisor killed the worker: (kind, how, text)
+    wstatus = None
+    last_key, last_change = None, time.monotonic()
+    t_start = last_change
+    stop_at, stop_kind = None, None
+    handled = 0
+    bar_pos = 0
+
+    def handle_lines(final=False):
+        nonlocal buf
+        while b"\n" in buf:
+            line, _, rest = bytes(buf).partition(b"\n")
+            buf = bytearray(rest)
+            try:
+                obj = json.loads(line.decode("utf-8", "replace"))
+            except ValueError:
+                continue
+            if "emit" in obj:
+                emit(obj["emit"])
+            else:
+                messages.append(obj)
+
+    with _Signals() as sigs:
+        try:
+            while True:
+                try:
+                    ready, _, _ = select.select([rfd], [], [], poll)
+                except InterruptedError:
+                    ready = []
+                eof = False
+                if ready:
+                    chunk = os.read(rfd, 1 << 16)
+                    if chunk:
+                        buf += chunk
+                        handle_lines()
+                    else:
+                        eof = True
+                done_pid, st = os.waitpid(pid, os.WNOHANG)
+                if done_pid == pid:
+                    wstatus = st
+                    break
+                if eof:
+                    _, wstatus = os.waitpid(pid, 0)
+                    break
+                now = time.monotonic()
+                phase = int(beat[M.HB_PHASE])
+                step = int(beat[M.HB_STEP])
+                key = (phase, step) if phase == run_code else (phase, int(beat[M.HB_INST]))
+                if key != last_key:
+                    last_key, last_change = key, now
+                if bar is not None and step > bar_pos and phase <= run_code:
+                    bar.update(step - bar_pos)
+                    bar_pos = step
+                if killed is not None:
+                    continue
+                if sigs.count > handled and phase != writing_code:
+                    name = signal_name(sigs.last)
+                    if handled == 0 and phase <= run_code:
+                        beat[M.HB_STOP_SIG] = sigs.last
+                        beat[M.HB_STOP] = M.STOP_INTERRUPT
+                        stop_at, stop_kind = now, ("interrupted", {"signal": name})
+                    else:      # a second signal, or one after the results were written
+                        killed = ("interrupted", {"signal": name, "forced": True},
+                                  f"interrupted ({name}{' twice' if handled else ''}): the "
+                                  "worker was killed")
+                    handled = sigs.count
+                if killed is None and sim.step_timeout and phase in watched \
+                        and now - last_change > sim.step_timeout:
+                    killed = ("step_timeout", {"limit_s": sim.step_timeout,
+                                               "stuck_s": round(now - last_change, 3)}, None)
+                if killed is None and sim.timeout and phase <= run_code and stop_at is None \
+                        and now - t_start > sim.timeout:
+                    beat[M.HB_STOP] = M.STOP_TIMEOUT
+                    stop_at, stop_kind = now, ("timeout", {"limit_s": sim.timeout})
+                if killed is None and stop_at is not None and phase <= run_code \
+                        and now - stop_at > grace:
+                    kind, how = stop_kind
+                    killed = (kind, dict(how, forced=True, grace_s=grace), None)
+                if killed is not None:
+                    try:
+                        os.kill(pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+        finally:
+            if wstatus is None:        # an exception here: never leave the worker behind
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                    _, wstatus = os.waitpid(pid, 0)
+                except (ProcessLookupError, ChildProcessError):
+                    wstatus = 0
+            if bar is not None:
+                try:
+                    bar.close()
+                except Exception:
+                    pass
+            try:
+                while True:            # what the worker wrote before it ended
+                    chunk = os.read(rfd, 1 << 16)
+                    if not chunk:
+                        break
+                    buf += chunk
+            except OSError:
+                pass
+            os.close(rfd)
+    handle_lines()
+    wall = time.perf_counter() - wall0
+    snapshot = {k: beat[i] for k, i in (("phase", M.HB_PHASE), ("step", M.HB_STEP),
+                                        ("time", M.HB_TIME), ("inst", M.HB_INST),
+                                        ("rows", M.HB_ROWS))}
+    del beat
+    mm.close()
+    return _finish(system, run_dir, meta, wstatus, killed, snapshot, messages, wall, pid)
+
+
+def _exit_how(wstatus) -> dict:
+    if os.WIFSIGNALED(wstatus):
+        num = os.WTERMSIG(wstatus)
+        return {"signal": signal_name(num), "signal_number": num}
+    if os.WIFEXITED(wstatus):
+        return {"exit_code": os.WEXITSTATUS(wstatus)}
+    return {"wait_status": wstatus}
+
+
+def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
+    from . import master as M
+    from . import recording
+
+    run_dir = Path(run_dir)
+    sim = system.simulation
+    result = next((m["result"] for m in messages if "result" in m), None)
+    internal = next((m for m in messages if "internal" in m), None)
+    how_exit = _exit_how(wstatus)
+    try:
+        status = recording.read_json(run_dir / "status.json")
+    except Exception:
+        status = {}
+    finished = status.get("status") in ("ok", "failed", "interrupted")
+    clean_exit = how_exit.get("exit_code") in (0, 1, 130) and result is not None
+    if finished:
+        # the worker recorded the run itself; it may have died afterwards (free, plots)
+        if not clean_exit or killed is not None:
+            phase = M.PHASES[int(snap["phase"])] if 0 <= snap["phase"] < len(M.PHASES) else "?"
+            note = _ended_text(how_exit) + f" after the run was recorded (during {phase})"
+            if killed is not None:
+                note += f" by the supervisor ({killed[0]})"
+            if internal:
+                note += f": internal error {internal['internal']}"
+            status["worker_exit"] = dict(how_exit, phase=phase, note=note)
+            if status.get("status") == "ok" and phase == "postprocess":
+                status.setdefault("postprocess_errors", []).append(note)
+            recording.write_json_atomic(run_dir / "status.json", status)
+        failure = None
+        if status["status"] != "ok":
+            failure = _failure_from_status(status)
+        warnings = list((result or {}).get("warnings") or meta.get("warnings") or
+                        system.warnings)
+        if "worker_exit" in status and status.get("postprocess_errors"):
+            warnings = warnings + [status["worker_exit"]["note"]]
+        return M.RunResult(status=status["status"], run_dir=run_dir,
+                           series=LazySeries(run_dir), system=system,
+                           wall_time=float(status.get("wall_time") or wall),
+                           message=status.get("message", ""), failure=failure,
+                           steps_done=int(status.get("steps_done") or 0), warnings=warnings)
+    # the worker died or was killed during the run: the supervisor writes the results
+    path, rows, last_t = recover(run_dir)
+    failure = _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last_t,
+                                      run_dir)
+    steps = int(snap["step"]) if snap["phase"] >= M.PHASES.index("run") else 0
+    t_now = sim.start + steps * sim.step
+    status = {"status": failure.status, "message": failure.message,
+              "time": failure.time, **M.failure_fields(failure),
+              "steps_done": steps, "steps_total": sim.n_steps, "sim_time": t_now,
+              "rows": rows, "last_row_time": last_t, "wall_time": wall,
+              "realtime_factor": ((t_now - sim.start) / wall) if wall > 0 else None,
+              "timeseries": recording.CSV_NAME if path is not None else None,
+              "timeseries_sha256": recording.file_sha256(path) if path is not None else None,
+              "execution": "worker", "pid": os.getpid(),
+              "worker_exit": dict(how_exit, pid=pid)}
+    if internal is not None:
+        status["traceback"] = internal.get("traceback")
+    recording.write_json_atomic(run_dir / "status.json", status)
+    meta["wall_time"] = wall
+    meta["warnings"] = list(system.warnings)
+    recording.write_json_atomic(run_dir / "metadata.json", meta)
+    return M.RunResult(status=failure.status, run_dir=run_dir, series=LazySeries(run_dir),
+                       system=system, wall_time=wall, message=failure.message, failure=failure,
+                       steps_done=steps, warnings=list(system.warnings))
+
+
+def recover(run_dir):
+    """(path, rows, time of the last row) after cutting/renaming the partial time series."""
+    from .recording import recover_partial
+
+    path, rows = recover_partial(run_dir)
+    last_t = None
+    if path is not None and rows:
+        with open(path, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(max(0, size - 65536))
+            tail = fh.read().rstrip(b"\n").rsplit(b"\n", 1)[-1]
+        try:
+            last_t = float(tail.split(b",", 1)[0])
+        except ValueError:
+            last_t = None
+    return path, rows, last_t
+
+
+def _ended_text(how: dict) -> str:
+    if "signal" in how:
+        return f"the worker process was killed by signal {_describe_signal(how['signal_number'])}"
+    if "exit_code" in how:
+        return f"the worker process exited with status {how['exit_code']}"
+    return "the worker process ended"
+
+
+def _fmu_log_tail(run_dir: Path, instance: str | None, n: int = 5) -> list:
+    p = run_dir / "fmu_messages.log"
+    if instance is None or not p.exists():
+        return []
+    try:
+        with open(p, encoding="utf-8", errors="replace") as fh:
+            lines = [ln.rstrip("\n") for ln in fh if ln.startswith(f"{instance}: ")]
+    except OSError:
+        return []
+    return [ln[len(instance) + 2:] for ln in lines[-n:]]
+
+
+def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last_t, run_dir):
+    from . import master as M
+
+    sim = system.simulation
+    code = int(snap["phase"])
+    phase = M.PHASES[code] if 0 <= code < len(M.PHASES) else "?"
+    idx = int(snap["inst"])
+    inst = system.order[idx] if 0 <= idx < len(system.order) else None
+    model = system.instances[inst].model_name if inst else None
+    in_run = code == M.PHASES.index("run")
+    t = float(snap["time"]) if in_run else sim.start
+    step = int(snap["step"]) if in_run else None
+    if inst:
+        doing = (f"while stepping '{inst}' ({model})" if in_run else
+                 f"during {phase} of '{inst}' ({model})")
+    else:
+        doing = f"during {phase}"
+    where = f" in macro step {step} at t = {t!r}" if in_run else f" (t = {t!r})"
+    kept = (f"{rows} rows kept (up to t = {last_t!r})" if rows else "no rows recorded")
+    log = _fmu_log_tail(run_dir, inst)
+    status = "failed"
+    if killed is None:
+        kind = "worker_died"
+        how = dict(how_exit)
+        if internal is not None:
+            text = f"internal error in the worker: {internal['internal']} {doing}{where}"
+            kind, how = "exception", dict(how_exit, exception=internal["internal"])
+        else:
+            text = f"{_ended_text(how_exit)} {doing}{where}"
+    else:
+        kind, how, text = killed
+        how = dict(how, **how_exit)
+        if kind == "step_timeout":
+            text = (f"step_timeout: no progress for more than simulation.step_timeout = "
+                    f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")
+        elif kind == "timeout":
+            text = (f"timeout: the run took longer than simulation.timeout = {how['limit_s']} s "
+                    f"of wall time and did not stop within {how['grace_s']} s ({doing}{where}); "
+                    "the worker was killed")
+        elif kind == "interrupted":
+            status = "interrupted"
+            if text is None:
+                text = (f"interrupted ({how.get('signal')}): the worker did not stop within "
+                        f"{how.get('grace_s')} s ({doing}{where}) and was killed")
+            else:
+                text = f"{text} {doing}{where}"
+    last = f"; FMU says: {' | '.join(log[-2:])[:400]}" if log and kind == "worker_died" else ""
+    return RunFailure(f"{text}; {kept}{last}", status=status, instance=inst, model=model,
+                      time=t, kind=kind, phase=M.PHASE_GROUP.get(phase, phase), how=how,
+                      step=step, log=log)
+
+
+def _failure_from_status(status: dict) -> RunFailure:
+    val = status.get("value")
+    try:
+        val = float(val) if val is not None else None
+    except (TypeError, ValueError):
+        val = None
+    return RunFailure(status.get("message", ""), status=status.get("status", "failed"),
+                      instance=status.get("instance"), variable=status.get("variable"),
+                      time=status.get("time"), value=val, fmi_status=status.get("fmi_status"),
+                      log=status.get("log") or [], kind=status.get("kind"),
+                      phase=status.get("phase"), model=status.get("model"),
+                      how=status.get("how") or {}, step=status.get("step"))
