@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 
-from pppauv_fmu_base import PppauvSlave, ModelError
+from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
+
+use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
 
 ETA = ("x", "y", "z", "theta", "psi")

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import copy
 import math
+import os
+import sys
 import traceback
 
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
@@ -52,6 +54,24 @@ _VARI = {
     "continuous": Fmi2Variability.continuous,
     "constant": Fmi2Variability.constant,
 }
+
+
+def use_this_bundle(model_file: str) -> None:
+    """Call at the top of a model script, before its ``pppmath`` imports.
+
+    pythonfmu runs every FMU in the host's one interpreter, so the bundled package (renamed
+    ``pppmath_<hash>`` by the build) is imported once, from the resources folder of the first
+    FMU instantiated; its submodules are found through that folder later. A host that deletes
+    an FMU's extraction folder after use (``fmpy.simulate_fmu`` does) then breaks every later
+    FMU needing a submodule not imported yet (ModuleNotFoundError in fmi2Instantiate). The
+    package path therefore gets this FMU's own copy first (same hash = same content)."""
+    pkg = sys.modules.get("pppmath")
+    if pkg is None:
+        return
+    mine = os.path.join(os.path.dirname(os.path.abspath(model_file)), "pppmath")
+    path = getattr(pkg, "__path__", None)
+    if path is not None and os.path.isdir(mine) and mine not in list(path):
+        path.insert(0, mine)
 
 
 class ModelError(Exception):

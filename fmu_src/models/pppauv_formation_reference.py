@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 
-from pppauv_fmu_base import PppauvSlave, ModelError
+from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
+
+use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.reference import HelixPath, slot_offset, formation_reference
 
 CH = ("x", "y", "z", "theta", "psi")

@@ -4,7 +4,9 @@ After doStep(t, h) the outputs are U_d(t + h). The plant holds them over its nex
 """
 from __future__ import annotations
 
-from pppauv_fmu_base import PppauvSlave, ModelError
+from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
+
+use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.disturbance import Disturbance
 
 CH = ("x", "y", "z", "theta", "psi")

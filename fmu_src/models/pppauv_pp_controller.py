@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 from dataclasses import fields
 
-from pppauv_fmu_base import PppauvSlave, ModelError
+from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
+
+use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.channel_core import (ControllerConfig, ControllerCore, tracking_errors, CHANNELS,
                                   FMU_PARAMETER_NAMES as FMU_NAME, config_from_fmu)
 from pppmath.envelope import validate_parameters
