@@ -1141,6 +1141,8 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                       "timeseries": recording.CSV_NAME,
                       "timeseries_sha256": recording.file_sha256(rec.final),
                       "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+            if status["execution"] == "worker":    # this is the worker; pid = the supervisor
+                status.update(pid=os.getppid(), worker_pid=os.getpid())
             if failure is not None and getattr(failure, "traceback", None):
                 status["traceback"] = failure.traceback
             recording.write_json_atomic(run_dir / "status.json", status)

@@ -50,6 +50,7 @@ from pathlib import Path
 
 from .errors import RunFailure
 
+CRASH_LOG = "worker_crash.log"   # Python stack of a worker killed by SIGSEGV/SIGABRT/... (faulthandler)
 EXIT_INTERNAL = 70     # the worker caught an internal error (reported in its summary)
 EXIT_ORPHAN = 71       # the worker ended itself after its supervisor died
 GRACE = 2.0            # seconds between a stop request and SIGKILL
@@ -162,15 +163,46 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
     except OSError:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
+    crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
     _arm_parent_death(ppid, beat)
+    try:    # for operators and tests: which process runs the FMUs (only the worker writes now)
+        from .recording import read_json, write_json_atomic
+
+        st0 = read_json(Path(run_dir) / "status.json")
+        st0["worker_pid"] = os.getpid()
+        write_json_atomic(Path(run_dir) / "status.json", st0)
+    except Exception:
+        pass
     res = execute(system, run_dir, meta, emit=lambda msg="": _send(wfd, {"emit": str(msg)}),
                   postprocess=postprocess, beat=beat, flush_seconds=0.0,
                   signals=(signal.SIGTERM,))
     _send(wfd, {"result": {"status": res.status, "message": res.message,
                            "steps_done": res.steps_done, "wall_time": res.wall_time,
                            "warnings": list(res.warnings)}})
+    if crash is not None:
+        try:
+            import faulthandler
+
+            faulthandler.disable()
+            crash.close()
+            os.unlink(Path(run_dir) / CRASH_LOG)
+        except Exception:
+            pass
     return res.exit_code
+
+
+def _crash_log(run_dir):
+    """faulthandler into the run folder (not the terminal): the Python stack of a fatal signal
+    in an FMU is kept as worker_crash.log and named in status.json."""
+    try:
+        import faulthandler
+
+        fh = open(Path(run_dir) / CRASH_LOG, "w", encoding="utf-8")
+        faulthandler.enable(file=fh, all_threads=False)
+        return fh
+    except Exception:
+        return None
 
 
 def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid):
@@ -403,6 +435,15 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
         status = {}
     finished = status.get("status") in ("ok", "failed", "interrupted")
     clean_exit = how_exit.get("exit_code") in (0, 1, 130) and result is not None
+    crash = run_dir / CRASH_LOG
+    crash_text = ""
+    try:
+        if crash.exists():
+            crash_text = crash.read_text(encoding="utf-8", errors="replace")
+            if not crash_text.strip():
+                crash.unlink()
+    except OSError:
+        pass
     if finished:
         # the worker recorded the run itself; it may have died afterwards (free, plots)
         if not clean_exit or killed is not None:
@@ -413,6 +454,9 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
             if internal:
                 note += f": internal error {internal['internal']}"
             status["worker_exit"] = dict(how_exit, phase=phase, note=note)
+            if crash_text.strip():
+                status["crash_log"] = CRASH_LOG
+                status["crash_stack"] = _crash_frame(crash_text)
             if status.get("status") == "ok" and phase == "postprocess":
                 status.setdefault("postprocess_errors", []).append(note)
             recording.write_json_atomic(run_dir / "status.json", status)
@@ -445,6 +489,9 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
               "worker_exit": dict(how_exit, pid=pid)}
     if internal is not None:
         status["traceback"] = internal.get("traceback")
+    if crash_text.strip():
+        status["crash_log"] = CRASH_LOG
+        status["crash_stack"] = _crash_frame(crash_text)
     recording.write_json_atomic(run_dir / "status.json", status)
     meta["wall_time"] = wall
     meta["warnings"] = list(system.warnings)
@@ -452,6 +499,22 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     return M.RunResult(status=failure.status, run_dir=run_dir, series=LazySeries(run_dir),
                        system=system, wall_time=wall, message=failure.message, failure=failure,
                        steps_done=steps, warnings=list(system.warnings))
+
+
+def _crash_frame(text: str) -> list:
+    """The innermost frames of the crashing thread from a faulthandler dump."""
+    lines = text.splitlines()
+    try:
+        i = next(k for k, ln in enumerate(lines)
+                 if ln.startswith(("Current thread", "Stack (most recent call first)")))
+    except StopIteration:
+        i = 0
+    frames = []
+    for ln in lines[i + 1:]:
+        if not ln.strip().startswith("File "):
+            break
+        frames.append(ln.strip())
+    return frames[:4]
 
 
 def recover(run_dir):
@@ -524,7 +587,7 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
             text = f"{_ended_text(how_exit)} {doing}{where}"
     else:
         kind, how, text = killed
-        how = dict(how, **how_exit)
+        how = dict(how, killed_by_supervisor="SIGKILL")
         if kind == "step_timeout":
             text = (f"step_timeout: no progress for more than simulation.step_timeout = "
                     f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")

@@ -21,6 +21,8 @@ FIXTURES = {  # model name -> unique module file
     "FixtureClock": "fixture_clock.py",
     "FixtureRaises": "fixture_raises.py",
     "FixtureNan": "fixture_nan.py",
+    "FixtureHang": "fixture_hang.py",
+    "FixtureCrash": "fixture_crash.py",
 }
 # extra modelDescription attributes (pythonfmu 0.7 writes no units or bounds)
 ATTRS = {

@@ -163,9 +163,10 @@ def status_of(run_dir):
 
 
 def test_exception_in_do_step_stops_cleanly_and_keeps_results(tmp_path, fixture_fmus):
+    # in a worker process: a Python exception inside a pythonfmu model can corrupt the
+    # interpreter it runs in (later FMU loads/frees may segfault), so never in the test process
     r = run(tmp_path, failing_toml(fixture_fmus, tmp_path / "runs", "FixtureRaises",
-                                   "{ fail_time = 0.5 }").replace("bad.y", "bad.y"),
-            )
+                                   "{ fail_time = 0.5 }"), isolate=True)
     assert r.status == "failed" and r.exit_code == 1
     st = status_of(r.run_dir)
     assert st["status"] == "failed" and st["instance"] == "bad"
@@ -176,9 +177,9 @@ def test_exception_in_do_step_stops_cleanly_and_keeps_results(tmp_path, fixture_
     disk = read_timeseries(r.run_dir / "timeseries.csv")
     assert [round(t, 12) for t in disk["time"]] == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5]
     assert "fixture failure on purpose" in (r.run_dir / "fmu_messages.log").read_text()
-    # the process is still fine: a new run in the same interpreter works
+    # this process is still fine: a new run works
     ok = run(tmp_path, failing_toml(fixture_fmus, tmp_path / "runs", "FixtureRaises",
-                                    "{ fail_time = 5.0 }"))
+                                    "{ fail_time = 5.0 }"), isolate=True)
     assert ok.status == "ok"
 
 
