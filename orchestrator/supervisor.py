@@ -51,6 +51,7 @@ from pathlib import Path
 from .errors import RunFailure
 
 CRASH_LOG = "worker_crash.log"   # Python stack of a worker killed by SIGSEGV/SIGABRT/... (faulthandler)
+_CRASH_TMP = ".worker_crash.log"  # written by the worker; renamed by the supervisor if not empty
 EXIT_INTERNAL = 70     # the worker caught an internal error (reported in its summary)
 EXIT_ORPHAN = 71       # the worker ended itself after its supervisor died
 GRACE = 2.0            # seconds between a stop request and SIGKILL
@@ -186,7 +187,7 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
 
             faulthandler.disable()
             crash.close()
-            os.unlink(Path(run_dir) / CRASH_LOG)
+            os.unlink(Path(run_dir) / _CRASH_TMP)
         except Exception:
             pass
     return res.exit_code
@@ -198,7 +199,7 @@ def _crash_log(run_dir):
     try:
         import faulthandler
 
-        fh = open(Path(run_dir) / CRASH_LOG, "w", encoding="utf-8")
+        fh = open(Path(run_dir) / _CRASH_TMP, "w", encoding="utf-8")
         faulthandler.enable(file=fh, all_threads=False)
         return fh
     except Exception:
@@ -435,12 +436,14 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
         status = {}
     finished = status.get("status") in ("ok", "failed", "interrupted")
     clean_exit = how_exit.get("exit_code") in (0, 1, 130) and result is not None
-    crash = run_dir / CRASH_LOG
+    crash = run_dir / _CRASH_TMP
     crash_text = ""
     try:
         if crash.exists():
             crash_text = crash.read_text(encoding="utf-8", errors="replace")
-            if not crash_text.strip():
+            if crash_text.strip():
+                os.replace(crash, run_dir / CRASH_LOG)
+            else:
                 crash.unlink()
     except OSError:
         pass
