@@ -251,13 +251,21 @@ def nu_dot_desired(eta, nu, U):
 
 
 class Vehicle:
-    """One vehicle model: forces, ODE right-hand side and the exact inverse (SPEC §1, [S-7])."""
+    """One vehicle model: forces, ODE right-hand side and the exact inverse (SPEC §1, [S-7]).
+
+    ``forces``, ``derivatives``, ``applied_U`` and ``rk4_step_reference`` are the readable forms
+    on lists; ``rk4_step`` and ``inverse`` (the hot paths of the plant and controller FMUs) are
+    scalar rewrites of the same expressions, evaluated in the same order, so they return
+    bit-identical results (tests/test_vehicle.py checks it).
+    """
 
     def __init__(self, params: VehicleParams | None = None):
         self.p = params or VehicleParams()
         self.m = self.p.W / self.p.g
         self.M = mass_matrix(self.p)
         self.Minv = _inv5(self.M)
+        self._rhs = _make_rhs(self.p, self.m, self.Minv)
+        self._inv = _make_inverse(self.p, self.m, self.M)
 
     # F(nu_r, theta): everything of the force balance except tau (module docstring)
     def forces(self, nu_r, theta):
@@ -303,8 +311,13 @@ class Vehicle:
         """Exact feedback-linearization inverse tau(eta, nu, U) (SPEC §1 [S-7]):
 
         tau = M (nu_dot_des - nu_c_dot) - F(nu_r, theta),  nu_dot_des = J^-1 (U - J_dot nu).
-        U in m/s2, rad/s2; returns tau in N, N.m.  cur_speed = 0 is the 'current unknown' inverse.
+        U in m/s2, rad/s2; returns tau in N, N.m (a new list).  cur_speed = 0 is the 'current
+        unknown' inverse.  Scalar form of :meth:`inverse_reference` (bit-identical).
         """
+        return self._inv(eta, nu, U, cur_speed, cur_dir)
+
+    def inverse_reference(self, eta, nu, U, cur_speed=0.0, cur_dir=0.0):
+        """:meth:`inverse` written with the list helpers (the readable form, for tests)."""
         nd = nu_dot_desired(eta, nu, U)
         uc, vc, wc, ucd, vcd, wcd = current_body(eta, nu, cur_speed, cur_dir)
         nd[0] -= ucd
@@ -324,7 +337,44 @@ class Vehicle:
         return [a[i] + jd[i] for i in range(5)]
 
     def rk4_step(self, eta, nu, tau, dist, cur_speed, cur_dir, h):
-        """One classical RK4 step of length h (s) with inputs held (ZOH). Returns (eta, nu)."""
+        """One classical RK4 step of length h (s) with inputs held (ZOH). Returns (eta, nu),
+        two new lists.  Scalar form of :meth:`rk4_step_reference` (bit-identical)."""
+        x, y, z, th, ps = eta
+        u, v, w, q, r = nu
+        t0, t1, t2, t3, t4 = tau
+        d0, d1, d2, d3, d4 = dist
+        has_dist = bool(d0 or d1 or d2 or d3 or d4)
+        if cur_speed == 0.0:
+            vn = ve = None
+        else:
+            vn, ve = cur_speed * math.cos(cur_dir), cur_speed * math.sin(cur_dir)
+        f = self._rhs
+        a0, a1, a2, a3, a4, b0, b1, b2, b3, b4 = f(th, ps, u, v, w, q, r, t0, t1, t2, t3, t4,
+                                                   has_dist, d0, d1, d2, d3, d4, vn, ve)
+        h2 = 0.5 * h
+        c0, c1, c2, c3, c4, e0, e1, e2, e3, e4 = f(
+            th + h2 * a3, ps + h2 * a4, u + h2 * b0, v + h2 * b1, w + h2 * b2, q + h2 * b3,
+            r + h2 * b4, t0, t1, t2, t3, t4, has_dist, d0, d1, d2, d3, d4, vn, ve)
+        g0, g1, g2, g3, g4, k0, k1, k2, k3, k4 = f(
+            th + h2 * c3, ps + h2 * c4, u + h2 * e0, v + h2 * e1, w + h2 * e2, q + h2 * e3,
+            r + h2 * e4, t0, t1, t2, t3, t4, has_dist, d0, d1, d2, d3, d4, vn, ve)
+        l0, l1, l2, l3, l4, m0, m1, m2, m3, m4 = f(
+            th + h * g3, ps + h * g4, u + h * k0, v + h * k1, w + h * k2, q + h * k3,
+            r + h * k4, t0, t1, t2, t3, t4, has_dist, d0, d1, d2, d3, d4, vn, ve)
+        h6 = h / 6.0
+        return ([x + h6 * (a0 + 2.0 * c0 + 2.0 * g0 + l0),
+                 y + h6 * (a1 + 2.0 * c1 + 2.0 * g1 + l1),
+                 z + h6 * (a2 + 2.0 * c2 + 2.0 * g2 + l2),
+                 th + h6 * (a3 + 2.0 * c3 + 2.0 * g3 + l3),
+                 ps + h6 * (a4 + 2.0 * c4 + 2.0 * g4 + l4)],
+                [u + h6 * (b0 + 2.0 * e0 + 2.0 * k0 + m0),
+                 v + h6 * (b1 + 2.0 * e1 + 2.0 * k1 + m1),
+                 w + h6 * (b2 + 2.0 * e2 + 2.0 * k2 + m2),
+                 q + h6 * (b3 + 2.0 * e3 + 2.0 * k3 + m3),
+                 r + h6 * (b4 + 2.0 * e4 + 2.0 * k4 + m4)])
+
+    def rk4_step_reference(self, eta, nu, tau, dist, cur_speed, cur_dir, h):
+        """:meth:`rk4_step` written with :meth:`derivatives` on lists (the readable form)."""
         f = self.derivatives
         k1e, k1n = f(eta, nu, tau, dist, cur_speed, cur_dir)
         h2 = 0.5 * h
@@ -340,3 +390,136 @@ class Vehicle:
         h6 = h / 6.0
         return ([eta[i] + h6 * (k1e[i] + 2.0 * k2e[i] + 2.0 * k3e[i] + k4e[i]) for i in range(5)],
                 [nu[i] + h6 * (k1n[i] + 2.0 * k2n[i] + 2.0 * k3n[i] + k4n[i]) for i in range(5)])
+
+
+# ----------------------------------------------------------------------------- scalar hot paths
+# The closures below evaluate exactly the expressions of current_body, forces, derivatives,
+# jinv_apply, j_apply, jdot_nu and nu_dot_desired above, term by term in the same order (Python
+# evaluates a + b + c left to right, so a constant factor may be hoisted only where it is the
+# leading factor of a product), with the coefficients bound once per vehicle.
+
+def _force_coefficients(p: VehicleParams, m: float):
+    return (p.X_uu, p.X_wq - m, p.X_qq, p.X_vr + m, p.X_rr, p.W - p.B,
+            p.Y_vv, p.Y_rr, p.Y_ur - m, p.Y_uv, m * p.z_G,
+            p.Z_ww, p.Z_qq, p.Z_uq + m, p.Z_uw,
+            p.M_ww, p.M_qq, p.M_uq, p.M_uw, p.z_G * p.W - p.z_B * p.B,
+            p.N_vv, p.N_rr, p.N_ur, p.N_uv)
+
+
+def _make_rhs(p: VehicleParams, m: float, Minv):
+    """f(th, ps, u, v, w, q, r, tau0..4, has_dist, dist0..4, vn, ve) -> the 10 derivatives
+    (eta_dot, nu_dot) of :meth:`Vehicle.derivatives`; vn is None for no current, else the NED
+    current (speed cos(direction), speed sin(direction))."""
+    (Xuu, Xwq, Xqq, Xvr, Xrr, WB, Yvv, Yrr, Yur, Yuv, mzG, Zww, Zqq, Zuq, Zuw,
+     Mww, Mqq, Muq, Muw, BG, Nvv, Nrr, Nur, Nuv) = _force_coefficients(p, m)
+    ((i00, i01, i02, i03, i04), (i10, i11, i12, i13, i14), (i20, i21, i22, i23, i24),
+     (i30, i31, i32, i33, i34), (i40, i41, i42, i43, i44)) = Minv
+    cos, sin = math.cos, math.sin
+
+    def rhs(th, ps, u, v, w, q, r, t0, t1, t2, t3, t4, has_dist, d0, d1, d2, d3, d4, vn, ve):
+        ct, st, cp, sp = cos(th), sin(th), cos(ps), sin(ps)
+        if vn is None:
+            uc = vc = wc = ucd = vcd = wcd = 0.0
+        else:
+            uc = cp * ct * vn + sp * ct * ve
+            vc = -sp * vn + cp * ve
+            wc = cp * st * vn + sp * st * ve
+            ox = -r * st / ct
+            ucd = -(q * wc - r * vc)
+            vcd = -(r * uc - ox * wc)
+            wcd = -(ox * vc - q * uc)
+        ur, vr, wr = u - uc, v - vc, w - wc
+        # forces(nu_r, th): the relative velocities; q and r are not shifted by the current
+        r0 = t0 + (Xuu * ur * abs(ur) + Xwq * wr * q + Xqq * q * q + Xvr * vr * r
+                   + Xrr * r * r - WB * st)
+        r1 = t1 + (Yvv * vr * abs(vr) + Yrr * r * abs(r) + Yur * ur * r + Yuv * ur * vr
+                   - mzG * q * r)
+        r2 = t2 + (Zww * wr * abs(wr) + Zqq * q * abs(q) + Zuq * ur * q + Zuw * ur * wr
+                   + mzG * q * q + WB * ct)
+        r3 = t3 + (Mww * wr * abs(wr) + Mqq * q * abs(q) + Muq * ur * q + Muw * ur * wr
+                   + mzG * (vr * r - wr * q) - BG * st)
+        r4 = t4 + (Nvv * vr * abs(vr) + Nrr * r * abs(r) + Nur * ur * r + Nuv * ur * vr)
+        n0 = i00 * r0 + i01 * r1 + i02 * r2 + i03 * r3 + i04 * r4
+        n1 = i10 * r0 + i11 * r1 + i12 * r2 + i13 * r3 + i14 * r4
+        n2 = i20 * r0 + i21 * r1 + i22 * r2 + i23 * r3 + i24 * r4
+        n3 = i30 * r0 + i31 * r1 + i32 * r2 + i33 * r3 + i34 * r4
+        n4 = i40 * r0 + i41 * r1 + i42 * r2 + i43 * r3 + i44 * r4
+        n0 += ucd
+        n1 += vcd
+        n2 += wcd
+        if has_dist:
+            n0 += cp * ct * d0 + sp * ct * d1 - st * d2
+            n1 += -sp * d0 + cp * d1
+            n2 += cp * st * d0 + sp * st * d1 + ct * d2
+            n3 += d3
+            n4 += ct * d4
+        return (cp * ct * u - sp * v + cp * st * w,
+                sp * ct * u + cp * v + sp * st * w,
+                -st * u + ct * w,
+                q,
+                r / ct,
+                n0, n1, n2, n3, n4)
+
+    return rhs
+
+
+def _make_inverse(p: VehicleParams, m: float, M):
+    """f(eta, nu, U, speed, direction) -> tau of :meth:`Vehicle.inverse_reference`."""
+    (Xuu, Xwq, Xqq, Xvr, Xrr, WB, Yvv, Yrr, Yur, Yuv, mzG, Zww, Zqq, Zuq, Zuw,
+     Mww, Mqq, Muq, Muw, BG, Nvv, Nrr, Nur, Nuv) = _force_coefficients(p, m)
+    ((m00, m01, m02, m03, m04), (m10, m11, m12, m13, m14), (m20, m21, m22, m23, m24),
+     (m30, m31, m32, m33, m34), (m40, m41, m42, m43, m44)) = M
+    cos, sin = math.cos, math.sin
+
+    def inverse(eta, nu, U, speed, direction):
+        th, ps = eta[3], eta[4]
+        ct, st, cp, sp = cos(th), sin(th), cos(ps), sin(ps)
+        u, v, w, q, r = nu
+        U0, U1, U2, U3, U4 = U
+        # jdot_nu(eta, nu)
+        ox = -r * st / ct
+        cx = q * w - r * v
+        cy = r * u - ox * w
+        cz = ox * v - q * u
+        j0 = cp * ct * cx - sp * cy + cp * st * cz
+        j1 = sp * ct * cx + cp * cy + sp * st * cz
+        j2 = -st * cx + ct * cz
+        j4 = q * r * st / (ct * ct)
+        # nu_dot_desired = J^-1 (U - J_dot nu)
+        a0, a1, a2, a3, a4 = U0 - j0, U1 - j1, U2 - j2, U3 - 0.0, U4 - j4
+        nd0 = cp * ct * a0 + sp * ct * a1 - st * a2
+        nd1 = -sp * a0 + cp * a1
+        nd2 = cp * st * a0 + sp * st * a1 + ct * a2
+        nd3 = a3
+        nd4 = ct * a4
+        # current_body
+        if speed == 0.0:
+            uc = vc = wc = ucd = vcd = wcd = 0.0
+        else:
+            vn, ve = speed * cos(direction), speed * sin(direction)
+            uc = cp * ct * vn + sp * ct * ve
+            vc = -sp * vn + cp * ve
+            wc = cp * st * vn + sp * st * ve
+            oxc = ox
+            ucd = -(q * wc - r * vc)
+            vcd = -(r * uc - oxc * wc)
+            wcd = -(oxc * vc - q * uc)
+        nd0 -= ucd
+        nd1 -= vcd
+        nd2 -= wcd
+        ur, vr, wr = u - uc, v - vc, w - wc
+        F0 = (Xuu * ur * abs(ur) + Xwq * wr * q + Xqq * q * q + Xvr * vr * r + Xrr * r * r
+              - WB * st)
+        F1 = Yvv * vr * abs(vr) + Yrr * r * abs(r) + Yur * ur * r + Yuv * ur * vr - mzG * q * r
+        F2 = (Zww * wr * abs(wr) + Zqq * q * abs(q) + Zuq * ur * q + Zuw * ur * wr
+              + mzG * q * q + WB * ct)
+        F3 = (Mww * wr * abs(wr) + Mqq * q * abs(q) + Muq * ur * q + Muw * ur * wr
+              + mzG * (vr * r - wr * q) - BG * st)
+        F4 = Nvv * vr * abs(vr) + Nrr * r * abs(r) + Nur * ur * r + Nuv * ur * vr
+        return [m00 * nd0 + m01 * nd1 + m02 * nd2 + m03 * nd3 + m04 * nd4 - F0,
+                m10 * nd0 + m11 * nd1 + m12 * nd2 + m13 * nd3 + m14 * nd4 - F1,
+                m20 * nd0 + m21 * nd1 + m22 * nd2 + m23 * nd3 + m24 * nd4 - F2,
+                m30 * nd0 + m31 * nd1 + m32 * nd2 + m33 * nd3 + m34 * nd4 - F3,
+                m40 * nd0 + m41 * nd1 + m42 * nd2 + m43 * nd3 + m44 * nd4 - F4]
+
+    return inverse
