@@ -229,6 +229,14 @@ class ControllerCore:
             "ftsmc": cfg.ftsmc_gains(), "ntsmc": cfg.ntsmc_gains(),
         }[cfg.law]
         self._cmp = {"aftsmc": aftsmc, "ftsmc": ftsmc, "ntsmc": ntsmc}.get(cfg.law)
+        # the fused per-channel form of convert + pp_iftsmc 'exact' (see step)
+        self._fast = None
+        if self._cmp is None and self.variant == "exact":
+            g = self.gains
+            a = g.q / g.p
+            self._fast = (g.alpha, g.beta, a, g.mu, (2.0 - a) * g.mu ** (a - 1.0),
+                          (a - 1.0) * g.mu ** (a - 2.0), a - 1.0, g.kappa1, g.kappa2, g.kappa3,
+                          g.n1, g.n2)
         self.validation_warnings: list[str] = []
         self.events: list = []          # events so far, at most MAX_EVENTS (not part of the state)
 
@@ -293,7 +301,78 @@ class ControllerCore:
 
         ``e``, ``e_dot`` from :func:`tracking_errors`; ``z1d_ddot`` desired acceleration; ``z2`` = η̇
         measured (observer input).  Returns a :class:`StepResult`.
+
+        For PP-IFTSMC 'exact' (the default) this evaluates :func:`conversion.convert` and
+        :func:`control_laws.pp_iftsmc` fused per channel -- only the quantities the law uses,
+        the same expressions in the same order, so the results are bit-identical to
+        :meth:`step_reference` (tests/test_fast_paths.py); every other law takes that path.
         """
+        fast = self._fast
+        if fast is None:
+            return self.step_reference(t, e, e_dot, z1d_ddot, z2)
+        (alpha, beta, a, mu, l1, l2, am1, k1, k2, k3, n1, n2) = fast
+        U = [0.0] * 5
+        Ud = [0.0] * 5
+        rho = [0.0] * 5
+        eps = [0.0] * 5
+        s = [0.0] * 5
+        new_events: list = []
+        compensate = self.compensate
+        observers = self.observers
+        envelopes = self.envelopes
+        log1p, atan, asinh = math.log1p, math.atan, math.asinh
+        for i in range(5):
+            ud = observers[i].estimate(z2[i])
+            Ud[i] = ud
+            udc = ud if compensate else 0.0
+            ei = float(e[i])
+            edi = float(e_dot[i])
+            r, rd, rdd, delta, pos, _, ec, evs = envelopes[i].update_tuple(t, ei)
+            if evs:
+                new_events.extend(evs)
+            # conversion.convert(ec, edi, r, rd, rdd, delta, pos): what the law needs
+            if not (r > 0.0):
+                raise ValueError(f"error conversion: rho = {r!r} must be > 0 (SPEC §3, §4)")
+            w = ec / r
+            if pos:
+                A, B, AmB = w + delta, 1.0 - w, 2.0 * w + (delta - 1.0)
+            else:
+                A, B, AmB = w + 1.0, delta - w, 2.0 * w + (1.0 - delta)
+            if not (A > 0.0 and B > 0.0):
+                convert(ec, edi, r, rd, rdd, delta, pos)   # raises the ValueError
+            ep = 0.5 * log1p(AmB / B)
+            w_dot = (edi - w * rd) / r
+            AB = A * B
+            eps_dot = (1.0 + delta) / (2.0 * AB) * w_dot
+            # control_laws.pp_iftsmc(..., 'exact') with sigfun.sig_reg and control_laws.kappa
+            ax = abs(ep)
+            if ax >= mu:
+                if ep > 0.0:
+                    vs = ep ** a
+                elif ep < 0.0:
+                    vs = -((-ep) ** a)
+                else:
+                    vs = 0.0 if ep == 0.0 else math.nan
+                dvs = a * ax ** am1
+            else:
+                vs, dvs = l1 * ep + l2 * ep * ax, l1 + 2.0 * l2 * ax
+            si = alpha * ep + eps_dot + beta * vs
+            k = k1 * atan(n1 * si) + k2 * abs(si) * asinh(n2 * si) + k3 * si
+            U[i] = (z1d_ddot[i] - udc
+                    - (alpha + beta * dvs) * r * w_dot
+                    - (2.0 * r * AB / (1.0 + delta)) * k
+                    - r * (A - B) / AB * w_dot * w_dot
+                    + 2.0 * rd * w_dot + rdd * w)
+            s[i] = si
+            rho[i] = r
+            eps[i] = ep
+        if new_events and len(self.events) < self.MAX_EVENTS:
+            self.events.extend(new_events[:self.MAX_EVENTS - len(self.events)])
+        return StepResult(U, Ud, rho, eps, s, [float(x) for x in e], new_events)
+
+    def step_reference(self, t: float, e, e_dot, z1d_ddot, z2) -> StepResult:
+        """:meth:`step` composed of the public functions (envelope update, convert, the law):
+        the readable form, and the path of every law but PP-IFTSMC 'exact'."""
         U = [0.0] * 5
         Ud = [0.0] * 5
         rho = [0.0] * 5

@@ -226,6 +226,7 @@ class EnvelopeChannel:
         self.violations = 0.0
         self.rearms = 0.0
         self.perf = None
+        self._band = None
 
     def get_state(self) -> list[float]:
         """[armed, t0, pos, ρ0_eff, δ_eff, violations, rearms] (exact restore via set_state)."""
@@ -239,6 +240,7 @@ class EnvelopeChannel:
             setattr(self, k, float(v))
         self.perf = self._make_perf(self.rho0_eff) if self.armed else None
         self._gmax = None
+        self._band = None
 
     state_size = len(_STATE)
 
@@ -269,12 +271,19 @@ class EnvelopeChannel:
         self.perf = self._make_perf(self.rho0_eff)
         self.armed = 1.0
         self._gmax = None
+        self._band = None
 
     def band(self) -> tuple[float, float, float, float]:
-        """(lo, hi, lo_margin, hi_margin) of w for the current δ and sign case (SPEC §4, §9 P4)."""
-        lo, hi = domain(self.delta_eff, bool(self.pos))
-        span = hi - lo
-        return lo, hi, lo + self.margin * span, hi - self.margin * span
+        """(lo, hi, lo_margin, hi_margin) of w for the current δ and sign case (SPEC §4, §9 P4).
+
+        Cached per arming (δ_eff and the sign case change only in _arm and set_state)."""
+        b = self._band
+        if b is None or b[4] != self.delta_eff or b[5] != self.pos:
+            lo, hi = domain(self.delta_eff, bool(self.pos))
+            span = hi - lo
+            b = self._band = (lo, hi, lo + self.margin * span, hi - self.margin * span,
+                              self.delta_eff, self.pos)
+        return b[:4]
 
     def _w_clamp(self) -> tuple[float, float]:
         if self._gmax is None:
@@ -288,6 +297,27 @@ class EnvelopeChannel:
 
         ``t`` [s] absolute time, ``e`` tracking error [unit].  Returns an :class:`EnvelopeSample`.
         """
+        return EnvelopeSample(*self.update_tuple(t, e))
+
+    def update_tuple(self, t: float, e: float) -> tuple:
+        """:meth:`update` returning a plain tuple in the EnvelopeSample field order (the hot
+        path of the controller core: no NamedTuple per channel and step)."""
+        b = self._band
+        if (self.armed and b is not None and b[4] == self.delta_eff and b[5] == self.pos
+                and self._gmax is not None):
+            # armed, nothing to re-arm unless the margin band is left: the common case
+            rho, rd, rdd = self.perf.eval(t - self.t0)
+            w = e / rho
+            if b[2] < w < b[3]:
+                gl, gh = self._gmax
+                if w > gh:
+                    return rho, rd, rdd, self.delta_eff, bool(self.pos), w, gh * rho, ()
+                if w < gl:
+                    return rho, rd, rdd, self.delta_eff, bool(self.pos), w, gl * rho, ()
+                return rho, rd, rdd, self.delta_eff, bool(self.pos), w, e, ()
+        return self._update_full(t, e)
+
+    def _update_full(self, t: float, e: float) -> tuple:
         events: list = []
         if not self.armed:
             self._arm(t, e, events)
@@ -327,7 +357,7 @@ class EnvelopeChannel:
         elif wc < gl:
             wc = gl
         e_c = e if wc == w else wc * rho
-        return EnvelopeSample(rho, rd, rdd, self.delta_eff, bool(self.pos), w, e_c, tuple(events))
+        return rho, rd, rdd, self.delta_eff, bool(self.pos), w, e_c, tuple(events)
 
     def arm_for_display(self, t: float, e: float) -> None:
         """Arm (P1 only, no P3, no events) when the envelope is only reported, e.g. for the
