@@ -198,6 +198,24 @@ def test_fmutool_check_and_fmpy_validate_are_clean(five, name):
     assert res.returncode == 0 and "No problems found" in res.stdout, res.stdout + res.stderr
 
 
+def test_fmutool_check_fails_on_a_semantic_error(five, tmp_path):
+    """The check above is not vacuous: an output declared fixed is reported (exit status 7)."""
+    import zipfile
+
+    bad = tmp_path / "bad.fmu"
+    with zipfile.ZipFile(five["OceanDisturbance"]) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(b'causality="output" variability="continuous"',
+                                    b'causality="output" variability="fixed"', 1)
+            dst.writestr(info, data)
+    res = subprocess.run([str(BIN / "fmutool"), "-input", str(bad), "-check"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0
+    assert "cannot be combined" in res.stdout + res.stderr
+
+
 # ------------------------------------------------------------------------ legal sequences
 
 @pytest.mark.parametrize("name", NAMES)
