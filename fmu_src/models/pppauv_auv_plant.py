@@ -6,6 +6,7 @@ parameter ``max_internal_step``; its inputs (tau, dist, current) are held over t
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 
 from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
@@ -22,6 +23,10 @@ TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
 ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
 TAU_MAX = tuple(f"{n}_max" for n in TAU)
 ETA_DOT = tuple(f"{n}_dot" for n in ETA)
+OUT_ALL = ETA + NU + ETA_DOT
+_read_tau = itemgetter(*TAU)
+_read_limits = itemgetter(*TAU_MAX)
+_read_dist = itemgetter(*DIST)
 ETA_DESC = ("north position", "east position", "depth (down)", "pitch angle", "heading (continuous)")
 NU_DESC = ("surge velocity", "sway velocity", "heave velocity", "pitch rate", "yaw rate")
 
@@ -102,19 +107,13 @@ class AuvPlant(PppauvSlave):
 
     def _publish(self):
         eta, nu = self._eta, self._nu
-        d = self.__dict__
-        d.update(zip(ETA, eta))
-        d.update(zip(NU, nu))
-        d.update(zip(ETA_DOT, j_apply(eta, nu)))
+        self.__dict__.update(zip(OUT_ALL, eta + nu + j_apply(eta, nu)))
 
     def _step(self, t, h):
         d = self.__dict__
-        tau = []
-        for n, nm in zip(TAU, TAU_MAX):
-            lim = d[nm]
-            val = d[n]
-            tau.append(lim if val > lim else (-lim if val < -lim else val))
-        dist = [d["dist_x"], d["dist_y"], d["dist_z"], d["dist_theta"], d["dist_psi"]]
+        tau = [lim if val > lim else (-lim if val < -lim else val)
+               for val, lim in zip(_read_tau(d), _read_limits(d))]
+        dist = _read_dist(d)
         cs, cd = d["current_speed"], d["current_direction"]
         nsub = max(1, math.ceil(h / d["max_internal_step"] - 1e-9))
         hs = h / nsub

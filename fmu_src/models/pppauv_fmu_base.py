@@ -96,6 +96,8 @@ class PppauvSlave(Fmi2Slave):
         self._start_time = 0.0
         self._vr_names = {}      # value reference -> attribute name (filled on first use)
         self._vr_lists = {}      # (kind, tuple of value references) -> tuple of names
+        self._real_getters = {}  # tuple of value references -> itemgetter over __dict__
+        self._real_names = {}    # tuple of value references -> tuple of Real names
         self._inputs_get = None  # itemgetter over the Real inputs (built on the first doStep)
 
     # ------------------------------------------------------------------ declaration
@@ -276,16 +278,24 @@ class PppauvSlave(Fmi2Slave):
         return names
 
     def get_real(self, vrs):
-        """fmi2GetReal: one attribute read per reference (pythonfmu's generic path checks types
-        per call). In initialization mode the outputs are first computed from the values set
-        so far (they are InitialUnknowns)."""
+        """fmi2GetReal: one C-level itemgetter over the attribute dict per call, cached per list
+        of value references (pythonfmu's generic path checks types per call). In
+        initialization mode the outputs are first computed from the values set so far (they
+        are InitialUnknowns). Every Real variable holds a Python float (declared with float(),
+        set from C as floats, computed by float arithmetic)."""
         if self._phase == "initialization":
             self._preview()
-        g = self.__dict__
-        return [float(g[n]) for n in self._names_tuple(vrs, "Real")]
+        get = self._real_getters.get(tuple(vrs))
+        if get is None:
+            names = self._names_tuple(vrs, "Real")
+            get = self._real_getters[tuple(vrs)] = _tuple_getter(names)
+        return list(get(self.__dict__))
 
     def set_real(self, vrs, values):
-        self.__dict__.update(zip(self._names_tuple(vrs, "Real"), values))
+        names = self._real_names.get(tuple(vrs))
+        if names is None:
+            names = self._real_names[tuple(vrs)] = self._names_tuple(vrs, "Real")
+        self.__dict__.update(zip(names, values))
 
     def get_integer(self, vrs):
         if self._phase == "initialization":

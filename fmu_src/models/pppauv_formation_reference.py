@@ -19,6 +19,7 @@ DDUNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
 OUT_D = tuple(f"{c}_d" for c in CH)
 OUT_D_DOT = tuple(f"{c}_d_dot" for c in CH)
 OUT_D_DDOT = tuple(f"{c}_d_ddot" for c in CH)
+OUT_ALL = OUT_D + OUT_D_DOT + OUT_D_DDOT
 
 
 class FormationReference(PppauvSlave):
@@ -76,10 +77,7 @@ class FormationReference(PppauvSlave):
         self._set_outputs(*formation_reference(t, self._path, *self._ab))
 
     def _set_outputs(self, z1d, z2d, zdd):
-        d = self.__dict__
-        d.update(zip(OUT_D, z1d))
-        d.update(zip(OUT_D_DOT, z2d))
-        d.update(zip(OUT_D_DDOT, zdd))
+        self.__dict__.update(zip(OUT_ALL, [*z1d, *z2d, *zdd]))
 
     def _step(self, t, h):
         self._publish(t + h)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields
+from operator import itemgetter
 
 from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
@@ -35,6 +36,13 @@ OUT_E = tuple(f"e_{c}" for c in CH)
 OUT_RHO = tuple(f"rho_{c}" for c in CH)
 OUT_EPS = tuple(f"eps_{c}" for c in CH)
 OUT_S = tuple(f"s_{c}" for c in CH)
+#: every Real output written by a step, in the order of _step's value list
+OUT_ALL = TAU + OUT_U + OUT_UD + OUT_E + OUT_RHO + OUT_EPS + OUT_S
+#: the Real inputs read by a step: eta, nu, z1d, z2d, z1d_ddot
+IN_ALL = (STATE_IN + tuple(f"{c}_d" for c in CH) + tuple(f"{c}_d_dot" for c in CH)
+          + tuple(f"{c}_d_ddot" for c in CH))
+_read_inputs = itemgetter(*IN_ALL)
+_read_limits = itemgetter(*TAU_MAX)
 
 #: ControllerConfig field -> (unit, description). Every gain is an FMU parameter (FMU-CONTRACT §2).
 PARAM_DOC = {
@@ -205,17 +213,14 @@ class PPController(PppauvSlave):
                 self.log(f"[{self.instance_name}] warning: {w}")
             self._validated_h = h
         d = self.__dict__
-        eta = [d["x"], d["y"], d["z"], d["theta"], d["psi"]]
-        nu = [d["u"], d["v"], d["w"], d["q"], d["r"]]
+        x = _read_inputs(d)
+        eta, nu, z1d, z2d, zdd = x[0:5], x[5:10], x[10:15], x[15:20], x[20:25]
         theta_max = d["theta_max"]
         if not abs(eta[3]) < theta_max:
             raise ModelError(f"|theta| = {abs(eta[3]):.6g} rad >= theta_max = {theta_max} (SPEC §1)")
-        if not abs(d["theta_d"]) < theta_max:
-            raise ModelError(f"|theta_d| = {abs(d['theta_d']):.6g} rad >= theta_max = {theta_max}")
+        if not abs(z1d[3]) < theta_max:
+            raise ModelError(f"|theta_d| = {abs(z1d[3]):.6g} rad >= theta_max = {theta_max}")
         z2 = j_apply(eta, nu)
-        z1d = [d["x_d"], d["y_d"], d["z_d"], d["theta_d"], d["psi_d"]]
-        z2d = [d["x_d_dot"], d["y_d_dot"], d["z_d_dot"], d["theta_d_dot"], d["psi_d_dot"]]
-        zdd = [d["x_d_ddot"], d["y_d_ddot"], d["z_d_ddot"], d["theta_d_ddot"], d["psi_d_ddot"]]
         e, e_dot = tracking_errors(eta, z2, z1d, z2d)
         res = core.step(t, e, e_dot, zdd, z2)
         U = res.U
@@ -229,26 +234,19 @@ class PPController(PppauvSlave):
         veh = self._veh
         tau = veh.inverse(eta, nu, U, cs, cd)
         sat = False
-        for i, n in enumerate(TAU_MAX):
-            lim = d[n]
+        for i, lim in enumerate(_read_limits(d)):
             if tau[i] > lim:
                 tau[i], sat = lim, True
             elif tau[i] < -lim:
                 tau[i], sat = -lim, True
         U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
         core.advance(U_applied, h)
-        up = d.update
-        up(zip(TAU, tau))
-        up(zip(OUT_U, U))
-        up(zip(OUT_UD, res.Ud_hat))
-        up(zip(OUT_E, res.e))
-        up(zip(OUT_RHO, res.rho))
-        up(zip(OUT_EPS, res.eps))
-        up(zip(OUT_S, res.s))
-        d["violations"] = core.violations
-        d["rearms"] = core.rearms
-        for ev in res.events:
-            self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
+        d.update(zip(OUT_ALL, tau + U + res.Ud_hat + res.e + res.rho + res.eps + res.s))
+        if res.events:   # the counters change only together with an event (SPEC §9 P4)
+            d["violations"] = core.violations
+            d["rearms"] = core.rearms
+            for ev in res.events:
+                self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
 
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):
