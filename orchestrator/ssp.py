@@ -4,7 +4,8 @@ The dict has the structure of a scenario TOML file (what ``orchestrator.run_scen
 ``orchestrator.scenario.load_scenario`` accept), so every check of the setup phase applies:
 
 * ``[fmus]``: one entry per FMU file the components use (absolute paths into the extracted
-  package, a per-content cache folder under the temp directory that later runs reuse);
+  package: ``$PPPAUV_SSP_CACHE``, default ``<temp dir>/pppauv-cosim-ssp``, one folder per
+  package content, extracted once and reused by later runs and other processes);
 * ``[instances.NAME]``: one per ``ssd:Component``; the values of its ``ssd:ParameterBinding``
   (inline ``ssd:ParameterValues`` or an ``.ssv`` file) go to ``parameters`` or, for inputs, to
   ``start`` (causality from the FMU's modelDescription);

@@ -38,6 +38,20 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
 STOP = 2.0
 
 
+@pytest.fixture(scope="module", autouse=True)
+def ssp_cache(tmp_path_factory):
+    """Extract packages under the test's tmp folder, not the user's cache in the temp dir."""
+    import os
+
+    old = os.environ.get("PPPAUV_SSP_CACHE")
+    os.environ["PPPAUV_SSP_CACHE"] = str(tmp_path_factory.mktemp("ssp_cache"))
+    yield
+    if old is None:
+        os.environ.pop("PPPAUV_SSP_CACHE", None)
+    else:
+        os.environ["PPPAUV_SSP_CACHE"] = old
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     return tmp_path_factory.mktemp("runs")
