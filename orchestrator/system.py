@@ -314,12 +314,25 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
     from fmpy import read_model_description
 
     shown = spec if builtin else f"'{spec}'"
-    if not path.exists():
+    if len(shown) > 200:
+        shown = shown[:100] + "..." + shown[-60:]
+    try:
+        exists = path.exists()
+        is_file = path.is_file()
+        is_zip = is_file and zipfile.is_zipfile(path)
+    except (OSError, ValueError) as exc:   # name too long, permission, NUL, loops ...
+        raise err(f"cannot open {shown}: {getattr(exc, 'strerror', None) or exc}",
+                  "check the path (relative to the scenario file)") from None
+    if not exists and path.is_symlink():
+        raise err(f"{shown} is a symbolic link to nothing (or a loop of links)",
+                  "point it at an FMU file")
+    if not exists:
         raise err(f"file {shown} not found (looked at {path})",
                   "check the path (relative to the scenario file) or use \"builtin:NAME\"")
-    if not path.is_file():
-        raise err(f"{shown} is a directory, not an FMU file", "give the path of a .fmu file")
-    if not zipfile.is_zipfile(path):
+    if not is_file:
+        raise err(f"{shown} is a directory, not an FMU file" if path.is_dir() else
+                  f"{shown} is not a regular file", "give the path of a .fmu file")
+    if not is_zip:
         raise err(f"{shown} is not an FMU (not a zip archive)",
                   "give a .fmu file exported by an FMI 2.0 tool")
     try:
@@ -329,6 +342,11 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                 raise err(f"{shown} has no modelDescription.xml at the top level of the archive",
                           "it is a zip but not an FMU; re-export it")
             xml = zf.read("modelDescription.xml")
+            heads = {}
+            for n in names:     # the first bytes of every binary (checked below)
+                if n.startswith("binaries/") and not n.endswith("/"):
+                    with zf.open(n) as fh:
+                        heads[n] = fh.read(20)
     except ScenarioError:
         raise
     except Exception as exc:  # BadZipFile, zlib.error, CRC errors, truncated archives ...
@@ -336,6 +354,13 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{' '.join(str(exc).split())[:200]})", "re-export or re-copy the FMU")
     if not xml.strip():
         raise err(f"{shown} has an empty modelDescription.xml", "re-export the FMU")
+    import re
+
+    m = re.search(rb'fmiVersion\s*=\s*["\']([^"\']*)["\']', xml[:4096])
+    if m and not m.group(1).decode("ascii", "replace").startswith("2."):
+        ver = m.group(1).decode("ascii", "replace")[:20]
+        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0",
+                  "export it as FMI 2.0 Co-Simulation")
     warn = None
     try:
         md = read_model_description(str(path), validate=True)
@@ -366,6 +391,10 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{have_txt})",
                   "compile it for " + plat + (" (it ships sources: fmpy compile)" if srcs else
                                               " or use an FMU built for this platform"))
+    problem = _binary_problem(heads.get(binary, b""), plat)
+    if problem:
+        raise err(f"{shown}: {binary} is not a shared library for {plat} ({problem})",
+                  "re-export the FMU for this platform")
     variables = {}
     for v in md.modelVariables:
         t = v.type
@@ -391,6 +420,28 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                    variables=variables, no_feedthrough=no_ft, model_description=md,
                    validation_warning=warn)
     return info
+
+
+def _binary_problem(head: bytes, plat: str) -> str | None:
+    """Why ``head`` (the first bytes of the FMU's binary) cannot be this platform's shared
+    library, or None. Cheap magic-number checks (ELF / Mach-O / PE), no loading."""
+    if plat.startswith("linux"):
+        if head[:4] != b"\x7fELF":
+            return "not an ELF file"
+        bits = {1: 32, 2: 64}.get(head[4] if len(head) > 4 else 0)
+        want = 64 if plat.endswith("64") else 32
+        if bits != want:
+            return f"an ELF file for {bits or '?'}-bit, this is {want}-bit"
+        if len(head) >= 18 and head[16:18] not in (b"\x03\x00", b"\x00\x03"):   # ET_DYN
+            return "an ELF file that is not a shared object"
+        return None
+    if plat.startswith("darwin"):
+        magics = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe",
+                  b"\xfe\xed\xfa\xcf", b"\xfe\xed\xfa\xce")
+        return None if head[:4] in magics else "not a Mach-O file"
+    if plat.startswith("win"):
+        return None if head[:2] == b"MZ" else "not a Windows DLL"
+    return None
 
 
 def _builtin_paths(names: list, scenario: Scenario, log) -> dict:
@@ -493,7 +544,10 @@ def _fmt(x):
 def _var_dym(name, fmu: FmuInfo, causalities=None):
     cands = [v.name for v in fmu.variables.values()
              if causalities is None or v.causality in causalities]
-    return did_you_mean(name, cands) or did_you_mean(name, list(fmu.variables))
+    # a variable of the wanted causality first, also a looser match ('xo' -> 'x0'), before any
+    # variable at all (which could not be used there)
+    return (did_you_mean(name, cands) or did_you_mean(name, cands, cutoff=0.5)
+            or did_you_mean(name, list(fmu.variables)))
 
 
 # ----------------------------------------------------------------------------------------------
