@@ -99,7 +99,15 @@ def did_you_mean(word: str, candidates, n: int = 1, cutoff: float = 0.6) -> str:
     import difflib
 
     cands = [str(c) for c in candidates]
-    matches = difflib.get_close_matches(str(word), cands, n=n, cutoff=cutoff)
+    matches = difflib.get_close_matches(str(word), cands, n=max(n, 3), cutoff=cutoff)
+    if len(matches) > 1:   # equally close candidates are all named ('stp': 'stop' or 'step')
+        score = {m: difflib.SequenceMatcher(None, str(word), m).ratio() for m in matches}
+        best = score[matches[0]]
+        ties = [m for m in matches if score[m] >= best - 1e-12]
+        if len(ties) > 1:      # fewest edits (a swap of neighbours is one) breaks the tie
+            dist = {m: _edits(str(word).lower(), m.lower()) for m in ties}
+            ties = [m for m in ties if dist[m] == min(dist.values())]
+        matches = ties if len(ties) > 1 else ties[:1] if ties else matches[:n]
     if not matches:
         lower = {c.lower(): c for c in cands}
         if str(word).lower() in lower:
@@ -109,3 +117,19 @@ def did_you_mean(word: str, candidates, n: int = 1, cutoff: float = 0.6) -> str:
     if len(matches) == 1:
         return f"did you mean '{matches[0]}'?"
     return "did you mean " + " or ".join(f"'{m}'" for m in matches) + "?"
+
+
+def _edits(a: str, b: str) -> int:
+    """Optimal-string-alignment distance (insert, delete, substitute, swap neighbours)."""
+    d = [[0] * (len(b) + 1) for _ in range(len(a) + 1)]
+    for i in range(len(a) + 1):
+        d[i][0] = i
+    for j in range(len(b) + 1):
+        d[0][j] = j
+    for i in range(1, len(a) + 1):
+        for j in range(1, len(b) + 1):
+            cost = a[i - 1] != b[j - 1]
+            d[i][j] = min(d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + cost)
+            if i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                d[i][j] = min(d[i][j], d[i - 2][j - 2] + 1)
+    return d[len(a)][len(b)]

@@ -50,30 +50,19 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
     unless ``overwrite`` and it looks like a run folder). Else a fresh
     ``directory/<stem>-<YYYYmmdd-HHMMSS>[-N]`` -- an existing folder is never reused."""
     if out is not None:
-        p = Path(out)
-        if p.exists():
-            if not p.is_dir():
-                raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
-                                    hint="pick another folder")
-            if any(p.iterdir()):
-                if not overwrite:
-                    raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
-                                        hint="pick another folder or add --overwrite")
-                if not any((p / m).exists() for m in RUN_MARKERS):
-                    raise ScenarioError(f"'{p}' is not empty and does not look like a "
-                                        "pppauv-cosim run folder (no status.json)", file="--out",
-                                        hint="refusing to delete it; pick another folder")
-                import shutil
-
-                shutil.rmtree(p)
-        p.mkdir(parents=True, exist_ok=True)
-        return p
+        try:
+            return _make_out_dir(Path(out), overwrite)
+        except ScenarioError:
+            raise
+        except (OSError, ValueError) as exc:
+            raise ScenarioError(f"cannot use '{out}': {getattr(exc, 'strerror', None) or exc}",
+                                file="--out", hint="pick a writable folder") from None
     base = Path(directory)
     try:
         base.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ScenarioError(f"cannot create '{base}': {exc.strerror}", key="outputs.directory",
-                            hint="pick a writable folder") from None
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(f"cannot create '{base}': {getattr(exc, 'strerror', None) or exc}",
+                            key="outputs.directory", hint="pick a writable folder") from None
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     name = f"{stem}-{stamp}"
     n = 1
@@ -84,6 +73,31 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
             return p
         except FileExistsError:
             n += 1
+        except OSError as exc:
+            raise ScenarioError(f"cannot create '{p}': {exc.strerror or exc}",
+                                key="outputs.directory", hint="pick a writable folder") from None
+
+
+def _make_out_dir(p: Path, overwrite: bool) -> Path:
+    """``--out DIR``: refused if it exists and is not empty, unless ``overwrite`` and it looks like
+    a run folder (status.json or metadata.json in it)."""
+    if p.exists():
+        if not p.is_dir():
+            raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
+                                hint="pick another folder")
+        if any(p.iterdir()):
+            if not overwrite:
+                raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
+                                    hint="pick another folder or add --overwrite")
+            if not any((p / m).exists() for m in RUN_MARKERS):
+                raise ScenarioError(f"'{p}' is not empty and does not look like a "
+                                    "pppauv-cosim run folder (no status.json)", file="--out",
+                                    hint="refusing to delete it; pick another folder")
+            import shutil
+
+            shutil.rmtree(p)
+    p.mkdir(parents=True, exist_ok=True)
+    return p
 
 
 # ----------------------------------------------------------------------------------------------

@@ -135,6 +135,7 @@ DEFAULTS = {
 }
 
 MAX_STEPS = 200_000_000
+LONG_RUN_STEPS = 20_000_000     # more macro steps than this: a warning (hours of wall time)
 
 # ----------------------------------------------------------------------------------------------
 # data
@@ -256,7 +257,8 @@ def _error(file, override_keys, key, message, hint=None) -> ScenarioError:
     if key and override_keys:
         for ok, text in override_keys.items():
             if key == ok or key.startswith(ok + ".") or key.startswith(ok + "["):
-                label = f"{file} (--set {text})"
+                shown = text if len(text) <= 100 else text[:70] + "..." + text[-20:]
+                label = f"{file} (--set {shown})"
                 break
     return ScenarioError(message, file=label, key=key, hint=hint)
 
@@ -278,7 +280,12 @@ def _tname(v) -> str:
 
 
 def _show(v) -> str:
-    s = repr(v)
+    import datetime as _dt
+
+    if isinstance(v, (_dt.date, _dt.time)):      # TOML dates and times
+        s = v.isoformat()
+    else:
+        s = repr(v)
     return s if len(s) <= 60 else s[:57] + "..."
 
 
@@ -500,7 +507,9 @@ def read_toml(path: Path, label: str) -> dict:
         raise ScenarioError("is a directory, not a scenario file", file=label,
                             hint="give the path of a .toml file") from None
     except OSError as exc:
-        raise ScenarioError(f"cannot read: {exc.strerror}", file=label) from None
+        raise ScenarioError(f"cannot read: {exc.strerror or exc}", file=label) from None
+    except ValueError as exc:   # e.g. an embedded NUL in the path
+        raise ScenarioError(f"cannot read: {exc}", file=label, hint="check the path") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -564,6 +573,8 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
         _check_interval(ctx, simulation, "outputs.interval", warnings)
     if not outputs["directory"].strip():
         raise ctx.err("outputs.directory", "must not be empty", 'write e.g. directory = "runs"')
+    if "\x00" in outputs["directory"]:
+        raise ctx.err("outputs.directory", "contains a NUL character", "give a folder path")
 
     # --- [metrics] / [plots]: settings of the results layer, checked against its defaults table
     results = {sec: _results_section(ctx, data, sec) for sec in RESULTS_SECTIONS}
@@ -578,6 +589,9 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
         if not isinstance(spec, str) or not spec.strip():
             raise ctx.err(f"fmus.{name}", f"expected a path or \"builtin:NAME\", got {_show(spec)}",
                           'write e.g. plant = "builtin:AuvPlant"')
+        if "\x00" in spec:
+            raise ctx.err(f"fmus.{name}", f"the path {_show(spec)} contains a NUL character",
+                          "give the path of a .fmu file")
         fmus[name] = spec.strip()
 
     # --- formation
@@ -714,17 +728,24 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
         raise ctx.err("simulation.stop", f"must be > start ({start}), got {stop}",
                       "increase stop or decrease start")
     span = stop - start
+    if not math.isfinite(span):
+        raise ctx.err("simulation.stop", f"stop - start = {stop} - ({start}) is not a finite "
+                      "number", "use start and stop of a sensible size")
     if step > span:
         raise ctx.err("simulation.step", f"{step} is longer than the run ({span} s)",
                       "use a step below stop - start")
     ratio = span / step
     if not math.isfinite(span) or not math.isfinite(ratio) or ratio > MAX_STEPS:
-        raise ctx.err("simulation.step", f"{step} gives {ratio:.3g} steps (limit {MAX_STEPS:.0e})",
-                      "use a larger step or a shorter run")
+        raise ctx.err("simulation.step", f"{step} gives {ratio:.3g} steps (limit {MAX_STEPS:.0e}) "
+                      f"over stop - start = {span:.6g} s", "use a larger step or a shorter run")
     if step < 1e-12 * max(abs(start), abs(stop)):
         raise ctx.err("simulation.step", f"{step} is below the floating-point resolution of the "
                       f"times ({start} .. {stop})", "use a larger step or start nearer to 0")
     n = math.floor(ratio + 1e-9)
+    if n > LONG_RUN_STEPS:
+        warnings.append(f"{ctx.file}: simulation.step: {n:.3g} macro steps -- at a few hundred "
+                        "microseconds each this run takes hours; set simulation.timeout to bound "
+                        "it")
     end = start + n * step
     if abs(end - stop) > 1e-9 * max(1.0, abs(stop)):
         warnings.append(f"{ctx.file}: simulation.stop: stop - start = {span} is not a multiple "
@@ -751,7 +772,15 @@ def _check_interval(ctx, s: SimulationSpec, key, warnings):
     if oi < s.step * (1 - 1e-9):
         raise ctx.err(key, f"{oi} is shorter than the step {s.step}",
                       "record at most once per step: use a multiple of simulation.step")
-    k = max(1, round(oi / s.step))
+    ratio = oi / s.step
+    n = max(1, s.n_steps)
+    if not math.isfinite(ratio) or ratio > n:
+        # longer than the run: the first and the last sample only
+        warnings.append(f"{ctx.file}: {key}: {oi} is longer than the run; recording the first "
+                        "and the last sample only")
+        s.record_every = n
+        return
+    k = max(1, round(ratio))
     if abs(k * s.step - oi) > 1e-9 * oi:
         warnings.append(f"{ctx.file}: {key}: {oi} is not a multiple of step = {s.step}; "
                         f"recording every {k} steps ({k * s.step!r} s)")
