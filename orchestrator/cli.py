@@ -101,7 +101,7 @@ def _cmd_check(args) -> int:
     from .master import setup
 
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
-    for w in system.warnings:
+    for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
         _warn(w)
     if not args.quiet:
         sim = system.simulation
@@ -122,7 +122,7 @@ def _cmd_run(args) -> int:
     from .master import run_system, setup
 
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
-    for w in system.warnings:
+    for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
         _warn(w)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
                      log=_warn, postprocess=not args.no_postprocess,

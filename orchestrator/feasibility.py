@@ -24,15 +24,32 @@ from fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offse
 from .system import add_feasibility_check
 
 _SPEC_FIX = "see SPEC §9 (robust-product requirements) and README 'Deviations from the paper'"
+#: initial position errors above this [m] get a setup warning (measured with the defaults: a
+#: follower 104 m off its slot converges, 204 m off the plant's pitch diverges within 1.3 s)
+LARGE_INITIAL_ERROR = 100.0
+
+
+#: where a [formation] scenario sets the parameters of each expanded block
+_FORMATION_TABLE = {"PPController": "formation.controller", "AuvPlant": "formation.plant",
+                    "FormationReference": "formation.reference",
+                    "OceanDisturbance": "formation.disturbance_params"}
 
 
 def _key(inst, name):
-    return inst.setting_key(name) or f"{inst.key}.parameters.{name}"
+    """The scenario key that sets (or would set) parameter ``name`` of ``inst``."""
+    k = inst.setting_key(name)
+    if k:
+        return k
+    if inst.key == "formation":      # an expanded block: its parameter table in [formation]
+        return f"{_FORMATION_TABLE.get(inst.model_name, 'formation.' + inst.name)}.{name}"
+    return f"{inst.key}.parameters.{name}"
 
 
 def _fmu_name_of(problem: str) -> str | None:
     """The FMU parameter a validate_parameters()/validate() message is about."""
     head = problem.split(" ", 1)[0]
+    if head == "a1*h":                     # explicit FT-SMDO stability a1*h < 2
+        return "a1"
     field = head.split("[", 1)[0]
     if "[" in head and field in ("rho_inf", "Ud_dot_max"):       # rho_inf[0] (x) -> rho_inf_x
         try:
@@ -54,7 +71,17 @@ def _connected(system, inst, var, model):
 
 
 def check_pp_controller(system, inst):
-    """SPEC §9 checks of one PPController instance (see module docstring)."""
+    """SPEC §9 checks of one PPController instance (see module docstring). The math layer also
+    reports its findings with warnings.warn: they are collected as setup warnings (one line
+    each), never printed as Python warnings."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _check_pp_controller(system, inst)
+
+
+def _check_pp_controller(system, inst):
     get = inst.value
     try:
         cfg = config_from_fmu(get)
@@ -109,8 +136,17 @@ def _check_initial_state(system, inst, cfg, plant, ref, theta_max):
     if not abs(z1d[3]) < theta_max:
         raise system.error(ref.key, f"the reference pitch |theta_d| = {abs(z1d[3]):.4g} rad is not "
                            f"below theta_max = {theta_max} (SPEC §1)", "reduce the climb rate")
+    e, _ = tracking_errors(z1, [0.0] * 5, z1d, [0.0] * 5)
+    far = [(c, ei) for c, ei in zip(CHANNELS[:3], e[:3]) if abs(ei) > LARGE_INITIAL_ERROR]
+    if far and cfg.auto_rho0:
+        lst = ", ".join(f"|e_{c}(t0)| = {abs(ei):.4g} m" for c, ei in far)
+        system.warn(
+            f"{system.file}: {plant.key}: large initial tracking error of '{inst.name}' ({lst}): "
+            f"the envelope starts at rho0 = |e|/w0 = {max(abs(ei) for _, ei in far) / cfg.w0:.4g} "
+            "m and the control effort grows with it; beyond about 100 m the plant may leave its "
+            "valid range (|theta| >= theta_max) -- start nearer to the reference or limit "
+            "tau_*_max")
     if not cfg.auto_rho0:
-        e, _ = tracking_errors(z1, [0.0] * 5, z1d, [0.0] * 5)
         rho0 = cfg.rho0
         bad = [(c, ei) for c, ei in zip(CHANNELS, e) if not abs(ei) < rho0]
         if bad:

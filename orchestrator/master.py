@@ -479,6 +479,38 @@ class _Interrupt:
         return False
 
 
+class _PythonWarningsToLog:
+    """During a run, Python warnings (pythonfmu models run in this interpreter and may call
+    warnings.warn) go to fmu_messages.log as one line each instead of the terminal."""
+
+    def __init__(self, sink):
+        self.sink = sink
+        self.count = 0
+        self._old = None
+
+    def __enter__(self):
+        import warnings
+
+        self._old = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            self.count += 1
+            try:
+                self.sink("python", f"[WARNING] {category.__name__}: {message} "
+                                    f"({os.path.basename(str(filename))}:{lineno})")
+            except Exception:
+                pass
+
+        warnings.showwarning = show
+        return self
+
+    def __exit__(self, *exc):
+        import warnings
+
+        warnings.showwarning = self._old
+        return False
+
+
 class Master:
     """Runs a checked :class:`~orchestrator.system.System`. ``recorder`` gets ``write(t, row)``
     (row in ``system.signals`` order); observers get the same samples."""
@@ -1109,7 +1141,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     warnings = list(system.warnings)
     wall0 = time.perf_counter()
     sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
-    with _Interrupt(beat, signals=sig) as intr:
+    with _Interrupt(beat, signals=sig) as intr, _PythonWarningsToLog(sink) as pyw:
         try:
             try:
                 master.run(interrupt=intr, timeout=system.simulation.timeout, shutdown=False)
@@ -1157,6 +1189,9 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
             master.shutdown()
             if msg_file[0] is not None:
                 msg_file[0].close()
+    if pyw.count:
+        emit(f"warning: the FMUs issued {pyw.count} Python warning(s) during the run; see "
+             f"{run_dir / 'fmu_messages.log'}")
     series = rec.series()
     result = RunResult(status=st, run_dir=run_dir, series=series, system=system, wall_time=wall,
                        message=msg, failure=failure, steps_done=master.steps_done,
