@@ -273,3 +273,29 @@ def test_kill_9_of_the_cli_stops_its_worker_cleanly(tmp_path, fixture_fmus):
     assert st["status"] == "interrupted" and "SIGTERM" in st["message"]
     assert (out / "timeseries.csv").exists() and not (out / "timeseries.partial.csv").exists()
     assert len(read_timeseries(out)["time"]) == st["rows"] > 1
+
+
+def test_second_ctrl_c_kills_a_hung_worker_at_once(tmp_path, fixture_fmus):
+    p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", "FixtureHang",
+                                   "{ hang_time = 0.3 }"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out)],
+                            cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(lambda: _running_status(out))
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        so, se = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130 and "Traceback" not in se, se
+    assert took < 1.5            # no grace period after the second Ctrl-C
+    st = status_of(out)
+    assert (st["status"], st["instance"]) == ("interrupted", "bad")
+    assert "SIGINT twice" in st["message"] and st["how"]["forced"] is True
+    assert_rows_up_to(out, 0.3)
