@@ -164,6 +164,13 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
     except OSError:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
+    from .master import HB_STOP, HB_STOP_SIG, STOP_SIGNAL
+
+    def on_term(signum, frame):   # until execute() installs its own: a clean stop
+        beat[HB_STOP_SIG] = signum
+        beat[HB_STOP] = STOP_SIGNAL
+
+    signal.signal(signal.SIGTERM, on_term)
     crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
     _arm_parent_death(ppid, beat)
@@ -277,50 +284,52 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
             f.flush()
         except Exception:
             pass
-    wall0 = time.perf_counter()
-    ppid = os.getpid()
-    pid = os.fork()
-    if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
-        _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid)
-    os.close(wfd)
-    bar = None
-    if show_bar:
-        try:
-            from tqdm import tqdm
-
-            bar = tqdm(total=sim.n_steps, unit="step", file=sys.stderr, mininterval=0.5,
-                       dynamic_ncols=True, leave=False, desc=system.scenario.stem)
-        except Exception:
-            bar = None
-    run_code = M.PHASES.index("run")
-    shut_code = M.PHASES.index("shutdown")
-    writing_code = M.PHASES.index("writing results")
-    watched = set(range(M.PHASES.index("instantiate"), run_code + 1)) | {shut_code}
-    buf = bytearray()
-    messages = []
-    killed = None          # why the supervisor killed the worker: (kind, how, text)
-    wstatus = None
-    last_key, last_change = None, time.monotonic()
-    t_start = last_change
-    stop_at, stop_kind = None, None
-    handled = 0
-    bar_pos = 0
-
-    def handle_lines(final=False):
-        nonlocal buf
-        while b"\n" in buf:
-            line, _, rest = bytes(buf).partition(b"\n")
-            buf = bytearray(rest)
-            try:
-                obj = json.loads(line.decode("utf-8", "replace"))
-            except ValueError:
-                continue
-            if "emit" in obj:
-                emit(obj["emit"])
-            else:
-                messages.append(obj)
-
+    # the handlers are in place before the fork: no signal is lost in between (the worker
+    # replaces them: SIGINT ignored, SIGTERM a clean stop)
     with _Signals() as sigs:
+        wall0 = time.perf_counter()
+        ppid = os.getpid()
+        pid = os.fork()
+        if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
+            _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid)
+        os.close(wfd)
+        bar = None
+        if show_bar:
+            try:
+                from tqdm import tqdm
+
+                bar = tqdm(total=sim.n_steps, unit="step", file=sys.stderr, mininterval=0.5,
+                           dynamic_ncols=True, leave=False, desc=system.scenario.stem)
+            except Exception:
+                bar = None
+        run_code = M.PHASES.index("run")
+        shut_code = M.PHASES.index("shutdown")
+        writing_code = M.PHASES.index("writing results")
+        watched = set(range(M.PHASES.index("instantiate"), run_code + 1)) | {shut_code}
+        buf = bytearray()
+        messages = []
+        killed = None          # why the supervisor killed the worker: (kind, how, text)
+        wstatus = None
+        last_key, last_change = None, time.monotonic()
+        t_start = last_change
+        stop_at, stop_kind = None, None
+        handled = 0
+        bar_pos = 0
+
+        def handle_lines(final=False):
+            nonlocal buf
+            while b"\n" in buf:
+                line, _, rest = bytes(buf).partition(b"\n")
+                buf = bytearray(rest)
+                try:
+                    obj = json.loads(line.decode("utf-8", "replace"))
+                except ValueError:
+                    continue
+                if "emit" in obj:
+                    emit(obj["emit"])
+                else:
+                    messages.append(obj)
+
         try:
             while True:
                 try:
