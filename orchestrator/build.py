@@ -88,6 +88,31 @@ def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
     names = list(BUILTIN_FMUS) if names is None else list(names)
     out = build_dir()
     out.mkdir(parents=True, exist_ok=True)
+    with _build_lock(out):
+        return _ensure_built(names, out, force, log)
+
+
+class _build_lock:
+    """An exclusive lock on build/.lock: concurrent runs (sweeps, parallel tests) build each FMU
+    once and never read a half-written one."""
+
+    def __init__(self, folder: Path):
+        self.path = folder / ".lock"
+
+    def __enter__(self):
+        self.fh = open(self.path, "a+")
+        try:
+            import fcntl
+            fcntl.flock(self.fh, fcntl.LOCK_EX)
+        except ImportError:     # no fcntl (Windows): builds are not serialised
+            pass
+        return self
+
+    def __exit__(self, *exc):
+        self.fh.close()         # closing releases the lock
+
+
+def _ensure_built(names, out, force, log) -> dict[str, Path]:
     paths = {}
     for name in names:
         if name in NATIVE_FMUS:
@@ -157,7 +182,7 @@ def _build_one(name: str, dest: Path) -> None:
         script_dst = tmp_src / f"{script.stem}_{h}.py"
         script_dst.write_text(pattern.sub(lambda m: rename[m.group(1)], script.read_text()))
         sys.path.insert(0, str(tmp_src))   # so the builder can import the renamed modules
-        tmp = dest.with_name(name + ".tmp.fmu")
+        tmp = dest.with_name(f"{name}.{os.getpid()}.tmp.fmu")
         tmp.parent.mkdir(parents=True, exist_ok=True)
         if tmp.exists():
             tmp.unlink()

@@ -18,6 +18,7 @@ naming the block, never the CLI. ``--in-process`` runs them in the CLI process i
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import os
 import sys
 
@@ -134,6 +135,9 @@ def _cmd_run(args) -> int:
     if res.status != "ok":
         print(f"{PROG}: run {res.status}: {res.message}", file=sys.stderr)
     if not args.quiet:
+        summary = Path(res.run_dir) / "summary.txt" if res.run_dir else None
+        if res.ok and summary is not None and summary.is_file():
+            print(summary.read_text().rstrip())
         print(f"run folder: {res.run_dir}")
         print(f"status: {res.status}" + ("" if res.ok else f" ({res.message})"))
         print(f"wall time: {res.wall_time:.3f} s; simulated {done:.6g} s "

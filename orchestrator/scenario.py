@@ -528,8 +528,12 @@ def load_scenario(source, overrides=None) -> Scenario:
     ``source``: path (str/Path) of a TOML file, or a dict with the same structure (relative FMU
     paths are then relative to the current directory; an extra string key ``name`` names the run
     folders, default "scenario"). ``overrides``: list of ``'k=v'`` strings.
-    Raises :class:`ScenarioError` on every problem.
+    Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
+    into the same dict form by :func:`orchestrator.ssp.scenario_dict_from_ssp`.
     """
+    if not isinstance(source, dict) and str(source).lower().endswith((".ssp", ".ssd")):
+        from .ssp import scenario_dict_from_ssp
+        source = scenario_dict_from_ssp(source)
     if isinstance(source, dict):
         data = copy.deepcopy(source)
         path = None
