@@ -160,6 +160,8 @@ def worker_profile(spec):
 def worker_ecos(spec):  # noqa: D401 - see run_ecos
     from benchmarks.ecos import run_ecos
 
+    if spec.get("pin") is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, set(spec["pin"]))
     system = _system(spec)
     best = None
     for _ in range(spec["repeat"]):
@@ -444,7 +446,7 @@ def main(argv=None):
 
         sig = [f"leader.{n}" for n in ETA + NU] + [f"leader_ctrl.{n}" for n in TAU]
         ecos_runs, jac_runs = [], []
-        for _ in range(repeat):
+        for _ in range(max(repeat, 5)):    # ecospy's step time varies a lot between runs
             ecos_runs.append(_spawn({"kind": "ecos", "N": 0, "stop": stop,
                                      "algorithm": "jacobi", "repeat": 1, "signals": sig}))
             jac_runs.append(_spawn({"kind": "jacobi", "N": 0, "stop": stop,
@@ -485,6 +487,10 @@ def main(argv=None):
                 ov = "" if label.startswith("direct") else \
                     f"{_us(w - fw, n, 1):>9.1f} {_us(c - fc, n, 1):>7.1f}"
                 out(f"  {label:<50} {_us(w, n, 1):>8.1f} {_us(c, n, 1):>7.1f} {ov}")
+            walls = sorted(_us(r["wall"], n, 1) for r in good_e)
+            out(f"  ecospy's {len(walls)} runs: {', '.join(f'{w:.0f}' for w in walls)} us/step "
+                "(wall; its step time varies strongly between runs, ours within a few %: "
+                "the best run is compared)")
             out(f"  both record the plant state and tau (15 signals) every 0.1 s; "
                 f"overhead = us/step - the direct floor; {stop} s simulated, {n} steps; "
                 f"max |ours - ecospy| = {worst:.3g} over the plant states and tau (ecos "
