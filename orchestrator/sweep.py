@@ -954,8 +954,11 @@ def _execute(c: Campaign, todo: list, workers, scheduler, quiet, emit, force=Fal
                 rec = fut.result()
             except Exception as exc:  # the task itself failed (worker lost, ...)
                 rec = _base_record(r.run_id, r.index, r.values)
+                hint = (f"; the workers must see the campaign folder {c.folder.resolve()} "
+                        "(a shared file system) and have this package installed"
+                        if isinstance(exc, (OSError, ImportError)) else "")
                 rec.update(status="failed", error_kind="worker",
-                           error=f"the Dask task failed: {type(exc).__name__}: {exc}")
+                           error=f"the Dask task failed: {type(exc).__name__}: {exc}{hint}")
             if read_record(run_dir) is None:   # remote worker without the shared folder
                 run_dir.mkdir(parents=True, exist_ok=True)
                 write_json_atomic(run_dir / RECORD, rec)
