@@ -121,7 +121,7 @@ OUTPUTS = {
     "directory": Field("str", "runs", "folder of the run folders (relative to the cwd)"),
 }
 TOP = ("description", "simulation", "fmus", "instances", "connections", "connect_by_name",
-       "formation", "outputs", "metrics", "plots")
+       "formation", "outputs", "metrics", "plots", "sweep")   # [sweep]: read by `sweep` only
 RESULTS_SECTIONS = ("metrics", "plots")   # settings of the results layer (orchestrator.defaults)
 
 #: the defaults table (section -> key -> default); None = derived or required

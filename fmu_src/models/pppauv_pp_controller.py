@@ -189,8 +189,9 @@ class PPController(PppauvSlave):
             raise ModelError("parameter validation failed (SPEC §9 P8): " + "; ".join(problems))
         self._core, self._veh = self._build()
         self._validated_h = None
-        e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
-        self.__dict__.update(zip(OUT_E, e))
+        # initial outputs: the tracking error; tau, U, ... stay 0 until the first doStep, so every
+        # host (Jacobi ones included) starts from the same, host-independent values
+        self._preview()
 
     def _preview(self):
         e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
@@ -212,6 +213,16 @@ class PPController(PppauvSlave):
             for w in core.validation_warnings:
                 self.log(f"[{self.instance_name}] warning: {w}")
             self._validated_h = h
+        tau, U, res, U_applied = self._control(t)
+        self._core.advance(U_applied, h)
+        self._publish_outputs(tau, U, res)
+        if res.events:
+            for ev in res.events:
+                self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
+
+    def _control(self, t):
+        """SPEC §7 steps 1-6 at time t from the current inputs: (tau, U, StepResult, U_applied)."""
+        core = self._core
         d = self.__dict__
         x = _read_inputs(d)
         eta, nu, z1d, z2d, zdd = x[0:5], x[5:10], x[10:15], x[15:20], x[20:25]
@@ -240,13 +251,14 @@ class PPController(PppauvSlave):
             elif tau[i] < -lim:
                 tau[i], sat = -lim, True
         U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
-        core.advance(U_applied, h)
+        return tau, U, res, U_applied
+
+    def _publish_outputs(self, tau, U, res):
+        d = self.__dict__
         d.update(zip(OUT_ALL, tau + U + res.Ud_hat + res.e + res.rho + res.eps + res.s))
         if res.events:   # the counters change only together with an event (SPEC §9 P4)
-            d["violations"] = core.violations
-            d["rearms"] = core.rearms
-            for ev in res.events:
-                self.log(f"[{self.instance_name}] envelope event at t = {t:.6g} s: {ev}")
+            d["violations"] = self._core.violations
+            d["rearms"] = self._core.rearms
 
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):

@@ -180,8 +180,8 @@ def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, ma
     (docs/ARCHITECTURE.md): at t_k the controller samples the plant state, the reference and
     computes τ_k (SPEC §7 with the exact inverse and the observer fed U_applied); the plant then
     integrates [t_k, t_k+1) with RK4 sub-steps ≤ ``max_internal_step`` and the disturbance held at
-    U_d(t_k). ``delay=0`` is Gauss–Seidel; ``delay=1`` applies τ_{k−1} (τ_{−1} = 0), which is what a
-    Jacobi master does. Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
+    U_d(t_k). ``delay=0`` is Gauss–Seidel; ``delay=1`` applies τ_{k−1} (τ_{−1} = 0, the controller
+    FMU's initial output), which is what a Jacobi master does. Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
     (e, U, τ computed at t_k; eta, nu the state at t_k).
     """
     cfg = ControllerConfig() if cfg is None else cfg
