@@ -124,7 +124,7 @@ class _Compiled(_m.Algorithm):
         for fn, vr, nv, buf, k in s.outs:
             out.append(f"{indent}st = {self._call(ns, fn, s, vr, nv, buf)}")
             out.append(f"{indent}if st > 1:")
-            out.append(f"{indent}    raise StepFail({sk}, 'fmi2Get*', st, t + {s.h!r})")
+            out.append(f"{indent}    raise StepFail({sk}, {_m.GET_NAMES[k]!r}, st, t + {s.h!r})")
         if s.rbuf is not None:
             rk = self._names(ns, "r", s.rbuf)
             out.append(f"{indent}x = sum({rk}[:])")

@@ -271,28 +271,41 @@ def _split_links(links):
     return plain, scaled
 
 
-def _pull_inputs(s):
-    """Copy connected source outputs into s's input buffers and set them on the FMU."""
-    _copy(s.snap_links)
-    for dbuf, c, d, sbuf, a, b, g, o in s.links:
-        if g is None:
-            dbuf[c:d] = sbuf[a:b]
-        else:
-            dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+def _copy_split(plain, scaled):
+    """Copy the links of :func:`_split_links`: plain ones as slices, scaled ones with gain/offset."""
+    for dbuf, c, d, sbuf, a, b in plain:
+        dbuf[c:d] = sbuf[a:b]
+    for dbuf, c, d, sbuf, a, b, g, o in scaled:
+        dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+
+
+def _set_inputs(s, t):
+    """Set s's input buffers on the FMU; t (or None) names the time of a failure."""
     comp = s.comp
     for fn, vr, n, buf in s.ins:
         st = fn(comp, vr, n, buf)
         if st > 1:
-            raise _StepFail(s, "fmi2Set*", st, None)
+            raise _StepFail(s, "fmi2Set*", st, t)
+
+
+def _pull_inputs(s):
+    """Copy connected source outputs into s's input buffers and set them on the FMU."""
+    _copy(s.snap_links)
+    _copy(s.links)
+    _set_inputs(s, None)
+
+
+#: FMI getter names per variable kind, for failure reports
+GET_NAMES = {"R": "fmi2GetReal", "I": "fmi2GetInteger", "B": "fmi2GetBoolean"}
 
 
 def _read_outputs(s, t):
+    """Read s's outputs into its buffers; a non-OK status or a non-finite Real output at t fails."""
     comp = s.comp
     for fn, vr, n, buf, k in s.outs:
         st = fn(comp, vr, n, buf)
         if st > 1:
-            raise _StepFail(s, {"R": "fmi2GetReal", "I": "fmi2GetInteger", "B": "fmi2GetBoolean"}[k],
-                            st, t)
+            raise _StepFail(s, GET_NAMES[k], st, t)
     rb = s.rbuf
     if rb is not None:
         x = sum(rb[:])
@@ -316,36 +329,16 @@ class GaussSeidel(Algorithm):
         beat = self.master.beat
         active = self.master.schedule(m)
         for s in active:
-            for dbuf, c, d, sbuf, a, b in s.sn_plain:
-                dbuf[c:d] = sbuf[a:b]
-            for dbuf, c, d, sbuf, a, b, g, o in s.sn_scaled:
-                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
+            _copy_split(s.sn_plain, s.sn_scaled)
         for s in active:
-            for dbuf, c, d, sbuf, a, b in s.ft_plain:
-                dbuf[c:d] = sbuf[a:b]
-            for dbuf, c, d, sbuf, a, b, g, o in s.ft_scaled:
-                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
-            comp = s.comp
+            _copy_split(s.ft_plain, s.ft_scaled)
             beat[HB_INST] = s.index
-            for fn, vr, nv, buf in s.ins:
-                st = fn(comp, vr, nv, buf)
-                if st > 1:
-                    raise _StepFail(s, "fmi2Set*", st, t)
+            _set_inputs(s, t)
             hs = s.h if m + s.rate <= n else (n - m) * h
-            st = s.do_step(comp, t, hs, 1)
+            st = s.do_step(s.comp, t, hs, 1)
             if st > 1:
                 raise _StepFail(s, "fmi2DoStep", st, t)
-            for fn, vr, nv, buf, k in s.outs:
-                st = fn(comp, vr, nv, buf)
-                if st > 1:
-                    raise _StepFail(s, "fmi2Get*", st, t + hs)
-            rb = s.rbuf
-            if rb is not None:
-                x = sum(rb[:])
-                if x - x != 0.0:
-                    for i, v in enumerate(rb):
-                        if not math.isfinite(v):
-                            raise _NonFinite(s, s.rnames[i], v, t + hs)
+            _read_outputs(s, t + hs)
 
 
 class Jacobi(Algorithm):
@@ -360,15 +353,8 @@ class Jacobi(Algorithm):
         active = self.master.schedule(m)
         for s in active:
             beat[HB_INST] = s.index
-            for dbuf, c, d, sbuf, a, b in s.all_plain:
-                dbuf[c:d] = sbuf[a:b]
-            for dbuf, c, d, sbuf, a, b, g, o in s.all_scaled:
-                dbuf[c:d] = [x * gi + oi for x, gi, oi in zip(sbuf[a:b], g, o)]
-            comp = s.comp
-            for fn, vr, nv, buf in s.ins:
-                st = fn(comp, vr, nv, buf)
-                if st > 1:
-                    raise _StepFail(s, "fmi2Set*", st, t)
+            _copy_split(s.all_plain, s.all_scaled)
+            _set_inputs(s, t)
         for s in active:
             hs = s.h if m + s.rate <= n else (n - m) * h
             beat[HB_INST] = s.index
@@ -377,19 +363,8 @@ class Jacobi(Algorithm):
                 raise _StepFail(s, "fmi2DoStep", st, t)
         for s in active:
             hs = s.h if m + s.rate <= n else (n - m) * h
-            comp = s.comp
             beat[HB_INST] = s.index
-            for fn, vr, nv, buf, k in s.outs:
-                st = fn(comp, vr, nv, buf)
-                if st > 1:
-                    raise _StepFail(s, "fmi2Get*", st, t + hs)
-            rb = s.rbuf
-            if rb is not None:
-                x = sum(rb[:])
-                if x - x != 0.0:
-                    for i, v in enumerate(rb):
-                        if not math.isfinite(v):
-                            raise _NonFinite(s, s.rnames[i], v, t + hs)
+            _read_outputs(s, t + hs)
 
 
 ALGORITHMS = {"gauss-seidel": GaussSeidel, "jacobi": Jacobi}
