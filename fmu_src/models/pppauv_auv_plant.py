@@ -13,22 +13,15 @@ from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
 
-ETA = ("x", "y", "z", "theta", "psi")
-NU = ("u", "v", "w", "q", "r")
-TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
-DIST = ("dist_x", "dist_y", "dist_z", "dist_theta", "dist_psi")
-ETA_UNITS = ("m", "m", "m", "rad", "rad")
-NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
-TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
-ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
+from pppmath.interface import (ETA, NU, TAU, DIST, ETA_UNITS, NU_UNITS, TAU_UNITS, ACC_UNITS,
+                               ETA_DESC, NU_DESC)
+
 TAU_MAX = tuple(f"{n}_max" for n in TAU)
 ETA_DOT = tuple(f"{n}_dot" for n in ETA)
 OUT_ALL = ETA + NU + ETA_DOT
 _read_tau = itemgetter(*TAU)
 _read_limits = itemgetter(*TAU_MAX)
 _read_dist = itemgetter(*DIST)
-ETA_DESC = ("north position", "east position", "depth (down)", "pitch angle", "heading (continuous)")
-NU_DESC = ("surge velocity", "sway velocity", "heave velocity", "pitch rate", "yaw rate")
 
 
 class AuvPlant(PppauvSlave):

@@ -11,11 +11,8 @@ from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
 use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
 from pppmath.reference import HelixPath, slot_offset, formation_reference
+from pppmath.interface import CHANNELS as CH, ETA_UNITS, NU_UNITS, ACC_UNITS
 
-CH = ("x", "y", "z", "theta", "psi")
-UNITS = ("m", "m", "m", "rad", "rad")
-DUNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
-DDUNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
 OUT_D = tuple(f"{c}_d" for c in CH)
 OUT_D_DOT = tuple(f"{c}_d_dot" for c in CH)
 OUT_D_DDOT = tuple(f"{c}_d_ddot" for c in CH)
@@ -30,11 +27,11 @@ class FormationReference(PppauvSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for c, u in zip(CH, UNITS):
+        for c, u in zip(CH, ETA_UNITS):
             self._real(f"{c}_d", "output", 0.0, f"desired {c} (z1d, SPEC §2)", u)
-        for c, u in zip(CH, DUNITS):
+        for c, u in zip(CH, NU_UNITS):
             self._real(f"{c}_d_dot", "output", 0.0, f"desired d{c}/dt (z2d, SPEC §2)", u)
-        for c, u in zip(CH, DDUNITS):
+        for c, u in zip(CH, ACC_UNITS):
             self._real(f"{c}_d_ddot", "output", 0.0, f"desired d2{c}/dt2 (z1d_ddot, SPEC §2)", u)
         self._real("R0", "parameter", 60.0, "helix radius of the leader path", "m", vmin=0.0)
         self._real("period", "parameter", 1000.0, "helix period (omega = 2 pi / period)", "s", vmin=0.0)

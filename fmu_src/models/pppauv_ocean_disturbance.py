@@ -7,12 +7,9 @@ from __future__ import annotations
 from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
 use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
-from pppmath.disturbance import Disturbance
+from pppmath.disturbance import Disturbance, PROFILES
+from pppmath.interface import CHANNELS as CH, ACC_UNITS, DIST as OUT
 
-CH = ("x", "y", "z", "theta", "psi")
-UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
-PROFILES = ("none", "paper61", "paper63")
-OUT = tuple(f"dist_{c}" for c in CH)
 
 
 class OceanDisturbance(PppauvSlave):
@@ -23,11 +20,11 @@ class OceanDisturbance(PppauvSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for c, u in zip(CH, UNITS):
+        for c, u in zip(CH, ACC_UNITS):
             self._real(f"dist_{c}", "output", 0.0, f"U_d channel {c} (SPEC §8)", u)
         self._var("String", "profile", "parameter", "paper63",
                   "disturbance profile: none | paper61 (sec 6.1, amplitudes u1..u5) | paper63 (sec 6.3)")
-        for i, u in enumerate(UNITS, 1):
+        for i, u in enumerate(ACC_UNITS, 1):
             self._real(f"u{i}", "parameter", 1.0, f"sec 6.1 amplitude u_d{i} (SPEC §8 uses 1)", u)
         self._real("scale", "parameter", 1.0, "factor on every channel", "1")
         self._real("time_offset", "parameter", 0.0, "U_d is evaluated at t + time_offset", "s")

@@ -15,19 +15,14 @@ from operator import itemgetter
 from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
 use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
-from pppmath.channel_core import (ControllerConfig, ControllerCore, tracking_errors, CHANNELS,
+from pppmath.channel_core import (ControllerConfig, ControllerCore, tracking_errors,
                                   FMU_PARAMETER_NAMES as FMU_NAME, config_from_fmu)
+from pppmath.interface import CHANNELS as CH, ETA, NU, TAU, ETA_UNITS, NU_UNITS, ACC_UNITS, TAU_UNITS
 from pppmath.envelope import validate_parameters
 from pppmath.vehicle import REMUS100, Vehicle, VehicleParams, j_apply, THETA_MAX_DEFAULT
 
-CH = CHANNELS
-STATE_IN = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
-STATE_UNITS = ("m", "m", "m", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s")
-POS_UNITS = ("m", "m", "m", "rad", "rad")
-VEL_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
-ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
-TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
-TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
+STATE_IN = ETA + NU
+STATE_UNITS = ETA_UNITS + NU_UNITS
 TAU_MAX = tuple(f"{n}_max" for n in TAU)
 # output names per quantity, precomputed for the step (no f-strings in the hot path)
 OUT_U = tuple(f"U_{c}" for c in CH)
@@ -109,9 +104,9 @@ class PPController(PppauvSlave):
         super().__init__(**kwargs)
         for n, u in zip(STATE_IN, STATE_UNITS):
             self._real(n, "input", 0.0, f"measured {n} (connect from the plant output {n})", u)
-        for c, u in zip(CH, POS_UNITS):
+        for c, u in zip(CH, ETA_UNITS):
             self._real(f"{c}_d", "input", 0.0, f"desired {c} (z1d)", u)
-        for c, u in zip(CH, VEL_UNITS):
+        for c, u in zip(CH, NU_UNITS):
             self._real(f"{c}_d_dot", "input", 0.0, f"desired d{c}/dt (z2d)", u)
         for c, u in zip(CH, ACC_UNITS):
             self._real(f"{c}_d_ddot", "input", 0.0, f"desired d2{c}/dt2 (z1d_ddot)", u)
@@ -122,9 +117,9 @@ class PPController(PppauvSlave):
             self._real(f"U_{c}", "output", 0.0, f"virtual control U_{c} (eta_ddot coordinates, SPEC §6)", u)
         for c, u in zip(CH, ACC_UNITS):
             self._real(f"Ud_hat_{c}", "output", 0.0, f"disturbance estimate Ud_hat_{c} (SPEC §5)", u)
-        for c, u in zip(CH, POS_UNITS):
+        for c, u in zip(CH, ETA_UNITS):
             self._real(f"e_{c}", "output", 0.0, f"tracking error e_{c} = z1 - z1d (psi wrapped)", u)
-        for c, u in zip(CH, POS_UNITS):
+        for c, u in zip(CH, ETA_UNITS):
             self._real(f"rho_{c}", "output", 0.0, f"performance envelope rho_{c} (SPEC §3)", u)
         for c in CH:
             self._real(f"eps_{c}", "output", 0.0, f"transformed error eps_{c} (SPEC §4)", "1")
@@ -138,7 +133,7 @@ class PPController(PppauvSlave):
             val = getattr(defaults, f.name)
             unit, desc = PARAM_DOC.get(f.name, ("1", _CMP_DOC))
             if isinstance(val, list):
-                per = POS_UNITS if f.name == "rho_inf" else ACC_UNITS
+                per = ETA_UNITS if f.name == "rho_inf" else ACC_UNITS
                 for c, v, u in zip(CH, val, per):
                     self._real(f"{f.name}_{c}", "parameter", float(v), desc.format(ch=c),
                                u if f.name in ("rho_inf",) else f"{u}/s")

@@ -27,16 +27,12 @@ MODEL_IDENTIFIER = "NativeAuvPlant"
 DESCRIPTION = ("5-DOF nonlinear AUV (REMUS 100, Prestero 2001) with constant ocean current; SPEC §1 "
                "-- native C implementation (no Python), same variables as AuvPlant")
 
-ETA = ("x", "y", "z", "theta", "psi")
-NU = ("u", "v", "w", "q", "r")
-TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
-DIST = ("dist_x", "dist_y", "dist_z", "dist_theta", "dist_psi")
-ETA_UNITS = ("m", "m", "m", "rad", "rad")
-NU_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s")
-TAU_UNITS = ("N", "N", "N", "N.m", "N.m")
-ACC_UNITS = ("m/s2", "m/s2", "m/s2", "rad/s2", "rad/s2")
-ETA_DESC = ("north position", "east position", "depth (down)", "pitch angle", "heading (continuous)")
-NU_DESC = ("surge velocity", "sway velocity", "heave velocity", "pitch rate", "yaw rate")
+_ROOT = Path(__file__).resolve().parents[2]
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+# the FMU-CONTRACT names, units and descriptions the Python plant declares too
+from fmu_src.pppmath.interface import (ETA, NU, TAU, DIST, ETA_UNITS, NU_UNITS,  # noqa: E402
+                                       TAU_UNITS, ACC_UNITS, ETA_DESC, NU_DESC)
 
 CAUSALITY_CODE = {"input": 0, "output": 1, "parameter": 2}
 
@@ -58,9 +54,6 @@ class Var:
 
 def _vehicle_defaults():
     """REMUS100 and THETA_MAX_DEFAULT of fmu_src/pppmath/vehicle.py (the single table of defaults)."""
-    root = Path(__file__).resolve().parents[2]
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
     from fmu_src.pppmath.vehicle import REMUS100, THETA_MAX_DEFAULT
     return REMUS100, THETA_MAX_DEFAULT
 

@@ -27,7 +27,7 @@ from .observers import OBSERVER_NAMES, make_observer
 __all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors", "CHANNELS",
            "FMU_PARAMETER_NAMES", "config_from_fmu"]
 
-CHANNELS = ("x", "y", "z", "theta", "psi")
+from .interface import CHANNELS  # noqa: E402  (x y z theta psi, FMU-CONTRACT)
 
 
 def _five(v) -> list[float]:
