@@ -63,6 +63,7 @@ class ControllerConfig:
         model of the observers);  floor_ks (k_s = 2);  floor_policy: 'error' | 'warn' | 'off'.
     Comparison laws (SPEC §6.2)
         aftsmc_*, ftsmc_*, ntsmc_* as in the SPEC table.
+    The law gains' defaults are those of control_laws' gain classes (one table).
     """
 
     # law
@@ -80,17 +81,17 @@ class ControllerConfig:
     eso_zero_init: bool = False
     smdo_lpf_tau: float = 0.0
     # PP-IFTSMC
-    alpha: float = 0.5
-    beta: float = 0.05
-    kappa1: float = 0.12
-    kappa2: float = 0.3
-    kappa3: float = 1.0
-    p: int = 5
-    q: int = 3
-    n1: float = 0.1
-    n2: float = 0.1
-    lam: float = 1.5
-    mu: float = 0.02
+    alpha: float = PPGains.alpha
+    beta: float = PPGains.beta
+    kappa1: float = PPGains.kappa1
+    kappa2: float = PPGains.kappa2
+    kappa3: float = PPGains.kappa3
+    p: int = PPGains.p
+    q: int = PPGains.q
+    n1: float = PPGains.n1
+    n2: float = PPGains.n2
+    lam: float = PPGains.lam
+    mu: float = PPGains.mu
     # envelope
     performance: str = "improved"
     rho0: float = 0.15
@@ -108,27 +109,27 @@ class ControllerConfig:
     floor_ks: float = 2.0
     floor_policy: str = "error"
     # comparison laws (SPEC §6.2)
-    aftsmc_alpha: float = 0.5
-    aftsmc_beta: float = 0.05
-    aftsmc_k1: float = 0.3
-    aftsmc_k2: float = 0.3
-    aftsmc_p: int = 5
-    aftsmc_q: int = 3
-    aftsmc_lam: float = 1.5
-    ftsmc_alpha: float = 0.5
-    ftsmc_beta: float = 0.05
-    ftsmc_phi: float = 2.0
-    ftsmc_gamma: float = 0.01
-    ftsmc_p: int = 5
-    ftsmc_q: int = 3
-    ftsmc_m: int = 3
-    ftsmc_n: int = 5
-    ftsmc_mu: float = 1e-3
-    ntsmc_beta: float = 0.005
-    ntsmc_phi: float = 10.0
-    ntsmc_p: int = 5
-    ntsmc_q: int = 3
-    ntsmc_lam: float = 1.5
+    aftsmc_alpha: float = AFTSMCGains.alpha
+    aftsmc_beta: float = AFTSMCGains.beta
+    aftsmc_k1: float = AFTSMCGains.k1
+    aftsmc_k2: float = AFTSMCGains.k2
+    aftsmc_p: int = AFTSMCGains.p
+    aftsmc_q: int = AFTSMCGains.q
+    aftsmc_lam: float = AFTSMCGains.lam
+    ftsmc_alpha: float = FTSMCGains.alpha
+    ftsmc_beta: float = FTSMCGains.beta
+    ftsmc_phi: float = FTSMCGains.phi
+    ftsmc_gamma: float = FTSMCGains.gamma_F
+    ftsmc_p: int = FTSMCGains.p
+    ftsmc_q: int = FTSMCGains.q
+    ftsmc_m: int = FTSMCGains.m
+    ftsmc_n: int = FTSMCGains.n
+    ftsmc_mu: float = FTSMCGains.mu
+    ntsmc_beta: float = NTSMCGains.beta
+    ntsmc_phi: float = NTSMCGains.phi
+    ntsmc_p: int = NTSMCGains.p
+    ntsmc_q: int = NTSMCGains.q
+    ntsmc_lam: float = NTSMCGains.lam
 
     @classmethod
     def from_dict(cls, d: dict) -> "ControllerConfig":

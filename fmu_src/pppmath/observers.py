@@ -43,6 +43,15 @@ def _check_mn(m, n) -> float:
     return float(m) / float(n)
 
 
+def _set_ftsmdo_gains(obs, a1, a2, m, n, gamma_o) -> None:
+    """Checked FT-SMDO gains a1, a2 > 0, m < n odd, γ_o > 0 (SPEC §5.1, P54) on ``obs``."""
+    obs.a1 = _check_pos("a1", a1)
+    obs.a2 = _check_pos("a2", a2)
+    obs.expo = _check_mn(m, n)
+    obs.m, obs.n = int(m), int(n)
+    obs.gamma_o = _check_pos("gamma_o", gamma_o)
+
+
 class _Base:
     """Shared get_state/set_state machinery; subclasses list their state attributes in _STATE."""
 
@@ -83,11 +92,7 @@ class ImplicitFTSMDO(_Base):
 
     def __init__(self, a1: float = 15.0, a2: float = 0.1, m: int = 3, n: int = 5,
                  gamma_o: float = 3.2):
-        self.a1 = _check_pos("a1", a1)
-        self.a2 = _check_pos("a2", a2)
-        self.expo = _check_mn(m, n)
-        self.m, self.n = int(m), int(n)
-        self.gamma_o = _check_pos("gamma_o", gamma_o)
+        _set_ftsmdo_gains(self, a1, a2, m, n, gamma_o)
         self.reset()
 
     def reset(self) -> None:
@@ -178,11 +183,7 @@ class ExplicitFTSMDO(_Base):
 
     def __init__(self, a1: float = 15.0, a2: float = 0.1, m: int = 3, n: int = 5,
                  gamma_o: float = 0.2):
-        self.a1 = _check_pos("a1", a1)
-        self.a2 = _check_pos("a2", a2)
-        self.expo = _check_mn(m, n)
-        self.m, self.n = int(m), int(n)
-        self.gamma_o = _check_pos("gamma_o", gamma_o)
+        _set_ftsmdo_gains(self, a1, a2, m, n, gamma_o)
         self.reset()
 
     def reset(self) -> None:
