@@ -6,13 +6,15 @@
                  [--in-process]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
-    pppauv-cosim build [--force] [NAME ...]      build the built-in FMUs
+    pppauv-cosim build [--force] [--out DIR] [NAME ...]   build the built-in FMUs into ./build
+    pppauv-cosim scenarios                       list the shipped scenarios
+    pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
 
 Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
 
 A run executes the FMUs in a worker process supervised by the CLI process
-(:mod:`orchestrator.supervisor`): a crashing or hanging FMU fails the run with a status.json
+(:mod:`pppauv_cosim.execution.supervisor`): a crashing or hanging FMU fails the run with a status.json
 naming the block, never the CLI. ``--in-process`` runs them in the CLI process itself.
 """
 from __future__ import annotations
@@ -24,9 +26,9 @@ import sys
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
-SUBCOMMANDS = ("run", "check", "build", "sweep", "export-ssp", "crosscheck")
-LAZY = {"sweep": "orchestrator.sweep", "export-ssp": "orchestrator.export_ssp",
-        "crosscheck": "orchestrator.crosscheck"}
+SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck")
+LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.interop.export_ssp",
+        "crosscheck": "pppauv_cosim.interop.crosscheck"}
 PROG = "pppauv-cosim"
 
 
@@ -65,9 +67,14 @@ def _parser():
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
     _scenario_args(chk)
     chk.add_argument("-q", "--quiet", action="store_true", help="print only problems")
-    b = sub.add_parser("build", help="build the built-in FMUs into build/")
+    b = sub.add_parser("build", help="build the built-in FMUs into ./build")
     b.add_argument("names", nargs="*", help="FMUs to build (default: all)")
     b.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    b.add_argument("--out", default=None, metavar="DIR",
+                   help="folder to write the FMUs into (default: ./build of the current folder)")
+    sub.add_parser("scenarios", help="list the shipped scenario files")
+    ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
+    ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
     for name in LAZY:
         sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
     return top
@@ -99,7 +106,7 @@ def _overrides(args):
 
 
 def _cmd_check(args) -> int:
-    from .master import setup
+    from .execution.run import setup
 
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
     for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
@@ -120,7 +127,7 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .master import run_system, setup
+    from .execution.run import run_system, setup
 
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
     for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
@@ -147,20 +154,81 @@ def _cmd_run(args) -> int:
 
 def _cmd_build(args) -> int:
     try:
-        from . import build as buildmod
+        from .fmus import build as buildmod
 
         ensure = buildmod.ensure_built
     except (ImportError, AttributeError) as exc:
-        _err(f"orchestrator.build is not available yet ({exc})")
+        _err(f"pppauv_cosim.fmus.build is not available yet ({exc})")
         return EXIT_SETUP
-    names = args.names or list(buildmod.BUILTIN_FMUS) + list(getattr(buildmod, "NATIVE_FMUS", ()))
+    known = list(buildmod.BUILTIN_FMUS) + list(getattr(buildmod, "NATIVE_FMUS", ()))
+    unknown = [n for n in args.names if n not in known]
+    if unknown:
+        _err(f"unknown built-in FMU {unknown[0]!r}; known: {', '.join(known)}")
+        return EXIT_SETUP
+    names = args.names or known
+    out = Path(args.out) if args.out else Path.cwd() / "build"
     try:
-        paths = ensure(names=names, force=args.force, log=print)
+        paths = ensure(names=names, force=args.force, log=print, out=out)
     except (KeyError, RuntimeError) as exc:
-        _err(" ".join(str(exc).split()))
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+        _err(" ".join(str(msg).split()))
         return EXIT_FAILED
     for name, p in (paths or {}).items():
         print(f"{name}: {p}")
+    return EXIT_OK
+
+
+def _shipped_scenarios() -> list:
+    from .fmus.sources import scenarios_dir
+
+    return sorted(scenarios_dir().glob("*.toml"))
+
+
+def _first_comment(path: Path) -> str:
+    """The first comment line of a scenario file that is not a command line."""
+    for line in path.read_text(encoding="utf-8").splitlines():
+        s = line.strip()
+        if not s.startswith("#"):
+            break
+        s = s.lstrip("#").strip()
+        if s and not s.startswith("pppauv-cosim") and not s.endswith(":"):
+            return s
+    return ""
+
+
+def _cmd_scenarios(args) -> int:
+    files = _shipped_scenarios()
+    from .fmus.sources import scenarios_dir
+
+    print(f"shipped scenarios ({scenarios_dir()}):")
+    for f in files:
+        print(f"  {f.name:<32} {_first_comment(f)[:80]}")
+    print(f"copy them with `{PROG} init DIR`, run one with `{PROG} DIR/formation.toml`")
+    return EXIT_OK
+
+
+def _cmd_init(args) -> int:
+    import shutil
+
+    from .fmus.sources import scenarios_dir
+
+    dest = Path(args.dir)
+    files = _shipped_scenarios()
+    clash = [f.name for f in files if (dest / f.name).exists()]
+    if clash:
+        _err(f"{dest}: {clash[0]} exists already; choose an empty or new folder")
+        return EXIT_SETUP
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            shutil.copyfile(f, dest / f.name)
+        readme = scenarios_dir() / "README.md"
+        if readme.is_file() and not (dest / "README.md").exists():
+            shutil.copyfile(readme, dest / "README.md")
+    except OSError as exc:
+        _err(f"{dest}: cannot write ({exc.strerror or exc}); choose a writable folder")
+        return EXIT_SETUP
+    print(f"{len(files)} scenarios copied to {dest}; run `{PROG} {dest / 'formation.toml'}`")
     return EXIT_OK
 
 
@@ -203,6 +271,10 @@ def main(argv=None) -> int:
     try:
         if args.command == "check":
             return _cmd_check(args)
+        if args.command == "scenarios":
+            return _cmd_scenarios(args)
+        if args.command == "init":
+            return _cmd_init(args)
         if args.command == "build":
             return _cmd_build(args)
         return _cmd_run(args)
@@ -220,5 +292,5 @@ def main(argv=None) -> int:
         return EXIT_FAILED
 
 
-if __name__ == "__main__":  # python -m orchestrator.cli
+if __name__ == "__main__":  # python -m pppauv_cosim.cli
     sys.exit(main())

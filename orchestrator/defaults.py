@@ -4,7 +4,7 @@ Keys are ``"module.name"``; :data:`defaults` holds the shipped values and
 :func:`get_param` resolves a value from (1) an explicit argument, (2) a settings mapping (keys
 ``"metrics.tol_position"`` or the short ``"tol_position"``), (3) this table::
 
-    from orchestrator import defaults
+    from pppauv_cosim import defaults
     defaults.defaults["metrics.tol_position"] = 0.05      # process-wide
     compute_metrics(series, system, {"tol_position": 0.05})  # one call
 """

@@ -233,7 +233,7 @@ def run_cosim_ssp(ssp, system):
 
 #: how a master computes the times of its doStep calls (communication point t_m, step h_m)
 TIME_ARITHMETIC = {
-    "ours": "t_m = start + m*h, h_m = h (orchestrator.master)",
+    "ours": "t_m = start + m*h, h_m = h (pppauv_cosim.execution.master)",
     "ecos": "t_(m+1) = t_m + h (accumulated), h_m = h",
     "libcosim": "integer nanoseconds: t_m = (m*h_ns)/1e9, h_m = t_(m+1) - t_m",
 }
@@ -407,7 +407,7 @@ def _proxy_child(scenario_json: str, out_json: str) -> None:
 
     root = Path(__file__).resolve().parents[1]
     sys.path.insert(0, str(root))
-    from orchestrator.master import setup
+    from pppauv_cosim.execution.run import setup
 
     system = setup(json.loads(Path(scenario_json).read_text()))
     t0 = time.perf_counter()

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_src.pppmath.harness import run_auv_loop
-from orchestrator import run_scenario
+from pppauv_cosim.fmu_src.pppmath.harness import run_auv_loop
+from pppauv_cosim import run_scenario
 
 CH = ["x", "y", "z", "theta", "psi"]
 ST = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r"]

@@ -1,7 +1,7 @@
 """Bad input (issue 7 item 1): property-based scenario files with wrong types, missing and
 unknown keys, extreme and non-finite numbers, unknown variables, duplicate and cyclic
 connections, and paths that are missing or not FMUs. Every invalid case ends in ONE clear line
-(``error: <file>: <key>: ...``) and exit status 2 from ``orchestrator.cli.main``, never a
+(``error: <file>: <key>: ...``) and exit status 2 from ``pppauv_cosim.cli.main``, never a
 traceback or a hang; valid-but-extreme cases give a correct run (0) or a named run failure (1).
 
 Deterministic (``derandomize``), no example database, a bounded number of examples each."""
@@ -26,7 +26,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cosim_util import ROOT_DIR, bad_fmus, fixture_fmus  # noqa: F401
-from orchestrator.cli import main
+from pppauv_cosim.cli import main
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -599,7 +599,7 @@ def test_through_a_subprocess_no_traceback(work, fixture_fmus, mutate):
     p = folder / "s.toml"
     d["outputs"]["directory"] = str(folder / "runs")
     p.write_text(to_toml(d))
-    r = subprocess.run([sys.executable, "-m", "orchestrator.cli", str(p), "-q"], cwd=ROOT_DIR,
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(p), "-q"], cwd=ROOT_DIR,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert len([ln for ln in r.stderr.splitlines() if ln.startswith("error: ")]) == 1, r.stderr

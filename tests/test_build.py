@@ -3,7 +3,7 @@ import json
 import shutil
 import zipfile
 
-from orchestrator import build
+from pppauv_cosim.fmus import build
 
 
 def test_build_only_when_stale(tmp_path, monkeypatch):

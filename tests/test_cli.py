@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from cosim_util import ROOT_DIR, fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator import cli
-from orchestrator.cli import main
-from orchestrator.recording import TimeseriesRecorder, make_run_dir, read_timeseries
-from orchestrator.errors import ScenarioError
+from pppauv_cosim import cli
+from pppauv_cosim.cli import main
+from pppauv_cosim.results.recording import TimeseriesRecorder, make_run_dir, read_timeseries
+from pppauv_cosim.errors import ScenarioError
 
 
 @pytest.fixture
@@ -147,15 +147,15 @@ def test_metrics_and_plots_hooks(tmp_path, loop, monkeypatch):
         setattr(m, fn, lambda run_dir, series, system: calls.append((name, run_dir, series, system)))
         monkeypatch.setitem(sys.modules, name, m)
 
-    fake("orchestrator.metrics", "compute_and_write")
-    fake("orchestrator.plots", "make_plots")
+    fake("pppauv_cosim.results.metrics", "compute_and_write")
+    fake("pppauv_cosim.results.plots", "make_plots")
     assert main([str(loop), "-q", "--in-process"]) == 0
-    assert [c[0] for c in calls] == ["orchestrator.metrics", "orchestrator.plots"]
+    assert [c[0] for c in calls] == ["pppauv_cosim.results.metrics", "pppauv_cosim.results.plots"]
     _, run_dir, series, system = calls[0]
     assert set(series) == {"time", "ctrl.y", "ctrl.steps", "plant.x"}
     assert isinstance(series["time"], np.ndarray) and system.vehicles == []
     # a failing hook is reported, the run stays ok
-    m = sys.modules["orchestrator.plots"]
+    m = sys.modules["pppauv_cosim.results.plots"]
     m.make_plots = lambda *a: 1 / 0
     assert main([str(loop), "-q"]) == 0            # in the worker process
     st = json.loads((sorted(run_dirs(tmp_path))[-1] / "status.json").read_text())
@@ -178,18 +178,18 @@ def test_lazy_subcommands(capsys, monkeypatch):
             continue
         assert main([name, "x"]) == 2
         assert "is not available yet" in capsys.readouterr().err
-    m = types.ModuleType("orchestrator.sweep")
+    m = types.ModuleType("pppauv_cosim.campaigns.cli")
     m.main = lambda args: 7 if args == ["a", "--b"] else 0
-    monkeypatch.setitem(sys.modules, "orchestrator.sweep", m)
+    monkeypatch.setitem(sys.modules, "pppauv_cosim.campaigns.cli", m)
     assert main(["sweep", "a", "--b"]) == 7
 
 
 def test_build_command(capsys, monkeypatch):
-    import orchestrator.build as b
+    import pppauv_cosim.fmus.build as b
 
     seen = {}
 
-    def ensure(names=None, force=False, log=print):
+    def ensure(names=None, force=False, log=print, out=None):
         seen.update(names=names, force=force)
         return {"AuvPlant": "/x/AuvPlant.fmu"}
 
@@ -219,7 +219,7 @@ def test_recorder_memory_is_bounded(tmp_path):
 
 
 def test_console_entry_point_module(tmp_path, loop):
-    r = subprocess.run([sys.executable, "-m", "orchestrator.cli", str(loop), "--quiet"],
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(loop), "--quiet"],
                        cwd=ROOT_DIR, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout == "", r.stderr
 
@@ -246,7 +246,7 @@ def test_short_formation_run_with_the_builtin_fmus(tmp_path, fmus, capsys):
 
 
 def test_progress_bar_observer(tmp_path, loop, capsys):
-    from orchestrator.master import run_scenario
+    from pppauv_cosim.execution.run import run_scenario
 
     r = run_scenario(loop, quiet=False, progress=True, postprocess=False)
     assert r.ok

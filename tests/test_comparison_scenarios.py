@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-import orchestrator
+import pppauv_cosim
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"
@@ -17,7 +17,7 @@ FILES = ("metrics.csv", "metrics.json", "summary.txt", "comparison.csv", "compar
 
 
 def _run(name, tmp_path, stop=20.0):
-    res = orchestrator.run_scenario(SCEN / name, overrides=[f"simulation.stop={stop}"],
+    res = pppauv_cosim.run_scenario(SCEN / name, overrides=[f"simulation.stop={stop}"],
                                     out_dir=tmp_path / "run")
     assert res.ok, res.message
     assert not [w for w in res.warnings if "failed" in w], res.warnings

@@ -107,7 +107,7 @@ def kind(name):
 
 @pytest.fixture(scope="module")
 def five():
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
     return ensure_built(names=NAMES, log=None)
 
 

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import __version__, cli
+from pppauv_cosim import __version__
+
+from pppauv_cosim import cli
 
 NAMES = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance", "NativeAuvPlant"]
 WITH_INPUTS = {"AuvPlant", "PPController", "NativeAuvPlant"}
@@ -28,7 +30,7 @@ def _model_dir(out, model):
 
 def test_layout_and_files_follow_the_rules(submission):
     from fmpy.util import read_csv, read_ref_opt_file
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
 
     built = ensure_built(names=NAMES, log=None)
     for model in NAMES:
@@ -54,7 +56,7 @@ def test_layout_and_files_follow_the_rules(submission):
 
 
 def test_fmpy_cross_check_validation_is_clean(submission):
-    from orchestrator.crosscheck import verify
+    from pppauv_cosim.interop.crosscheck import verify
 
     n_fmus, n_results, problems = verify(submission)
     assert (n_fmus, n_results, problems) == (5, 5, [])
@@ -71,7 +73,7 @@ def test_the_validation_catches_a_wrong_reference(submission, tmp_path):
     """The check is not vacuous: a reference scaled by 2 fails, an unknown variable is named."""
     import shutil
 
-    from orchestrator.crosscheck import verify
+    from pppauv_cosim.interop.crosscheck import verify
 
     bad = tmp_path / "bad"
     shutil.copytree(submission, bad)

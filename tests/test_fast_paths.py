@@ -17,9 +17,9 @@ import warnings
 
 import pytest
 
-from fmu_src.pppmath import channel_core as C
-from fmu_src.pppmath import vehicle as V
-from fmu_src.pppmath.disturbance import Disturbance
+from pppauv_cosim.fmu_src.pppmath import channel_core as C
+from pppauv_cosim.fmu_src.pppmath import vehicle as V
+from pppauv_cosim.fmu_src.pppmath.disturbance import Disturbance
 
 
 def _bits(xs):
@@ -79,7 +79,7 @@ CONFIGS = [
 
 def _double_integrator(core_step, cfg, T=30.0, h=0.01, restore_at=None):
     """SPEC §11-style closed loop driving core_step(core, ...); returns every output bit."""
-    from fmu_src.pppmath.reference import HelixPath, formation_reference
+    from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference
 
     core = C.ControllerCore(cfg)
     dist = Disturbance("paper63", scale=3.0)
@@ -142,7 +142,7 @@ def test_fast_step_raises_the_conversion_error_of_the_reference():
                                 {"rearm": False, "rho_inf": 0.001},
                                 {"margin": 0.3, "rho_inf": 0.001}, {"auto_rho0": False, "rho0": 3.0}])
 def test_envelope_update_fast_path_equals_the_full_update(kw):
-    from fmu_src.pppmath.envelope import EnvelopeChannel
+    from pppauv_cosim.fmu_src.pppmath.envelope import EnvelopeChannel
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

@@ -1,4 +1,4 @@
-"""orchestrator.fastloop (issue 5): the compiled Gauss-Seidel / Jacobi make the generic
+"""pppauv_cosim.execution.fastloop (issue 5): the compiled Gauss-Seidel / Jacobi make the generic
 algorithms' calls -- bit-identical results, the same failure reports, and a fallback for
 multi-rate systems."""
 import json
@@ -7,11 +7,14 @@ import numpy as np
 import pytest
 
 from cosim_util import fixture_fmus  # noqa: F401
-from orchestrator import fastloop
-from orchestrator import master as M
+from pppauv_cosim.execution import fastloop
+from pathlib import Path
+
+from pppauv_cosim.execution import master as M
+from pppauv_cosim.execution.run import run_scenario
 from test_master import H, N, chain_toml, failing_toml, run
 
-ROOT = M.Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -41,10 +44,10 @@ def _same(a, b):
 def test_formation_is_bit_identical(fmus, tmp_path, algo, monkeypatch):
     ov = ["simulation.stop=2", "formation.followers=1", f"simulation.algorithm={algo}"]
     scen = ROOT / "scenarios" / "formation.toml"
-    ref = M.run_scenario(scen, ov, out_dir=tmp_path / "ref", postprocess=False)
+    ref = run_scenario(scen, ov, out_dir=tmp_path / "ref", postprocess=False)
     for name, cls in fastloop.ALGORITHMS.items():
         monkeypatch.setitem(M.ALGORITHMS, name, cls)
-    got = M.run_scenario(scen, ov, out_dir=tmp_path / "got", postprocess=False)
+    got = run_scenario(scen, ov, out_dir=tmp_path / "got", postprocess=False)
     assert ref.status == got.status == "ok"
     _same(ref.series, got.series)
 

@@ -14,8 +14,8 @@ import time
 import pytest
 
 from cosim_util import ROOT_DIR, fixture_fmus, write  # noqa: F401
-from orchestrator.master import run_scenario
-from orchestrator.recording import read_timeseries
+from pppauv_cosim.execution.run import run_scenario
+from pppauv_cosim.results.recording import read_timeseries
 
 H = 0.1
 
@@ -185,7 +185,7 @@ def test_crash_after_the_run_keeps_the_results(tmp_path, fixture_fmus):
 def test_cli_survives_a_segfaulting_fmu(tmp_path, fixture_fmus):
     p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", "FixtureCrash",
                                    "{ crash_time = 0.5, mode = 2 }"))
-    r = subprocess.run([sys.executable, "-m", "orchestrator.cli", str(p), "--out",
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out",
                         str(tmp_path / "out")], cwd=ROOT_DIR, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 1, r.stderr
@@ -232,7 +232,7 @@ def test_sigterm_to_the_cli_while_an_fmu_hangs(tmp_path, fixture_fmus):
     p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", "FixtureHang",
                                    "{ hang_time = 0.3 }"))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out)],
                             cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(lambda: _running_status(out))
@@ -256,7 +256,7 @@ def test_kill_9_of_the_cli_stops_its_worker_cleanly(tmp_path, fixture_fmus):
     p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", "FixtureHang",
                                    "{ hang_time = 1e9 }"))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
                              "--set", "simulation.stop=1e6"], cwd=ROOT_DIR,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -279,7 +279,7 @@ def test_second_ctrl_c_kills_a_hung_worker_at_once(tmp_path, fixture_fmus):
     p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", "FixtureHang",
                                    "{ hang_time = 0.3 }"))
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out)],
                             cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(lambda: _running_status(out))

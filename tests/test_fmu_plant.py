@@ -4,7 +4,7 @@ import math
 import pytest
 
 from fmi_util import Loaded
-from fmu_src.pppmath import vehicle as V
+from pppauv_cosim.fmu_src.pppmath import vehicle as V
 
 STATE = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r"]
 

@@ -44,15 +44,15 @@ pytestmark = pytest.mark.hosts
 
 @pytest.fixture(scope="module")
 def five():
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
     return ensure_built(names=NAMES, log=None)
 
 
 @pytest.fixture(scope="module")
 def one_auv(five, tmp_path_factory):
     """The scenario dict, its checked System and our Jacobi results."""
-    from orchestrator import run_scenario
-    from orchestrator.master import setup
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.execution.run import setup
 
     sc = copy.deepcopy(H.ONE_AUV)
     sc["simulation"]["stop"] = STOP
@@ -102,7 +102,7 @@ def test_fmpy_simulate_fmu_alone(five, name):
         assert np.allclose(np.hypot(r["x_d"], r["y_d"]), 60.0, rtol=1e-12)
         assert np.allclose(r["z_d_dot"], 0.03)
     elif name == "OceanDisturbance":      # the paper63 profile of pppmath
-        from fmu_src.pppmath.disturbance import Disturbance
+        from pppauv_cosim.fmu_src.pppmath.disturbance import Disturbance
         d = Disturbance("paper63")
         want = np.array([d.value(t) for t in r["time"]])
         got = np.stack([r[f"dist_{c}"] for c in ("x", "y", "z", "theta", "psi")], axis=1)
@@ -147,8 +147,8 @@ def test_each_master_equals_a_jacobi_loop_with_its_time_arithmetic(one_auv, host
     sc, system, ours = one_auv
     short = copy.deepcopy(sc)
     short["simulation"]["stop"] = 5.0
-    from orchestrator import run_scenario
-    from orchestrator.master import setup
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.execution.run import setup
 
     sys5 = setup(short)
     if host == "ours":
@@ -182,7 +182,7 @@ def test_ecos_out_of_process_proxyfmu(one_auv, tmp_path, capsys):
                                               res.stderr[-3000:])
     out = json.loads((tmp_path / "out.json").read_text())
     series = {k: np.array(v) for k, v in out["series"].items()}
-    from orchestrator.master import setup
+    from pppauv_cosim.execution.run import setup
     inproc = H.run_ecos(setup(short))
     a, r, w, n = H.compare(inproc, series)
     with capsys.disabled():

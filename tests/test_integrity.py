@@ -14,9 +14,9 @@ import time
 import pytest
 
 from cosim_util import ROOT_DIR, fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator.cli import main
-from orchestrator.master import run_scenario
-from orchestrator.recording import read_timeseries
+from pppauv_cosim.cli import main
+from pppauv_cosim.execution.run import run_scenario
+from pppauv_cosim.results.recording import read_timeseries
 
 
 def sha(path):
@@ -96,7 +96,7 @@ def test_kill_9_at_random_moments_leaves_complete_files(tmp_path, fixture_fmus, 
     seen_rows = 0
     for i, delay in enumerate(delays):
         out = tmp_path / f"run{i}"
-        proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out),
+        proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
                                  "-q", "--set", "simulation.stop=1e5", "--set",
                                  "simulation.step=0.001", "--set",
                                  "simulation.output_interval=0.001"], cwd=ROOT_DIR,
@@ -181,7 +181,7 @@ def test_same_scenario_and_seed_give_byte_identical_time_series(tmp_path, fmus):
 
 def test_runs_started_together_never_share_a_folder(tmp_path, fixture_fmus):
     p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
-    procs = [subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "-q",
+    procs = [subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "-q",
                                "--no-postprocess"], cwd=ROOT_DIR, stdout=subprocess.DEVNULL,
                               stderr=subprocess.PIPE) for _ in range(3)]
     for pr in procs:

@@ -11,8 +11,8 @@ import time
 import pytest
 
 from cosim_util import ROOT_DIR, fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator.master import run_scenario
-from orchestrator.recording import read_timeseries
+from pppauv_cosim.execution.run import run_scenario
+from pppauv_cosim.results.recording import read_timeseries
 
 H, K, X0, N = 0.1, -2.0, 1.0, 10
 
@@ -212,7 +212,7 @@ def test_timeout(tmp_path, fixture_fmus):
 def test_ctrl_c_keeps_partial_results(tmp_path, fixture_fmus):
     p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", str(p), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
                              "--set", "simulation.stop=100000", "--set", "simulation.step=0.01"],
                             cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -238,10 +238,10 @@ def test_ctrl_c_keeps_partial_results(tmp_path, fixture_fmus):
 
 
 def test_python_api_result(tmp_path, fixture_fmus):
-    import orchestrator
+    import pppauv_cosim
 
-    r = orchestrator.run_scenario(write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs")))
-    assert isinstance(r, orchestrator.RunResult) and r.ok and r.exit_code == 0
+    r = pppauv_cosim.run_scenario(write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs")))
+    assert isinstance(r, pppauv_cosim.RunResult) and r.ok and r.exit_code == 0
     assert set(r.series) == {"time", "ctrl.y", "ctrl.steps", "plant.x"}
     assert r.system.vehicles == [] and r.wall_time > 0
     assert os.path.isdir(r.run_dir)

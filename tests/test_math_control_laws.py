@@ -4,12 +4,12 @@ import random
 
 import pytest
 
-from fmu_src.pppmath import control_laws as cl
-from fmu_src.pppmath.control_laws import (AFTSMCGains, FTSMCGains, NTSMCGains, PPGains, aftsmc,
+from pppauv_cosim.fmu_src.pppmath import control_laws as cl
+from pppauv_cosim.fmu_src.pppmath.control_laws import (AFTSMCGains, FTSMCGains, NTSMCGains, PPGains, aftsmc,
                                           ftsmc, kappa, ntsmc, pp_iftsmc)
-from fmu_src.pppmath.conversion import convert, domain
-from fmu_src.pppmath.performance import ImprovedPerformance
-from fmu_src.pppmath.sigfun import sig, sig_reg, sgn
+from pppauv_cosim.fmu_src.pppmath.conversion import convert, domain
+from pppauv_cosim.fmu_src.pppmath.performance import ImprovedPerformance
+from pppauv_cosim.fmu_src.pppmath.sigfun import sig, sig_reg, sgn
 
 REL = 1e-9
 

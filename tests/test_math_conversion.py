@@ -4,9 +4,9 @@ import random
 
 import pytest
 
-from fmu_src.pppmath import conversion
-from fmu_src.pppmath.conversion import G, G_prime, convert, domain, phi
-from fmu_src.pppmath.performance import ImprovedPerformance
+from pppauv_cosim.fmu_src.pppmath import conversion
+from pppauv_cosim.fmu_src.pppmath.conversion import G, G_prime, convert, domain, phi
+from pppauv_cosim.fmu_src.pppmath.performance import ImprovedPerformance
 
 REL = 1e-9
 

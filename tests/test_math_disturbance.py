@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from fmu_src.pppmath.disturbance import PROFILES, Disturbance
+from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES, Disturbance
 
 
 def test_profiles_values():

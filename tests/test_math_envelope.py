@@ -5,10 +5,10 @@ import warnings
 
 import pytest
 
-from fmu_src.pppmath import envelope
-from fmu_src.pppmath.channel_core import ControllerConfig
-from fmu_src.pppmath.conversion import G
-from fmu_src.pppmath.envelope import (EnvelopeChannel, observer_residual, phi_star, rho_inf_floor,
+from pppauv_cosim.fmu_src.pppmath import envelope
+from pppauv_cosim.fmu_src.pppmath.channel_core import ControllerConfig
+from pppauv_cosim.fmu_src.pppmath.conversion import G
+from pppauv_cosim.fmu_src.pppmath.envelope import (EnvelopeChannel, observer_residual, phi_star, rho_inf_floor,
                                       validate_parameters)
 
 UDD63 = [0.57, 0.105, 0.078, 0.064, 0.13]

@@ -5,10 +5,10 @@ import random
 import numpy as np
 import pytest
 
-from fmu_src.pppmath import observers
-from fmu_src.pppmath.disturbance import Disturbance
-from fmu_src.pppmath.harness import run_observer_test
-from fmu_src.pppmath.observers import (ESO, SMDO, ExplicitFTSMDO, ImplicitFTSMDO, NoObserver,
+from pppauv_cosim.fmu_src.pppmath import observers
+from pppauv_cosim.fmu_src.pppmath.disturbance import Disturbance
+from pppauv_cosim.fmu_src.pppmath.harness import run_observer_test
+from pppauv_cosim.fmu_src.pppmath.observers import (ESO, SMDO, ExplicitFTSMDO, ImplicitFTSMDO, NoObserver,
                                        eso_matrices, make_observer)
 
 REL = 1e-9

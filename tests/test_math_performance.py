@@ -4,8 +4,8 @@ import warnings
 
 import pytest
 
-from fmu_src.pppmath import performance
-from fmu_src.pppmath.performance import (ExponentialPerformance, ImprovedPerformance,
+from pppauv_cosim.fmu_src.pppmath import performance
+from pppauv_cosim.fmu_src.pppmath.performance import (ExponentialPerformance, ImprovedPerformance,
                                          make_performance)
 
 REL = 1e-9

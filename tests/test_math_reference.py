@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset, wrap_angle
+from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset, wrap_angle
 
 W = 2 * math.pi / 1000.0
 

@@ -10,8 +10,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from orchestrator import defaults, metrics as M
-from orchestrator.scenario import VehicleSpec
+from pppauv_cosim import defaults
+
+from pppauv_cosim.results import metrics as M
+from pppauv_cosim.setup.scenario import VehicleSpec
 
 # ----------------------------------------------------------------------------------------------
 # pure functions
@@ -38,7 +40,7 @@ def test_settling_time_nan_counts_outside():
 
 
 def test_settling_time_matches_reference_harness():
-    from fmu_src.pppmath.harness import settling_time as harness_st
+    from pppauv_cosim.fmu_src.pppmath.harness import settling_time as harness_st
 
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 30.0, 301)
@@ -98,7 +100,7 @@ def test_shift_back_second_order():
 
 
 # ----------------------------------------------------------------------------------------------
-# fakes of orchestrator.system objects (only what metrics/plots use)
+# fakes of pppauv_cosim.setup.system objects (only what metrics/plots use)
 
 
 @dataclass

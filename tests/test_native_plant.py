@@ -1,6 +1,6 @@
 """NativeAuvPlant: the REMUS 100 plant as a native C FMI 2.0 FMU (issue 4 item 4).
 
-* built from fmu_src/native_plant/ by orchestrator.native_build (gcc, fmpy's FMI headers),
+* built from fmu_src/native_plant/ by pppauv_cosim.fmus.native_build (gcc, fmpy's FMI headers),
   rebuilt only when stale, a clear error without gcc;
 * ``fmpy validate`` clean, exactly the variables of the pythonfmu AuvPlant;
 * agrees with the pythonfmu AuvPlant to 1e-9 over 100 s with the same inputs (tau sequence with
@@ -27,7 +27,7 @@ from fmpy.fmi1 import FMICallException, calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 
-from orchestrator import native_build as nb
+from pppauv_cosim.fmus import native_build as nb
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
@@ -51,7 +51,7 @@ def inputs(t):
 
 @pytest.fixture(scope="session")
 def native():
-    from orchestrator.build import build_dir
+    from pppauv_cosim.fmus.build import build_dir
     return nb.build_native_plant(build_dir() / "NativeAuvPlant.fmu", log=None)
 
 
@@ -236,7 +236,7 @@ def test_agrees_with_sub_steps_and_variable_communication_steps(native, fmus):
 
 
 def test_matches_the_math_module_rk4(native):
-    from fmu_src.pppmath import vehicle as V
+    from pppauv_cosim.fmu_src.pppmath import vehicle as V
     p = Inst(native).start(dict(psi0=0.3, u0=1.0, max_internal_step=0.005))
     tau = [10.0, -2.0, 1.0, 0.3, -0.1]
     p.set(dict(zip(IN[:5], tau)))
@@ -489,7 +489,7 @@ def test_formation_scenario_with_the_native_plant(native, tmp_path):
     out = {}
     for tag, scen in (("native", "formation_native_plant.toml"), ("python", "formation.toml")):
         d = tmp_path / tag
-        res = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run",
+        res = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", "run",
                               str(ROOT / "scenarios" / scen), "--stop", "2", "--out", str(d),
                               "-q", "--no-postprocess"], capture_output=True, text=True,
                              cwd=str(ROOT), timeout=300)

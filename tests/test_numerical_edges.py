@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cosim_util import fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator.cli import main
-from orchestrator.master import run_scenario
-from orchestrator.recording import read_timeseries
+from pppauv_cosim.cli import main
+from pppauv_cosim.execution.run import run_scenario
+from pppauv_cosim.results.recording import read_timeseries
 
 CURRENT = """
 [formation.controller]

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator import plots as P
+from pppauv_cosim.results import plots as P
 from test_metrics import make_fake
 
 FAST = {"dpi": 50}
@@ -61,7 +61,7 @@ def test_no_comparison_plot_for_identical_controllers(tmp_path):
 
 def test_missing_diagnostics_skip_figures_not_the_run(tmp_path, caplog):
     series, system = make_fake(names=("a",), laws=("x",), diagnostics=False)
-    with caplog.at_level(logging.WARNING, logger="orchestrator.plots"):
+    with caplog.at_level(logging.WARNING, logger="pppauv_cosim.results.plots"):
         paths = P.make_plots(tmp_path, series, system, FAST)
     names = {p.name for p in paths}
     assert {"trajectory_3d.png", "errors_a.png", "control_a.png"} <= names
@@ -77,7 +77,7 @@ def test_a_failing_figure_is_logged_and_skipped(tmp_path, caplog, monkeypatch):
     def boom(*a, **k):
         raise RuntimeError("synthetic failure")
     monkeypatch.setattr(P, "plot_control", boom)
-    with caplog.at_level(logging.WARNING, logger="orchestrator.plots"):
+    with caplog.at_level(logging.WARNING, logger="pppauv_cosim.results.plots"):
         paths = P.make_plots(tmp_path, series, system, FAST)
     assert "control_a.png" not in {p.name for p in paths}
     assert "errors_a.png" in {p.name for p in paths}

@@ -7,11 +7,11 @@ import warnings
 import numpy as np
 import pytest
 
-from fmu_src.pppmath.channel_core import (ControllerConfig, ControllerCore, StepResult,
+from pppauv_cosim.fmu_src.pppmath.channel_core import (ControllerConfig, ControllerCore, StepResult,
                                           tracking_errors)
-from fmu_src.pppmath.disturbance import Disturbance
-from fmu_src.pppmath.harness import run_double_integrator, settling_time
-from fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
+from pppauv_cosim.fmu_src.pppmath.disturbance import Disturbance
+from pppauv_cosim.fmu_src.pppmath.harness import run_double_integrator, settling_time
+from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
 
 H = 0.01
 T = 300.0

@@ -44,7 +44,7 @@ def _platform_key() -> dict:
 
 
 def _run(out_dir: Path) -> tuple[dict, object]:
-    from orchestrator import run_scenario
+    from pppauv_cosim import run_scenario
 
     res = run_scenario(SCENARIO, overrides=OVERRIDES, out_dir=out_dir, postprocess=False)
     assert res.status == "ok", res.message
@@ -130,7 +130,7 @@ def _record() -> None:
     import tempfile
 
     sys.path.insert(0, str(ROOT))
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
 
     ensure_built(log=None)
     with tempfile.TemporaryDirectory() as d:

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from cosim_util import write
-from orchestrator.errors import ScenarioError
-from orchestrator.scenario import load_scenario
+from pppauv_cosim.errors import ScenarioError
+from pppauv_cosim.setup.scenario import load_scenario
 
 
 def sc_of(tmp_path, text="", overrides=None):
@@ -110,7 +110,7 @@ def test_formation_errors(tmp_path, text, key, what):
 
 def test_formation_against_the_real_fmus(tmp_path, fmus):
     """The expanded formation passes the setup checks with the built-in FMUs."""
-    from orchestrator.system import build_system
+    from pppauv_cosim.setup.system import build_system
 
     system = build_system(sc_of(tmp_path, "followers = 2\n", ["simulation.stop=1"]))
     assert len(system.instances) == 12
@@ -132,7 +132,7 @@ def test_formation_against_the_real_fmus(tmp_path, fmus):
 
 def test_vehicles_are_inferred_without_a_formation(tmp_path, fmus):
     """One AUV wired by hand: the vehicle comes from the controller -> plant tau links."""
-    from orchestrator.system import build_system
+    from pppauv_cosim.setup.system import build_system
 
     p = write(tmp_path, """
         [simulation]

@@ -4,8 +4,8 @@ import math
 import pytest
 
 from cosim_util import write
-from orchestrator.errors import ScenarioError
-from orchestrator.scenario import DEFAULTS, load_scenario, parse_override
+from pppauv_cosim.errors import ScenarioError
+from pppauv_cosim.setup.scenario import DEFAULTS, load_scenario, parse_override
 
 MINIMAL = """
 [fmus]

@@ -7,9 +7,9 @@ import textwrap
 import pytest
 
 from cosim_util import ROOT_DIR, bad_fmus, fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator.cli import main
-from orchestrator.system import add_feasibility_check, build_system, remove_feasibility_check
-from orchestrator.scenario import load_scenario
+from pppauv_cosim.cli import main
+from pppauv_cosim.setup.system import add_feasibility_check, build_system, remove_feasibility_check
+from pppauv_cosim.setup.scenario import load_scenario
 
 
 def two(fx, body, sim="stop = 1.0\nstep = 0.1", extra_fmus=""):
@@ -236,7 +236,7 @@ def test_feasibility_hook(tmp_path, capsys, fixture_fmus):
 def test_setup_errors_through_a_subprocess(tmp_path, fixture_fmus):
     p = write(tmp_path, two(fixture_fmus, "[[connections]]\nfrom = 'plant.x'\nto = 'ctrl.uu'\n"))
     for cmd in (["check", str(p)], [str(p), "--quiet"]):
-        r = subprocess.run([sys.executable, "-m", "orchestrator.cli", *cmd], cwd=ROOT_DIR,
+        r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", *cmd], cwd=ROOT_DIR,
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, r.stderr
         assert "Traceback" not in r.stderr

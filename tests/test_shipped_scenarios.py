@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import run_scenario
+from pppauv_cosim import run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"
@@ -44,7 +44,7 @@ def test_shipped_scenario_runs_shortened(fmus, tmp_path, name):
 
 def test_paper_literal_stops_at_setup_citing_spec(fmus):
     """The paper's printed parameters: exit 2 at setup, one line citing SPEC §9, no traceback."""
-    r = subprocess.run([sys.executable, "-m", "orchestrator.cli", str(SCEN / "paper_literal.toml")],
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(SCEN / "paper_literal.toml")],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

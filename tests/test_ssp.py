@@ -3,7 +3,7 @@
 * ``pppauv-cosim export-ssp scenario.toml out.ssp`` writes a package that validates against the
   SSP 1.0 XSD (through fmpy's SSP reader), with a component per instance, declared connectors,
   every connection, every resolved parameter value, the FMUs byte for byte and the step;
-* ``orchestrator.ssp.scenario_dict_from_ssp`` reads it back: our orchestrator runs the package and
+* ``pppauv_cosim.setup.ssp.scenario_dict_from_ssp`` reads it back: our orchestrator runs the package and
   gets the TOML scenario's results bit for bit (inline values and .ssv files alike);
 * ecospy and libcosimpy load and run the exported formation (2 s) and agree with our Jacobi run
   as in test_hosts (1e-12 relative for plant/reference/disturbance, 1e-9 for the controllers);
@@ -23,11 +23,11 @@ from lxml import etree
 
 import host_util as H
 from cosim_util import fixture_fmus, loop_toml, write  # noqa: F401
-from orchestrator import cli
-from orchestrator.errors import ScenarioError
-from orchestrator.export_ssp import base_unit, export_ssp
-from orchestrator.master import run_scenario, setup
-from orchestrator.ssp import scenario_dict_from_ssp
+from pppauv_cosim import cli
+from pppauv_cosim.errors import ScenarioError
+from pppauv_cosim.interop.export_ssp import base_unit, export_ssp
+from pppauv_cosim.execution.run import run_scenario, setup
+from pppauv_cosim.setup.ssp import scenario_dict_from_ssp
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATION = ROOT / "scenarios" / "formation.toml"
@@ -185,14 +185,14 @@ def test_our_orchestrator_runs_the_package_bit_for_bit(gs_package):
 
 
 def test_run_scenario_accepts_an_ssp_path(gs_package):
-    """Needs the one-line dispatch in orchestrator.scenario.load_scenario (see ssp.py)."""
+    """Needs the one-line dispatch in pppauv_cosim.setup.scenario.load_scenario (see ssp.py)."""
     ov, inline, _ = gs_package
     try:
         res = run_scenario(str(inline), [ov[1]], postprocess=False)
     except ScenarioError as exc:
         if "TOML" in str(exc) or "UTF-8" in str(exc):
-            pytest.skip("orchestrator.scenario.load_scenario does not dispatch .ssp files to "
-                        "orchestrator.ssp.scenario_dict_from_ssp yet")
+            pytest.skip("pppauv_cosim.setup.scenario.load_scenario does not dispatch .ssp files to "
+                        "pppauv_cosim.setup.ssp.scenario_dict_from_ssp yet")
         raise
     assert res.ok and len(res.system.instances) == 12
 

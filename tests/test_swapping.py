@@ -80,7 +80,7 @@ def swapped_plant_scenario(runs, plant_fmu, stop=10.0):
 
 
 def test_third_party_plant_with_name_maps_and_gain_reproduces_ours(thirdparty, tmp_path):
-    from orchestrator import run_scenario
+    from pppauv_cosim import run_scenario
 
     ref = run_scenario(reference_scenario(tmp_path), postprocess=False)
     res = run_scenario(swapped_plant_scenario(tmp_path, thirdparty["FixtureThirdPartyPlant"]),
@@ -108,9 +108,9 @@ def test_third_party_plant_with_name_maps_and_gain_reproduces_ours(thirdparty, t
 @pytest.mark.hosts
 def test_swapped_scenario_exports_to_ssp_and_runs_in_ecos_and_libcosim(thirdparty, tmp_path,
                                                                         capsys):
-    from orchestrator import run_scenario
-    from orchestrator.export_ssp import export_ssp
-    from orchestrator.master import setup
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.interop.export_ssp import export_ssp
+    from pppauv_cosim.execution.run import setup
 
     sc = swapped_plant_scenario(tmp_path, thirdparty["FixtureThirdPartyPlant"], stop=5.0)
     sc["simulation"]["algorithm"] = "jacobi"
@@ -131,7 +131,7 @@ def test_swapped_scenario_exports_to_ssp_and_runs_in_ecos_and_libcosim(thirdpart
 
 
 def test_controller_without_diagnostic_outputs_is_reported_not_fatal(thirdparty, tmp_path):
-    from orchestrator import run_scenario
+    from pppauv_cosim import run_scenario
 
     sc = reference_scenario(tmp_path, stop=5.0)
     sc["fmus"]["controller"] = str(thirdparty["FixtureThirdPartyController"])

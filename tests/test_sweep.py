@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import sweep
-from orchestrator.errors import ScenarioError
+from pppauv_cosim.campaigns import engine, folders, spec
+from pppauv_cosim.errors import ScenarioError
 
 CHAOS = '''
 import os, signal, time
@@ -124,7 +124,7 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
     path = write(tmp_path, scenario_text(chaos_fmu, CAMPAIGN))
     out = tmp_path / "camp"
     t0 = time.perf_counter()
-    res = sweep.run_campaign(path, out=out, workers=2, quiet=True)
+    res = engine.run_campaign(path, out=out, workers=2, quiet=True)
     wall = time.perf_counter() - t0
     assert res.workers == 2 and res.ran == 6 and not res.interrupted
     rows = {r["index"]: r for r in res.rows}
@@ -151,9 +151,9 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
     # every run folder has its record; the hung run's process is gone and its status says so
     run_dirs = {i: out / "runs" / rows[i]["run_id"] for i in rows}
     for i, d in run_dirs.items():
-        rec = json.loads((d / sweep.RECORD).read_text())
+        rec = json.loads((d / spec.RECORD).read_text())
         assert rec["status"] == rows[i]["status"]
-    hung = json.loads((run_dirs[4] / sweep.RECORD).read_text())
+    hung = json.loads((run_dirs[4] / spec.RECORD).read_text())
     assert not pid_alive(hung["pid"])
     st = json.loads((run_dirs[4] / "status.json").read_text())
     assert st["status"] == "failed" and "timeout" in st["message"]
@@ -180,25 +180,25 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
     assert wall < 60
 
     # resume: the same command runs nothing and leaves every record untouched
-    stamps = {i: (d / sweep.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()}
-    again = sweep.run_campaign(path, out=out, workers=2, quiet=True, plots=False)
+    stamps = {i: (d / spec.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()}
+    again = engine.run_campaign(path, out=out, workers=2, quiet=True, plots=False)
     assert again.ran == 0 and again.skipped == 6
     assert [r["status"] for r in again.rows] == [rows[i]["status"] for i in range(6)]
-    assert {i: (d / sweep.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()} == stamps
+    assert {i: (d / spec.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()} == stamps
 
     # a grid value more: only the new run is executed; the others keep their ids
-    more = sweep.run_campaign(path, ["sweep.grid.formation.R_f=[4.0, 6.0, 5.0]"], out=out,
+    more = engine.run_campaign(path, ["sweep.grid.formation.R_f=[4.0, 6.0, 5.0]"], out=out,
                               workers=1, quiet=True, plots=False)
     assert more.ran == 1 and more.skipped == 6 and len(more.rows) == 7
     ids = {r["run_id"] for r in more.rows}
     assert {rows[i]["run_id"] for i in rows} <= ids
     new = [r for r in more.rows if r["run_id"] not in {rows[i]["run_id"] for i in rows}]
     assert new[0]["formation.R_f"] == 5.0 and new[0]["status"] == "ok"
-    assert {i: (d / sweep.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()} == stamps
+    assert {i: (d / spec.RECORD).stat().st_mtime_ns for i, d in run_dirs.items()} == stamps
 
     # another base scenario into the same folder is refused, naming the difference
     with pytest.raises(ScenarioError, match=r"different base scenario.*simulation\.stop"):
-        sweep.run_campaign(path, ["simulation.stop=3.0"], out=out, quiet=True)
+        engine.run_campaign(path, ["simulation.stop=3.0"], out=out, quiet=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -208,7 +208,7 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
 def err_of(tmp_path, chaos_fmu, sweep_text, overrides=()):
     p = write(tmp_path, scenario_text(chaos_fmu, sweep_text), "bad.toml")
     with pytest.raises(ScenarioError) as ei:
-        sweep.load_campaign(p, list(overrides), out=tmp_path / "c")
+        folders.load_campaign(p, list(overrides), out=tmp_path / "c")
     text = str(ei.value)
     assert "\n" not in text and text.startswith(str(p))
     return text
@@ -252,7 +252,7 @@ def test_set_override_is_named_and_missing_section(tmp_path, chaos_fmu):
     assert "(--set sweep.timeout=-1): sweep.timeout: must be >= 0" in text
     p = write(tmp_path, scenario_text(chaos_fmu, ""), "nosweep.toml")
     with pytest.raises(ScenarioError, match="no \\[sweep\\] section"):
-        sweep.load_campaign(p)
+        folders.load_campaign(p)
 
 
 def test_plan_is_stable_and_draws_are_per_key_streams(tmp_path, chaos_fmu):
@@ -271,8 +271,8 @@ def test_plan_is_stable_and_draws_are_per_key_streams(tmp_path, chaos_fmu):
         formation.R_f = 9.0
         """
     p = write(tmp_path, scenario_text(chaos_fmu, textwrap.dedent(body)))
-    a = sweep.load_campaign(p, out=tmp_path / "c")
-    b = sweep.load_campaign(p, out=tmp_path / "c")
+    a = folders.load_campaign(p, out=tmp_path / "c")
+    b = folders.load_campaign(p, out=tmp_path / "c")
     assert len(a.plan) == 2 * 4 + 1
     assert [r.run_id for r in a.plan] == [r.run_id for r in b.plan]
     assert len({r.run_id for r in a.plan}) == len(a.plan)
@@ -286,31 +286,31 @@ def test_plan_is_stable_and_draws_are_per_key_streams(tmp_path, chaos_fmu):
         assert r.values["formation.controller.law"] in ("pp_iftsmc", "ftsmc")
         assert isinstance(r.values["simulation.seed"], int)
     # more runs keep the earlier draws; dropping a key leaves the other keys' draws alone
-    c = sweep.load_campaign(p, ["sweep.runs=6"], out=tmp_path / "c")
+    c = folders.load_campaign(p, ["sweep.runs=6"], out=tmp_path / "c")
     assert [r.run_id for r in c.plan[:4]] == [r.run_id for r in a.plan[:4]]
     body2 = body.replace('"formation.controller.law" = { choice = ["pp_iftsmc", "ftsmc"] }\n', "")
-    d = sweep.load_campaign(write(tmp_path, scenario_text(chaos_fmu, textwrap.dedent(body2)), "d.toml"),
+    d = folders.load_campaign(write(tmp_path, scenario_text(chaos_fmu, textwrap.dedent(body2)), "d.toml"),
                             out=tmp_path / "d")
     assert [r.values["formation.controller.t_f"] for r in d.plan[:8]] == \
         [r.values["formation.controller.t_f"] for r in a.plan[:8]]
     # the overrides are TOML literals the loader reads back exactly
     ov = a.plan[0].overrides()
     assert any(o.startswith("formation.controller.law=\"") for o in ov)
-    from orchestrator.scenario import parse_override
+    from pppauv_cosim.setup.scenario import parse_override
 
     for o, (k, v) in zip(ov, a.plan[0].values.items()):
         assert parse_override(o) == (k.split("."), v)
 
 
 def test_cli_plan_and_exit_status(tmp_path, chaos_fmu):
-    from orchestrator.cli import main
+    from pppauv_cosim.cli import main
 
     p = write(tmp_path, scenario_text(chaos_fmu, "[sweep]\nruns = 3\ninitial_states = true\n"))
     assert main(["sweep", str(p), "--plan", "--out", str(tmp_path / "c"), "-q"]) == 0
     plan = (tmp_path / "c" / "plan.csv").read_text().splitlines()
     assert len(plan) == 4 and plan[0] == "index,run_id,origin,simulation.seed"
     bad = write(tmp_path, scenario_text(chaos_fmu, "[sweep]\nrunz = 3\n"), "bad.toml")
-    r = subprocess.run([sys.executable, "-m", "orchestrator.cli", "sweep", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", "sweep", str(bad)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "did you mean 'runs'?" in r.stderr
@@ -322,22 +322,22 @@ def test_cli_plan_and_exit_status(tmp_path, chaos_fmu):
 def test_fmus_are_frozen_per_campaign_and_kept_on_resume(tmp_path, chaos_fmu):
     p = write(tmp_path, scenario_text(chaos_fmu, "[sweep]\nruns = 2\ninitial_states = true\n"))
     out = tmp_path / "c"
-    c = sweep.load_campaign(p, out=out)
-    sweep._prepare_folder(c)
+    c = folders.load_campaign(p, out=out)
+    folders._prepare_folder(c)
     msgs = []
-    sweep._freeze_fmus(c, msgs.append)
-    sweep._write_manifest(c)
+    folders._freeze_fmus(c, msgs.append)
+    folders._write_manifest(c)
     assert not msgs
     frozen = sorted(f.name for f in (out / "fmus").glob("*.fmu"))
     assert len(frozen) == 5 and any(f.startswith("chaos-") for f in frozen)
-    task = sweep._task(c, c.plan[0])
+    task = folders._task(c, c.plan[0])
     assert all(str(out.resolve() / "fmus") in v for v in task["data"]["fmus"].values())
     assert c.base["fmus"]["chaos"] == str(chaos_fmu)          # the plan keeps what was written
     # the FMU changes (a rebuild): a resumed campaign keeps its copy and says so
-    d = sweep.load_campaign(p, out=out)
+    d = folders.load_campaign(p, out=out)
     key = ("chaos", str(chaos_fmu))
     d.fmu_sources[key] = (d.fmu_sources[key][0], "0" * 64)
-    sweep._freeze_fmus(d, msgs.append)
+    folders._freeze_fmus(d, msgs.append)
     assert len(msgs) == 1 and "fmus.chaos" in msgs[0] and "keeps its copy" in msgs[0]
     assert sorted(f.name for f in (out / "fmus").glob("*.fmu")) == frozen
     assert d.fmu_map == c.fmu_map

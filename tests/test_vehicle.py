@@ -4,7 +4,7 @@ import random
 
 import pytest
 
-from fmu_src.pppmath import vehicle as V
+from pppauv_cosim.fmu_src.pppmath import vehicle as V
 
 ETA = [0.0, 0.0, 0.0, 0.3, 0.5]
 NU = [0.3, 0.05, -0.02, 0.01, 0.02]

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 
-from fmu_src.pppmath.channel_core import (CHANNELS, FMU_PARAMETER_NAMES, ControllerCore,
+from pppauv_cosim.fmu_src.pppmath.channel_core import (CHANNELS, FMU_PARAMETER_NAMES, ControllerCore,
                                           config_from_fmu, tracking_errors)
-from fmu_src.pppmath.envelope import validate_parameters
-from fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
+from pppauv_cosim.fmu_src.pppmath.envelope import validate_parameters
+from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
 
 from .system import add_feasibility_check
 

@@ -14,7 +14,7 @@ Design:
   extracted folder is cleaned up by the supervisor, also after a crash). ``os.fork`` costs a few
   milliseconds; the worker needs no re-import and no second setup.
 * **heartbeat**: a 16-double array in an anonymous shared ``mmap`` (see ``HB_*`` in
-  :mod:`orchestrator.master`): phase (instantiate, initialization, run, ...), the macro step
+  :mod:`pppauv_cosim.execution.master`): phase (instantiate, initialization, run, ...), the macro step
   being executed, its time, the index of the instance being called, the rows recorded, and a
   stop-request word written by the supervisor (interrupt / run timeout). Writing it costs the
   worker a few ctypes stores per instance and step.
@@ -48,7 +48,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from .errors import RunFailure
+from ..errors import RunFailure
 
 CRASH_LOG = "worker_crash.log"   # Python stack of a worker killed by SIGSEGV/SIGABRT/... (faulthandler)
 _CRASH_TMP = ".worker_crash.log"  # written by the worker; renamed by the supervisor if not empty
@@ -88,7 +88,7 @@ class LazySeries(Mapping):
 
     def _load(self):
         if self._data is None:
-            from .recording import CSV_NAME, PARTIAL_NAME, read_timeseries
+            from ..results.recording import CSV_NAME, PARTIAL_NAME, read_timeseries
 
             d = self._dir
             if (d / CSV_NAME).exists() or (d / PARTIAL_NAME).exists():
@@ -124,7 +124,7 @@ def _send(fd, obj) -> None:
 def _arm_parent_death(ppid, beat) -> None:
     """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread ends the worker if it
     is still inside the simulation a while after that (e.g. stuck in an FMU call)."""
-    from .master import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL
+    from .heartbeat import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL
 
     if sys.platform.startswith("linux"):
         try:
@@ -156,15 +156,15 @@ def _arm_parent_death(ppid, beat) -> None:
         beat[HB_STOP] = STOP_SIGNAL
 
 
-def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
-    from .master import HB_PID, execute
+def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int:
+    from .heartbeat import HB_PID
 
     try:
         os.setpgid(0, 0)     # terminal signals go to the supervisor only
     except OSError:
         pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
-    from .master import HB_STOP, HB_STOP_SIG, STOP_SIGNAL
+    from .heartbeat import HB_STOP, HB_STOP_SIG, STOP_SIGNAL
 
     def on_term(signum, frame):   # until execute() installs its own: a clean stop
         beat[HB_STOP_SIG] = signum
@@ -175,7 +175,7 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid) -> int:
     beat[HB_PID] = os.getpid()
     _arm_parent_death(ppid, beat)
     try:    # for operators and tests: which process runs the FMUs (only the worker writes now)
-        from .recording import read_json, write_json_atomic
+        from ..results.recording import read_json, write_json_atomic
 
         st0 = read_json(Path(run_dir) / "status.json")
         st0["worker_pid"] = os.getpid()
@@ -213,11 +213,11 @@ def _crash_log(run_dir):
         return None
 
 
-def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid):
+def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execute):
     code = EXIT_INTERNAL
     try:
         os.close(rfd)
-        code = _worker(system, run_dir, meta, beat, wfd, postprocess, ppid)
+        code = _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute)
     except BaseException as exc:   # noqa: BLE001 - reported to the supervisor, never a traceback
         import traceback
 
@@ -267,17 +267,20 @@ class _Signals:
         return False
 
 
-def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=True,
+def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, postprocess=True,
                    show_bar=False, grace: float = GRACE, poll: float = 0.05):
-    """Run ``system`` in a forked worker (see the module docstring); returns a RunResult."""
-    from . import master as M
+    """Run ``system`` in a forked worker (see the module docstring); returns a RunResult.
+
+    ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
+    import the run layer)."""
+    from . import heartbeat as HB, result as R, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
     for f in system.fmus.values():     # extract here: the folder outlives a crashed worker
-        M.extracted_dir(f)
+        S.extracted_dir(f)
     mm = mmap.mmap(-1, mmap.PAGESIZE)
-    beat = M.new_heartbeat(mm)
+    beat = HB.new_heartbeat(mm)
     rfd, wfd = os.pipe()
     for f in (sys.stdout, sys.stderr):
         try:
@@ -291,7 +294,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
         ppid = os.getpid()
         pid = os.fork()
         if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
-            _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid)
+            _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execute)
         os.close(wfd)
         bar = None
         if show_bar:
@@ -302,10 +305,10 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
                            dynamic_ncols=True, leave=False, desc=system.scenario.stem)
             except Exception:
                 bar = None
-        run_code = M.PHASES.index("run")
-        shut_code = M.PHASES.index("shutdown")
-        writing_code = M.PHASES.index("writing results")
-        watched = set(range(M.PHASES.index("instantiate"), run_code + 1)) | {shut_code}
+        run_code = HB.PHASES.index("run")
+        shut_code = HB.PHASES.index("shutdown")
+        writing_code = HB.PHASES.index("writing results")
+        watched = set(range(HB.PHASES.index("instantiate"), run_code + 1)) | {shut_code}
         buf = bytearray()
         messages = []
         killed = None          # why the supervisor killed the worker: (kind, how, text)
@@ -352,9 +355,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
                     _, wstatus = os.waitpid(pid, 0)
                     break
                 now = time.monotonic()
-                phase = int(beat[M.HB_PHASE])
-                step = int(beat[M.HB_STEP])
-                key = (phase, step) if phase == run_code else (phase, int(beat[M.HB_INST]))
+                phase = int(beat[HB.HB_PHASE])
+                step = int(beat[HB.HB_STEP])
+                key = (phase, step) if phase == run_code else (phase, int(beat[HB.HB_INST]))
                 if key != last_key:
                     last_key, last_change = key, now
                 if bar is not None and step > bar_pos and phase <= run_code:
@@ -365,8 +368,8 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
                 if sigs.count > handled and phase != writing_code:
                     name = signal_name(sigs.last)
                     if handled == 0 and phase <= run_code:
-                        beat[M.HB_STOP_SIG] = sigs.last
-                        beat[M.HB_STOP] = M.STOP_INTERRUPT
+                        beat[HB.HB_STOP_SIG] = sigs.last
+                        beat[HB.HB_STOP] = HB.STOP_INTERRUPT
                         stop_at, stop_kind = now, ("interrupted", {"signal": name})
                     else:      # a second signal, or one after the results were written
                         killed = ("interrupted", {"signal": name, "forced": True},
@@ -379,7 +382,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
                                                "stuck_s": round(now - last_change, 3)}, None)
                 if killed is None and sim.timeout and phase <= run_code and stop_at is None \
                         and now - t_start > sim.timeout:
-                    beat[M.HB_STOP] = M.STOP_TIMEOUT
+                    beat[HB.HB_STOP] = HB.STOP_TIMEOUT
                     stop_at, stop_kind = now, ("timeout", {"limit_s": sim.timeout})
                 if killed is None and stop_at is not None and phase <= run_code \
                         and now - stop_at > grace:
@@ -413,9 +416,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, emit=None, postprocess=
             os.close(rfd)
     handle_lines()
     wall = time.perf_counter() - wall0
-    snapshot = {k: beat[i] for k, i in (("phase", M.HB_PHASE), ("step", M.HB_STEP),
-                                        ("time", M.HB_TIME), ("inst", M.HB_INST),
-                                        ("rows", M.HB_ROWS))}
+    snapshot = {k: beat[i] for k, i in (("phase", HB.HB_PHASE), ("step", HB.HB_STEP),
+                                        ("time", HB.HB_TIME), ("inst", HB.HB_INST),
+                                        ("rows", HB.HB_ROWS))}
     del beat
     mm.close()
     return _finish(system, run_dir, meta, wstatus, killed, snapshot, messages, wall, pid)
@@ -431,8 +434,8 @@ def _exit_how(wstatus) -> dict:
 
 
 def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
-    from . import master as M
-    from . import recording
+    from . import heartbeat as HB, result as R, slots as S
+    from ..results import recording
 
     run_dir = Path(run_dir)
     sim = system.simulation
@@ -459,7 +462,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     if finished:
         # the worker recorded the run itself; it may have died afterwards (free, plots)
         if not clean_exit or killed is not None:
-            phase = M.PHASES[int(snap["phase"])] if 0 <= snap["phase"] < len(M.PHASES) else "?"
+            phase = HB.PHASES[int(snap["phase"])] if 0 <= snap["phase"] < len(HB.PHASES) else "?"
             note = _ended_text(how_exit) + f" after the run was recorded (during {phase})"
             if killed is not None:
                 note += f" by the supervisor ({killed[0]})"
@@ -479,7 +482,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
                         system.warnings)
         if "worker_exit" in status and status.get("postprocess_errors"):
             warnings = warnings + [status["worker_exit"]["note"]]
-        return M.RunResult(status=status["status"], run_dir=run_dir,
+        return R.RunResult(status=status["status"], run_dir=run_dir,
                            series=LazySeries(run_dir), system=system,
                            wall_time=float(status.get("wall_time") or wall),
                            message=status.get("message", ""), failure=failure,
@@ -488,10 +491,10 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     path, rows, last_t = recover(run_dir)
     failure = _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last_t,
                                       run_dir)
-    steps = int(snap["step"]) if snap["phase"] >= M.PHASES.index("run") else 0
+    steps = int(snap["step"]) if snap["phase"] >= HB.PHASES.index("run") else 0
     t_now = sim.start + steps * sim.step
     status = {"status": failure.status, "message": failure.message,
-              "time": failure.time, **M.failure_fields(failure),
+              "time": failure.time, **R.failure_fields(failure),
               "steps_done": steps, "steps_total": sim.n_steps, "sim_time": t_now,
               "rows": rows, "last_row_time": last_t, "wall_time": wall,
               "realtime_factor": ((t_now - sim.start) / wall) if wall > 0 else None,
@@ -508,7 +511,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     meta["wall_time"] = wall
     meta["warnings"] = list(system.warnings)
     recording.write_json_atomic(run_dir / "metadata.json", meta)
-    return M.RunResult(status=failure.status, run_dir=run_dir, series=LazySeries(run_dir),
+    return R.RunResult(status=failure.status, run_dir=run_dir, series=LazySeries(run_dir),
                        system=system, wall_time=wall, message=failure.message, failure=failure,
                        steps_done=steps, warnings=list(system.warnings))
 
@@ -531,7 +534,7 @@ def _crash_frame(text: str) -> list:
 
 def recover(run_dir):
     """(path, rows, time of the last row) after cutting/renaming the partial time series."""
-    from .recording import recover_partial
+    from ..results.recording import recover_partial
 
     path, rows = recover_partial(run_dir)
     last_t = None
@@ -569,15 +572,15 @@ def _fmu_log_tail(run_dir: Path, instance: str | None, n: int = 5) -> list:
 
 
 def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last_t, run_dir):
-    from . import master as M
+    from . import heartbeat as HB, result as R, slots as S
 
     sim = system.simulation
     code = int(snap["phase"])
-    phase = M.PHASES[code] if 0 <= code < len(M.PHASES) else "?"
+    phase = HB.PHASES[code] if 0 <= code < len(HB.PHASES) else "?"
     idx = int(snap["inst"])
     inst = system.order[idx] if 0 <= idx < len(system.order) else None
     model = system.instances[inst].model_name if inst else None
-    in_run = code == M.PHASES.index("run")
+    in_run = code == HB.PHASES.index("run")
     t = float(snap["time"]) if in_run else sim.start
     step = int(snap["step"]) if in_run else None
     if inst:
@@ -616,7 +619,7 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
                 text = f"{text} {doing}{where}"
     last = f"; FMU says: {' | '.join(log[-2:])[:400]}" if log and kind == "worker_died" else ""
     return RunFailure(f"{text}; {kept}{last}", status=status, instance=inst, model=model,
-                      time=t, kind=kind, phase=M.PHASE_GROUP.get(phase, phase), how=how,
+                      time=t, kind=kind, phase=HB.PHASE_GROUP.get(phase, phase), how=how,
                       step=step, log=log)
 
 

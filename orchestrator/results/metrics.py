@@ -32,7 +32,7 @@ Signals (``series`` is ``{'time': t, 'inst.var': values}``, the decimated record
 Missing signals (a third-party controller without diagnostics) are reported in the ``missing``
 column and in the summary, never fatal.
 
-Settings (:mod:`orchestrator.defaults`, keys ``metrics.*``): ``tol_position`` [m] and
+Settings (:mod:`pppauv_cosim.defaults`, keys ``metrics.*``): ``tol_position`` [m] and
 ``tol_angle`` [rad] (0.01), ``after`` [s] (200; the last ``after_fraction`` = 25 % of the run when
 it ends before), ``residual_after`` [s] (20; else the last ``residual_fraction`` = 50 %).
 """
@@ -46,7 +46,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .defaults import get_param, normalize
+from ..defaults import get_param, normalize
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
 ANGLES = ("theta", "psi")
@@ -159,7 +159,7 @@ def shift_back(t, y, dt: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# system helpers (duck-typed: work with orchestrator.system.System and small fakes)
+# system helpers (duck-typed: work with pppauv_cosim.setup.system.System and small fakes)
 
 
 def _instance(system, name):

@@ -1,6 +1,6 @@
 """Scenario files: TOML loading, schema and defaults, ``--set`` overrides, formation expansion.
 
-The result is a :class:`Scenario`: plain data (no FMU is opened here). :mod:`orchestrator.system`
+The result is a :class:`Scenario`: plain data (no FMU is opened here). :mod:`pppauv_cosim.setup.system`
 turns it into a checked system against the FMUs' modelDescriptions.
 
 Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
@@ -21,7 +21,7 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   missing ones are added as the built-ins)
     [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
                   directory = "runs"
-    [metrics], [plots]  settings of the results layer (keys of orchestrator.defaults, e.g.
+    [metrics], [plots]  settings of the results layer (keys of pppauv_cosim.defaults, e.g.
                   tol_position = 0.01); passed on as Scenario.metrics / Scenario.plots
 
 Relative FMU paths are relative to the scenario file; ``outputs.directory`` is relative to the
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError, did_you_mean
+from ..errors import ScenarioError, did_you_mean
 
 BUILTIN_PREFIX = "builtin:"
 STATE_NAMES = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
@@ -122,7 +122,7 @@ OUTPUTS = {
 }
 TOP = ("description", "simulation", "fmus", "instances", "connections", "connect_by_name",
        "formation", "outputs", "metrics", "plots", "sweep")   # [sweep]: read by `sweep` only
-RESULTS_SECTIONS = ("metrics", "plots")   # settings of the results layer (orchestrator.defaults)
+RESULTS_SECTIONS = ("metrics", "plots")   # settings of the results layer (pppauv_cosim.defaults)
 
 #: the defaults table (section -> key -> default); None = derived or required
 DEFAULTS = {
@@ -217,7 +217,7 @@ class Scenario:
     overrides: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
     override_keys: dict = field(default_factory=dict)
-    metrics: dict = field(default_factory=dict)   # [metrics] settings (orchestrator.defaults)
+    metrics: dict = field(default_factory=dict)   # [metrics] settings (pppauv_cosim.defaults)
     plots: dict = field(default_factory=dict)     # [plots] settings
 
     def error(self, key: str | None, message: str, hint: str | None = None) -> ScenarioError:
@@ -529,7 +529,7 @@ def load_scenario(source, overrides=None) -> Scenario:
     paths are then relative to the current directory; an extra string key ``name`` names the run
     folders, default "scenario"). ``overrides``: list of ``'k=v'`` strings.
     Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
-    into the same dict form by :func:`orchestrator.ssp.scenario_dict_from_ssp`.
+    into the same dict form by :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp`.
     """
     if not isinstance(source, dict) and str(source).lower().endswith((".ssp", ".ssd")):
         from .ssp import scenario_dict_from_ssp
@@ -699,7 +699,7 @@ def _results_section(ctx, data, sec) -> dict:
                       f"write it as [{sec}]")
     known = None
     try:
-        from . import defaults as dmod
+        from .. import defaults as dmod
 
         known = sorted(k.split(".", 1)[1] for k in dmod.defaults if k.startswith(sec + "."))
     except Exception:

@@ -5,13 +5,13 @@
   of the installed fmpy (``<fmpy>/c-code``) and zip ``modelDescription.xml``,
   ``binaries/<platform>/NativeAuvPlant.so``, ``sources/`` (the C source and the generated header)
   and a build stamp; only when the FMU is missing, stale or ``force``.  ``dest`` is the .fmu path
-  or a directory (default: ``orchestrator.build.build_dir()/NativeAuvPlant.fmu``).
+  or a directory (default: ``pppauv_cosim.fmus.build.build_dir()/NativeAuvPlant.fmu``).
 * ``native_source_hash()`` / ``is_native_stale(fmu)`` -- the SHA-256 over the C source, the
   variable table and its generator, this file (compiler flags) and the FMI headers, stored in the
   FMU as ``resources/pppauv_build.json`` exactly like orchestrator/build.py does.
 * ``NativeBuildError`` -- raised with a one-line reason (gcc missing, compile error, platform).
 
-Command line: ``python -m orchestrator.native_build [--force] [DEST]``.
+Command line: ``python -m pppauv_cosim.fmus.native_build [--force] [DEST]``.
 
 The compiler is ``gcc`` on PATH (``$PPPAUV_CC`` overrides it).  ``-ffp-contract=off`` keeps gcc
 from fusing multiply-adds, so the C code rounds every operation as vehicle.py does in Python.
@@ -32,8 +32,10 @@ import uuid
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-NATIVE_SRC = ROOT / "fmu_src" / "native_plant"
+from .sources import FMU_SRC  # noqa: E402
+
+ROOT = FMU_SRC.parent
+NATIVE_SRC = FMU_SRC / "native_plant"
 C_SOURCE = NATIVE_SRC / "auv_plant.c"
 GENERATOR = NATIVE_SRC / "generate.py"
 README = NATIVE_SRC / "README.md"
@@ -108,7 +110,7 @@ def guid_for(source_hash: str) -> str:
 
 
 def default_path() -> Path:
-    from .build import build_dir
+    from .sources import build_dir
     return build_dir() / f"{NATIVE_NAME}.fmu"
 
 
@@ -215,7 +217,7 @@ def build_native_plant(dest: Path | None = None, log=print, force: bool = False)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orchestrator.native_build",
+    ap = argparse.ArgumentParser(prog="python -m pppauv_cosim.fmus.native_build",
                                  description=f"Build {NATIVE_NAME}.fmu (the C plant) with gcc.")
     ap.add_argument("dest", nargs="?", default=None, help="FMU path or directory (default build/)")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 PARTIAL_NAME = "timeseries.partial.csv"
 CSV_NAME = "timeseries.csv"

@@ -1,7 +1,7 @@
 """Read an SSP 1.0 package back into a scenario: ``scenario_dict_from_ssp(path) -> dict``.
 
-The dict has the structure of a scenario TOML file (what ``orchestrator.run_scenario`` and
-``orchestrator.scenario.load_scenario`` accept), so every check of the setup phase applies:
+The dict has the structure of a scenario TOML file (what ``pppauv_cosim.run_scenario`` and
+``pppauv_cosim.setup.scenario.load_scenario`` accept), so every check of the setup phase applies:
 
 * ``[fmus]``: one entry per FMU file the components use (absolute paths into the extracted
   package: ``$PPPAUV_SSP_CACHE``, default ``<temp dir>/pppauv-cosim-ssp``, one folder per
@@ -17,7 +17,7 @@ The dict has the structure of a scenario TOML file (what ``orchestrator.run_scen
   other tools get the scenario defaults (``osp:StepSizeHint`` gives an instance's rate).
 
 Supported: a flat system of FMU components (``application/x-fmu-sharedlibrary``). Not supported
-(a :class:`~orchestrator.errors.ScenarioError` naming the element): nested systems, connections
+(a :class:`~pppauv_cosim.errors.ScenarioError` naming the element): nested systems, connections
 to the system's own connectors, parameter mappings (``.ssm``), signal dictionaries, boolean/
 integer/enumeration mapping transformations.
 
@@ -34,7 +34,7 @@ import zipfile
 from pathlib import Path
 from urllib.parse import unquote, urlparse
 
-from .errors import ScenarioError
+from ..errors import ScenarioError
 
 SSD = "SystemStructure.ssd"
 NS = {

@@ -1,8 +1,8 @@
-"""Setup phase: a checked system structure from a :class:`~orchestrator.scenario.Scenario` and the
+"""Setup phase: a checked system structure from a :class:`~pppauv_cosim.setup.scenario.Scenario` and the
 FMUs' modelDescriptions (read with ``fmpy.read_model_description``), before any FMU is
 instantiated -- like OSP libcosim's system structure or fmpy's model description checks.
 
-``build_system(scenario) -> System`` raises :class:`~orchestrator.errors.ScenarioError` (one line:
+``build_system(scenario) -> System`` raises :class:`~pppauv_cosim.errors.ScenarioError` (one line:
 file, key, fix) on the first problem and collects warnings in ``System.warnings``.
 
 Domain feasibility checks plug in with :func:`add_feasibility_check`; a module
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from .errors import ScenarioError, did_you_mean
+from ..errors import ScenarioError, did_you_mean
 from .scenario import (Scenario, SimulationSpec, VehicleSpec, builtin_name, load_scenario,
                        resolve_fmu_path)
 
@@ -237,7 +237,7 @@ def remove_feasibility_check(fn: Callable) -> None:
 
 
 def _load_plugins():
-    mod = "orchestrator.feasibility"
+    mod = "pppauv_cosim.setup.feasibility"
     try:
         if importlib.util.find_spec(mod) is None:
             return
@@ -446,9 +446,9 @@ def _binary_problem(head: bytes, plat: str) -> str | None:
 
 def _builtin_paths(names: list, scenario: Scenario, log) -> dict:
     try:
-        from . import build as buildmod
+        from ..fmus import build as buildmod
     except Exception as exc:
-        raise scenario.error("fmus", f"built-in FMUs unavailable: cannot import orchestrator.build "
+        raise scenario.error("fmus", f"built-in FMUs unavailable: cannot import pppauv_cosim.fmus.build "
                              f"({type(exc).__name__}: {exc})",
                              "give FMU paths instead of builtin: names") from None
     known = list(getattr(buildmod, "BUILTIN_FMUS", None) or [])
@@ -462,7 +462,7 @@ def _builtin_paths(names: list, scenario: Scenario, log) -> dict:
     ensure = getattr(buildmod, "ensure_built", None)
     if ensure is None:
         raise scenario.error(f"fmus.{names[0][0]}", "built-in FMUs are not available yet "
-                             "(orchestrator.build.ensure_built is missing)",
+                             "(pppauv_cosim.fmus.build.ensure_built is missing)",
                              "give FMU paths instead of builtin: names")
     wanted = sorted({n for _, n in names})
     try:
@@ -477,7 +477,7 @@ def _builtin_paths(names: list, scenario: Scenario, log) -> dict:
     for key, n in names:
         p = paths.get(n) if isinstance(paths, dict) else None
         if p is None:
-            raise scenario.error(f"fmus.{key}", f"orchestrator.build did not provide 'builtin:{n}'",
+            raise scenario.error(f"fmus.{key}", f"pppauv_cosim.fmus.build did not provide 'builtin:{n}'",
                                  "run `pppauv-cosim build`")
         out[key] = Path(p)
     return out

@@ -1,13 +1,17 @@
 """`pppauv-cosim build`: build the four FMUs from fmu_src/ into build/ (issue 2).
 
 * ``BUILTIN_FMUS`` -- the built-in FMU names.
-* ``build_dir()`` -- where FMUs are written: ``$PPPAUV_BUILD_DIR``, else ``<repo>/build``.
+* ``build_dir()`` -- where ``builtin:NAME`` FMUs are built on demand and found:
+  ``$PPPAUV_BUILD_DIR``; else, in a source checkout, ``<checkout>/build`` (the design card's
+  ``build/``); else the user cache folder (``platformdirs.user_cache_dir("pppauv-cosim")``,
+  ``/fmus-<version>``) -- never site-packages. ``pppauv-cosim build`` itself writes into
+  ``./build`` of the current folder (``--out DIR`` to choose).
 * ``ensure_built(names=None, force=False, log=print) -> dict[str, Path]`` -- builds the named FMUs
   when missing or stale (a SHA-256 over their sources and the pythonfmu version, stored in the
   FMU as ``resources/pppauv_build.json``) and returns their paths.
 * ``builtin_path(name)`` -- ``ensure_built([name])[name]``.
 
-Each FMU is built in a child interpreter (``python -m orchestrator.build --one NAME OUT``) so that
+Each FMU is built in a child interpreter (``python -m pppauv_cosim.fmus.build --one NAME OUT``) so that
 the model modules the pythonfmu builder imports never end up in the calling process.
 """
 from __future__ import annotations
@@ -21,8 +25,8 @@ import sys
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-FMU_SRC = ROOT / "fmu_src"
+from .sources import FMU_SRC, PKG, build_dir, source_checkout  # noqa: F401 (re-exported)
+
 MODELS = FMU_SRC / "models"
 MATH = FMU_SRC / "pppmath"
 
@@ -33,15 +37,10 @@ BUILTIN_FMUS = {
     "FormationReference": "pppauv_formation_reference.py",
     "OceanDisturbance": "pppauv_ocean_disturbance.py",
 }
-#: built-ins that are not pythonfmu FMUs: compiled from C by orchestrator.native_build
+#: built-ins that are not pythonfmu FMUs: compiled from C by pppauv_cosim.fmus.native_build
 NATIVE_FMUS = ("NativeAuvPlant",)
 _COMMON = ["pppauv_fmu_base.py"]
 STAMP = "resources/pppauv_build.json"
-
-
-def build_dir() -> Path:
-    env = os.environ.get("PPPAUV_BUILD_DIR")
-    return Path(env) if env else ROOT / "build"
 
 
 def _math_files() -> list[tuple[str, Path]]:
@@ -79,14 +78,16 @@ def is_stale(name: str, fmu: Path | None = None) -> bool:
     return _stamp_of(fmu) != source_hash(name)
 
 
-def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
+def ensure_built(names=None, force: bool = False, log=print, out=None) -> dict[str, Path]:
     """Build the named built-in FMUs if missing, stale or ``force``; return their paths.
+
+    ``out``: the folder (default :func:`build_dir`, where ``builtin:`` FMUs are looked up).
 
     ``names=None``: the four pythonfmu FMUs (what scenarios use by default). The native C plant
     ``NativeAuvPlant`` is built when named (``pppauv-cosim build`` names it too).
     """
     names = list(BUILTIN_FMUS) if names is None else list(names)
-    out = build_dir()
+    out = Path(out) if out is not None else build_dir()
     out.mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
         return _ensure_built(names, out, force, log)
@@ -126,10 +127,8 @@ def _ensure_built(names, out, force, log) -> dict[str, Path]:
         if force or is_stale(name, fmu):
             if log:
                 log(f"building {fmu} ...")
-            cmd = [sys.executable, "-m", "orchestrator.build", "--one", name, str(fmu)]
-            env = dict(os.environ)
-            env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
-            res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=str(ROOT))
+            cmd = [sys.executable, "-m", "pppauv_cosim.fmus.build", "--one", name, str(fmu)]
+            res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"building {name} failed:\n{res.stdout}{res.stderr}")
         elif log:
@@ -200,20 +199,29 @@ def _build_one(name: str, dest: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="pppauv-cosim build",
-                                 description="Build the built-in FMUs into build/ (only when stale).")
+                                 description="Build the built-in FMUs into ./build (only when stale).")
     ap.add_argument("names", nargs="*", help="FMUs to build (default: all of "
                     f"{', '.join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))})")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    ap.add_argument("--out", metavar="DIR", default=None,
+                    help="folder to write the FMUs into (default: ./build of the current folder)")
     ap.add_argument("--one", nargs=2, metavar=("NAME", "DEST"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
         _build_one(args.one[0], Path(args.one[1]))
         return 0
+    known = list(BUILTIN_FMUS) + list(NATIVE_FMUS)
+    unknown = [n for n in args.names if n not in known]
+    if unknown:
+        print(f"pppauv-cosim build: unknown built-in FMU {unknown[0]!r}; known: {', '.join(known)}",
+              file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path.cwd() / "build"
     try:
-        paths = ensure_built(args.names or list(BUILTIN_FMUS) + list(NATIVE_FMUS),
-                             force=args.force)
+        paths = ensure_built(args.names or known, force=args.force, out=out)
     except (KeyError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"pppauv-cosim build: {msg}", file=sys.stderr)
         return 1
     for p in paths.values():
         print(p)

@@ -1,7 +1,7 @@
 """Optional faster master algorithms: the macro step compiled into straight-line Python (issue 5).
 
 :class:`CompiledGaussSeidel` and :class:`CompiledJacobi` make exactly the FMI calls of
-:class:`orchestrator.master.GaussSeidel` / :class:`~orchestrator.master.Jacobi`, in the same
+:class:`pppauv_cosim.execution.master.GaussSeidel` / :class:`~pppauv_cosim.execution.master.Jacobi`, in the same
 order, on the same buffers, with the same failure exceptions and heartbeat updates. What they
 save is the interpreter's work around the calls: when the loop starts (``bind``) they generate
 the source of one function for the whole macro step of this system -- every slot's link copies,
@@ -18,7 +18,7 @@ attributes ``sn_plain``, ``ft_plain``, ``all_plain``, ``ins``, ``outs``, ``do_st
 
 Hook (not done here; orchestrator/master.py belongs to the master's owner)::
 
-    from orchestrator import fastloop
+    from pppauv_cosim.execution import fastloop
     Master(system, ..., algorithm=fastloop.compiled(system.simulation.algorithm))
     # or once, globally:  master.ALGORITHMS.update(fastloop.ALGORITHMS)
 
@@ -29,7 +29,7 @@ from __future__ import annotations
 import ctypes
 import math
 
-from . import master as _m
+from . import algorithms as _alg, heartbeat as _hb, slots as _slots
 
 _RAW = ctypes.CFUNCTYPE(ctypes.c_int)   # a prototype without argtypes: no per-call conversion
 
@@ -47,7 +47,7 @@ _NEEDED = ("sn_plain", "sn_scaled", "ft_plain", "ft_scaled", "all_plain", "all_s
            "outs", "do_step", "rbuf", "rnames", "comp", "h", "rate", "index")
 
 
-class _Compiled(_m.Algorithm):
+class _Compiled(_alg.Algorithm):
     generic = None            # the master's algorithm class this one reproduces
 
     def bind(self, master):
@@ -89,7 +89,7 @@ class _Compiled(_m.Algorithm):
 
     def _beat(self, ns, s, out, indent, have_beat):
         if have_beat:
-            out.append(f"{indent}beat[{_m.HB_INST}] = {s.index}")
+            out.append(f"{indent}beat[{_hb.HB_INST}] = {s.index}")
 
     def _call(self, ns, fn, s, vr, nv, buf):
         """Source of one get/set call: through a raw function pointer with ctypes arguments
@@ -124,7 +124,7 @@ class _Compiled(_m.Algorithm):
         for fn, vr, nv, buf, k in s.outs:
             out.append(f"{indent}st = {self._call(ns, fn, s, vr, nv, buf)}")
             out.append(f"{indent}if st > 1:")
-            out.append(f"{indent}    raise StepFail({sk}, {_m.GET_NAMES[k]!r}, st, t + {s.h!r})")
+            out.append(f"{indent}    raise StepFail({sk}, {_alg.GET_NAMES[k]!r}, st, t + {s.h!r})")
         if s.rbuf is not None:
             rk = self._names(ns, "r", s.rbuf)
             out.append(f"{indent}x = sum({rk}[:])")
@@ -132,8 +132,8 @@ class _Compiled(_m.Algorithm):
             out.append(f"{indent}    nonfinite({sk}, {rk}, t + {s.h!r})")
 
     def _namespace(self, master):
-        have_beat = getattr(master, "beat", None) is not None and hasattr(_m, "HB_INST")
-        ns = {"StepFail": _m._StepFail, "nonfinite": _nonfinite, "__builtins__": __builtins__,
+        have_beat = getattr(master, "beat", None) is not None and hasattr(_hb, "HB_INST")
+        ns = {"StepFail": _slots._StepFail, "nonfinite": _nonfinite, "__builtins__": __builtins__,
               "c_double": ctypes.c_double, "fmi2True": ctypes.c_int(1)}
         if have_beat:
             ns["beat"] = master.beat
@@ -143,14 +143,14 @@ class _Compiled(_m.Algorithm):
 def _nonfinite(s, rb, t):
     for i, v in enumerate(rb):
         if not math.isfinite(v):
-            raise _m._NonFinite(s, s.rnames[i], v, t)
+            raise _slots._NonFinite(s, s.rnames[i], v, t)
 
 
 class CompiledGaussSeidel(_Compiled):
-    """:class:`orchestrator.master.GaussSeidel`, compiled per system (see the module doc)."""
+    """:class:`pppauv_cosim.execution.master.GaussSeidel`, compiled per system (see the module doc)."""
 
     name = "gauss-seidel"
-    generic = _m.GaussSeidel
+    generic = _alg.GaussSeidel
 
     def _generate(self, master, slots):
         ns, have_beat = self._namespace(master)
@@ -170,10 +170,10 @@ class CompiledGaussSeidel(_Compiled):
 
 
 class CompiledJacobi(_Compiled):
-    """:class:`orchestrator.master.Jacobi`, compiled per system (see the module doc)."""
+    """:class:`pppauv_cosim.execution.master.Jacobi`, compiled per system (see the module doc)."""
 
     name = "jacobi"
-    generic = _m.Jacobi
+    generic = _alg.Jacobi
 
     def _generate(self, master, slots):
         ns, have_beat = self._namespace(master)
@@ -197,6 +197,6 @@ class CompiledJacobi(_Compiled):
 ALGORITHMS = {"gauss-seidel": CompiledGaussSeidel, "jacobi": CompiledJacobi}
 
 
-def compiled(name: str) -> _m.Algorithm:
+def compiled(name: str) -> _alg.Algorithm:
     """A compiled algorithm instance for ``simulation.algorithm`` = ``name``."""
     return ALGORITHMS[name]()

@@ -21,7 +21,7 @@ The package (a zip) holds
 * ``resources/<Model>.fmu``: every FMU the scenario uses, byte for byte;
 * an annotation ``org.pppauv-cosim.scenario`` with what SSP has no place for (algorithm, step,
   recording, output signals, metrics/plots settings, instance rates, seed) as JSON, so that
-  :func:`orchestrator.ssp.scenario_dict_from_ssp` reads the package back into the same scenario.
+  :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp` reads the package back into the same scenario.
 
 Values are the fully resolved ones (defaults, ``--set`` overrides and the ``[formation]``
 expansion applied, drawn initial states included), so the package is self-contained.
@@ -38,7 +38,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from .errors import EXIT_OK, EXIT_SETUP, ScenarioError
+from ..errors import EXIT_OK, EXIT_SETUP, ScenarioError
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -142,7 +142,7 @@ def build_ssd(system, resources: dict, ssv: bool):
 
     E = etree.Element
     sc, sim = system.scenario, system.simulation
-    from . import __version__
+    from .. import __version__
 
     root = E(_q("ssd", "SystemStructureDescription"), nsmap=NS)
     root.set("version", "1.0")
@@ -234,7 +234,7 @@ def export_ssp(source, out, overrides=None, *, ssv: bool = False, overwrite: boo
     ``overwrite``)."""
     from lxml import etree
 
-    from .master import setup
+    from ..execution.run import setup
 
     out = Path(out)
     if out.suffix.lower() != ".ssp":

@@ -5,14 +5,14 @@
 * ``trajectory_3d.png`` -- every vehicle's path x, y, z (NED, depth axis pointing down) with its
   reference dashed, and a top view (east horizontal, north vertical);
 * ``errors_<vehicle>.png`` -- tracking error per channel inside its ±ρ envelope: the whole run and
-  the "after" window (:mod:`orchestrator.defaults` ``metrics.after``);
+  the "after" window (:mod:`pppauv_cosim.defaults` ``metrics.after``);
 * ``control_<vehicle>.png`` -- τ (generalized forces) and U (virtual control) per channel;
 * ``disturbance_<vehicle>.png`` -- Ûd against the plant's dist_* per channel, and the residual
   Ud − Ûd when the true disturbance is known;
 * ``comparison.png`` -- when the vehicles' controllers differ (e.g. ``law`` or ``observer``): the
   error of every vehicle per channel (linear and log |e|) and, where known, the residual.
 
-Signals and time bases come from :func:`orchestrator.metrics.vehicle_signals`. Long series are
+Signals and time bases come from :func:`pppauv_cosim.results.metrics.vehicle_signals`. Long series are
 decimated per line with a min/max-preserving rule (``plots.max_points``). A figure that fails is
 skipped with a logged warning; :func:`make_plots` never raises for a plotting problem.
 """
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as M
-from .defaults import get_param
+from ..defaults import get_param
 
 log = logging.getLogger(__name__)
 

@@ -40,7 +40,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from .errors import EXIT_FAILED, EXIT_OK, EXIT_SETUP, ScenarioError
+from ..errors import EXIT_FAILED, EXIT_OK, EXIT_SETUP, ScenarioError
 
 TOOL = "pppauv-cosim"
 PLATFORM = "linux64"
@@ -207,8 +207,8 @@ def write_submission(out: Path, names=DEFAULT_NAMES, stop=10.0, step=0.01, inter
     from fmpy.cross_check import validate_result
     from fmpy.util import read_csv
 
-    from . import __version__
-    from .build import ensure_built
+    from .. import __version__
+    from ..fmus.build import ensure_built
 
     paths = ensure_built(names=list(names), log=None)
     summary = {}
@@ -308,7 +308,7 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as exc:
         return EXIT_OK if exc.code in (0, None) else EXIT_SETUP
-    from . import __version__
+    from .. import __version__
 
     out = Path(args.outdir)
     names = args.names or list(DEFAULT_NAMES)

@@ -1,0 +1,15 @@
+"""Execution phase: running a checked system.
+
+* :mod:`.heartbeat` -- what the master is doing now (shared with a supervisor);
+* :mod:`.slots` -- one FMU instance at run time (extraction cache, callbacks, prebuilt calls);
+* :mod:`.algorithms` -- :class:`~.algorithms.GaussSeidel`, :class:`~.algorithms.Jacobi`;
+  :mod:`.fastloop` -- the same macro step compiled per system;
+* :mod:`.observers` -- observers of a run (progress);
+* :mod:`.master` -- :class:`~.master.Master`: instantiate, initialize, step, stop cleanly;
+* :mod:`.run` -- one run end to end (run folder, metadata, status.json, results hooks);
+  :mod:`.result` -- :class:`~.result.RunResult`;
+* :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
+
+May import: errors, defaults, setup, results (recording; metrics and plots as hooks); never
+campaigns, interop or the CLI.
+"""

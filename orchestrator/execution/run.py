@@ -1,0 +1,300 @@
+"""Execution: one run end to end -- :func:`setup`, :func:`run_system`, :func:`execute` (run folder,
+metadata, master, status.json, then the results hooks) and :class:`RunResult`;
+:func:`run_scenario` is what the public API exports (:mod:`pppauv_cosim.api`).
+
+May import: errors, setup, execution.*, results (lazily, as hooks)."""
+from __future__ import annotations
+
+import os
+import platform
+import signal
+import sys
+import time
+from pathlib import Path
+
+from ..errors import RunFailure
+from ..setup.scenario import Scenario, load_scenario
+from ..setup.system import System, build_system
+from .result import RunResult, failure_fields
+
+from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
+from .master import Master, _Interrupt, _PythonWarningsToLog
+from .observers import ProgressBar
+from .slots import _KIND_OF
+
+# ----------------------------------------------------------------------------------------------
+# Python API
+
+
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {}
+    for pkg in ("pppauv-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "tqdm", "pyarrow",
+                "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except Exception:
+            out[pkg] = None
+    if out.get("pppauv-cosim") is None:
+        from .. import __version__
+
+        out["pppauv-cosim"] = __version__ + " (source tree)"
+    return out
+
+
+def _git_commit() -> str | None:
+    try:
+        import subprocess
+
+        root = Path(__file__).resolve().parent.parent
+        if not (root / ".git").exists():
+            return None
+        r = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                           text=True, timeout=5)
+        if r.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
+                                "orchestrator", "fmu_src"], capture_output=True, text=True,
+                               timeout=5).stdout.strip()
+        return r.stdout.strip() + ("-dirty" if dirty else "")
+    except Exception:
+        return None
+
+
+def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
+    import hashlib
+    import json
+
+    sc = system.scenario
+    resolved = sc.resolved()
+    canon = json.dumps(resolved, sort_keys=True, default=str).encode()
+    scen_sha = None
+    if sc.path is not None:
+        try:
+            scen_sha = hashlib.sha256(sc.path.read_bytes()).hexdigest()
+        except OSError:
+            pass
+    return {
+        "tool": "pppauv-cosim",
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "run_dir": str(run_dir),
+        "scenario_file": str(sc.path.resolve()) if sc.path is not None else None,
+        "scenario_sha256": scen_sha,
+        "resolved_scenario": resolved,
+        "resolved_scenario_sha256": hashlib.sha256(canon).hexdigest(),
+        "overrides": list(sc.overrides),
+        "seed": system.simulation.seed,
+        "algorithm": system.simulation.algorithm,
+        "step": system.simulation.step,
+        "n_steps": system.simulation.n_steps,
+        "record_every": system.simulation.record_every,
+        "order": list(system.order),
+        "cycle_breaks": list(system.cycle_breaks),
+        "vehicles": [v.as_dict() for v in system.vehicles],
+        "signals": system.signal_names,
+        "fmus": {k: {"spec": f.spec, "path": str(f.path), "sha256": f.sha256,
+                     "model_name": f.model_name, "guid": f.guid,
+                     "generation_tool": f.generation_tool, "builtin": f.builtin}
+                 for k, f in system.fmus.items()},
+        "warnings": list(system.warnings),
+        "packages": _versions(),
+        "python": sys.version,
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "argv": list(argv) if argv is not None else list(sys.argv),
+        "git_commit": _git_commit(),
+        "wall_time": None,
+    }
+
+
+def setup(source, overrides=None, log=None) -> System:
+    """Load and check a scenario (no FMU is instantiated)."""
+    sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
+    return build_system(sc, log=log)
+
+
+def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=None,
+               postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
+    """Run a checked system; record into a new run folder. See :func:`run_scenario`.
+
+    ``isolate=True``: run the FMUs in a worker process supervised by this one
+    (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
+    process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
+    names the block, the time and how it failed. ``False``: everything in this process."""
+    from ..results import recording
+
+    emit = log or (lambda msg: None)
+    sc = system.scenario
+    run_dir = recording.make_run_dir(sc.outputs["directory"], sc.stem, out=out_dir,
+                                     overwrite=overwrite)
+    use_worker = False
+    if isolate:
+        from . import supervisor
+
+        use_worker = supervisor.available()
+        if not use_worker:
+            emit("warning: no os.fork on this platform; running the FMUs in this process")
+    meta = metadata_for(system, run_dir, argv)
+    meta["execution"] = "worker" if use_worker else "in-process"
+    recording.write_json_atomic(run_dir / "metadata.json", meta)
+    status = {"status": "running", "message": "", "instance": None, "variable": None,
+              "time": None, "steps_done": 0, "steps_total": system.simulation.n_steps,
+              "pid": os.getpid(), "execution": meta["execution"]}
+    recording.write_json_atomic(run_dir / "status.json", status)
+    show_bar = progress if progress is not None else (not quiet and sys.stderr.isatty())
+    if use_worker:
+        return supervisor.run_supervised(system, run_dir, meta, execute=execute, emit=emit,
+                                         postprocess=postprocess, show_bar=show_bar)
+    return execute(system, run_dir, meta, emit=emit, postprocess=postprocess,
+                   observers=[ProgressBar()] if show_bar else [])
+
+
+def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess=True,
+            observers=(), beat=None, flush_seconds: float = 1.0, signals=None) -> RunResult:
+    """Run ``system`` in this process into the prepared ``run_dir`` (metadata.json written).
+
+    Order of the end (a crash in an FMU's fmi2FreeInstance must not lose anything): close and
+    rename the time series, write status.json, then terminate/free the instances, then the
+    metrics/plots hooks (status.json updated with their errors). ``beat``: the heartbeat array
+    (shared with a supervisor); ``flush_seconds``: see TimeseriesRecorder; ``signals``: those
+    turned into a clean stop (default SIGINT and SIGTERM)."""
+    from ..results import recording
+
+    emit = emit or (lambda msg: None)
+    sc = system.scenario
+    beat = beat if beat is not None else new_heartbeat()
+    msg_file = [None]
+
+    def sink(inst, line):
+        if msg_file[0] is None:   # line-buffered: a crash right after a message keeps it
+            msg_file[0] = open(run_dir / "fmu_messages.log", "a", encoding="utf-8", buffering=1)
+        msg_file[0].write(f"{inst}: {' '.join(line.splitlines())}\n")
+
+    kinds = [_KIND_OF[s.var.type] for s in system.signals]
+    n_rows = system.simulation.n_steps // system.simulation.record_every + 2
+    rec = recording.TimeseriesRecorder(run_dir, system.signal_names, kinds, expected_rows=n_rows,
+                                       fmt=sc.outputs["format"], flush_seconds=flush_seconds)
+    master = Master(system, recorder=rec, observers=list(observers), log=emit, message_sink=sink,
+                    beat=beat)
+    failure = None
+    warnings = list(system.warnings)
+    wall0 = time.perf_counter()
+    sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
+    with _Interrupt(beat, signals=sig) as intr, _PythonWarningsToLog(sink) as pyw:
+        try:
+            try:
+                master.run(interrupt=intr, timeout=system.simulation.timeout, shutdown=False)
+            except RunFailure as f:
+                failure = f
+            wall = time.perf_counter() - wall0
+            beat[HB_PHASE] = _PHASE_CODE["writing results"]
+            rec.close()
+            if sc.outputs["format"] == "parquet":
+                try:
+                    rec.write_parquet()
+                except ImportError:
+                    warnings.append("outputs.format: parquet needs pyarrow (pip install pyarrow); "
+                                    "only timeseries.csv was written")
+                    emit("warning: " + warnings[-1])
+                except Exception as exc:
+                    warnings.append(f"outputs.format: writing parquet failed: {exc}")
+                    emit("warning: " + warnings[-1])
+            st = "ok" if failure is None else failure.status
+            msg = "completed" if failure is None else failure.message
+            sim_t = master.time - system.simulation.start
+            status = {"status": st, "message": msg,
+                      "time": failure.time if failure else master.time,
+                      **failure_fields(failure),
+                      "steps_done": master.steps_done, "steps_total": system.simulation.n_steps,
+                      "sim_time": master.time, "rows": rec.rows,
+                      "memory_stride": rec.memory_stride, "wall_time": wall,
+                      "realtime_factor": (sim_t / wall) if wall > 0 else None,
+                      "timeseries": recording.CSV_NAME,
+                      "timeseries_sha256": recording.file_sha256(rec.final),
+                      "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+            if status["execution"] == "worker":    # this is the worker; pid = the supervisor
+                status.update(pid=os.getppid(), worker_pid=os.getpid())
+            if failure is not None and getattr(failure, "traceback", None):
+                status["traceback"] = failure.traceback
+            recording.write_json_atomic(run_dir / "status.json", status)
+            beat[HB_PHASE] = _PHASE_CODE["shutdown"]
+            master.shutdown()
+        finally:
+            if not rec.closed:      # an exception above: keep what was recorded
+                try:
+                    rec.close()
+                except Exception:
+                    pass
+            master.shutdown()
+            if msg_file[0] is not None:
+                msg_file[0].close()
+    if pyw.count:
+        emit(f"warning: the FMUs issued {pyw.count} Python warning(s) during the run; see "
+             f"{run_dir / 'fmu_messages.log'}")
+    series = rec.series()
+    result = RunResult(status=st, run_dir=run_dir, series=series, system=system, wall_time=wall,
+                       message=msg, failure=failure, steps_done=master.steps_done,
+                       warnings=warnings)
+    if failure is None and postprocess:
+        beat[HB_PHASE] = _PHASE_CODE["postprocess"]
+        post = _postprocess(run_dir, series, system, emit)
+        if post:
+            status["postprocess_errors"] = post
+            result.warnings.extend(post)
+            recording.write_json_atomic(run_dir / "status.json", status)
+    meta["wall_time"] = wall
+    meta["warnings"] = warnings
+    recording.write_json_atomic(run_dir / "metadata.json", meta)
+    beat[HB_PHASE] = _PHASE_CODE["done"]
+    return result
+
+
+def _postprocess(run_dir, series, system, emit) -> list:
+    """Call pppauv_cosim.results.metrics.compute_and_write and pppauv_cosim.results.plots.make_plots if those
+    modules exist. Returns error messages (a failing hook never fails the run)."""
+    import importlib
+    import importlib.util
+
+    errors = []
+    for mod, fn in (("pppauv_cosim.results.metrics", "compute_and_write"),
+                    ("pppauv_cosim.results.plots", "make_plots")):
+        try:
+            if importlib.util.find_spec(mod) is None:
+                continue
+        except (ImportError, ValueError):
+            continue
+        try:
+            m = importlib.import_module(mod)
+            f = getattr(m, fn, None)
+            if f is None:
+                continue
+            f(run_dir, series, system)
+        except Exception as exc:
+            text = f"{mod}.{fn} failed: {type(exc).__name__}: {exc}"
+            errors.append(text)
+            emit("warning: " + text)
+    return errors
+
+
+def run_scenario(path_or_dict, overrides=None, out_dir=None, quiet=True, *, overwrite=False,
+                 log=None, postprocess=True, progress=None, argv=None,
+                 isolate=False) -> RunResult:
+    """Load, check and run a scenario; returns a :class:`RunResult`.
+
+    ``path_or_dict``: a TOML path or an equivalent dict; ``overrides``: ``['k=v', ...]`` as
+    ``--set``; ``out_dir``: exact run folder (else a new one under ``outputs.directory``).
+    Raises :class:`~pppauv_cosim.errors.ScenarioError` for setup problems; run failures and
+    interruptions are reported in the result (``status``, ``failure``), never raised.
+    ``log``: callable for warnings/messages (default: print to stderr unless ``quiet``).
+    ``isolate``: run the FMUs in a supervised worker process (the CLI's default; see
+    :func:`run_system`); the default here is this process.
+    """
+    if log is None:
+        log = (lambda msg="": None) if quiet else (lambda msg="": print(msg, file=sys.stderr))
+    system = setup(path_or_dict, overrides,
+                   log=lambda msg="": None if "up to date" in str(msg) else log(msg))
+    for w in system.warnings:
+        log("warning: " + w)
+    return run_system(system, out_dir=out_dir, overwrite=overwrite, quiet=quiet, log=log,
+                      postprocess=postprocess, progress=progress, argv=argv, isolate=isolate)

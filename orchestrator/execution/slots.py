@@ -1,0 +1,173 @@
+"""Execution: the runtime of one FMU instance (:class:`Slot`): the per-process extraction cache of FMU
+files, the one FMI callback structure of the process, the prebuilt ctypes call lists of the hot
+loop and the failures a call can raise (:class:`_StepFail`, :class:`_NonFinite`).
+
+May import: errors, setup (the checked system), execution.heartbeat; fmpy."""
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+from collections import deque
+
+
+
+# ----------------------------------------------------------------------------------------------
+# extraction cache
+
+_EXTRACTED: dict = {}   # sha256 -> folder
+_EXTRACT_ROOT: list = []
+
+
+def _cleanup_extracted():
+    for d in _EXTRACT_ROOT:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def extracted_dir(fmu) -> str:
+    """Folder with the extracted FMU (one per FMU file content, kept for the process)."""
+    d = _EXTRACTED.get(fmu.sha256)
+    if d is not None and os.path.isdir(d):
+        return d
+    from fmpy import extract
+
+    if not _EXTRACT_ROOT:
+        _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="pppauv-cosim-fmus-"))
+        atexit.register(_cleanup_extracted)
+    d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
+    if not os.path.isdir(d):
+        extract(str(fmu.path), unzipdir=d)
+    _EXTRACTED[fmu.sha256] = d
+    return d
+
+
+# ----------------------------------------------------------------------------------------------
+# runtime of one instance
+
+
+_ACTIVE: list = []        # masters running now (messages go to the innermost)
+_CALLBACKS: list = []     # the one fmi2CallbackFunctions of the process (never freed)
+
+
+def _dispatch_log(env, name, status, category, message):
+    if _ACTIVE:
+        _ACTIVE[-1]._logger(env, name, status, category, message)
+
+
+def _shared_callbacks():
+    """One callbacks struct for every instance of the process, kept alive for ever: instances
+    left unfreed after a failure keep a pointer to it. No fmpy.logging.addLoggerProxy: it keeps
+    the Python logger in a process-global C variable that every FMU loaded later (also with
+    fmpy's default callbacks) then calls. Messages therefore arrive unformatted (printf
+    arguments not expanded); pythonfmu passes the text itself."""
+    if not _CALLBACKS:
+        from fmpy.fmi1 import calloc, free
+        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_dispatch_log)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        cb.componentEnvironment = None
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
+
+
+class _StepFail(Exception):
+    """Internal: an FMI call returned > fmi2Warning."""
+
+    def __init__(self, slot, func, status, t):
+        self.slot, self.func, self.status, self.t = slot, func, status, t
+
+
+class _NonFinite(Exception):
+    def __init__(self, slot, var, value, t):
+        self.slot, self.var, self.value, self.t = slot, var, value, t
+
+
+_KIND_OF = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B"}
+
+
+class Slot:
+    """One FMU instance at run time: the FMU2Slave and the prebuilt arrays of the hot loop."""
+
+    def __init__(self, inst, index: int):
+        self.inst = inst
+        self.name = inst.name
+        self.index = index
+        self.rate = inst.rate
+        self.fmu = None          # FMU2Slave
+        self.comp = None
+        self.healthy = True      # False once an FMI call failed: never free it
+        self.instantiated = False
+        self.log = deque(maxlen=20)
+        # per kind: vr list (python) built during wiring; arrays after finalize()
+        self._out = {"R": [], "I": [], "B": []}
+        self._out_names = {"R": [], "I": [], "B": []}
+        self._in = {"R": [], "I": [], "B": []}
+        self.links = []          # feedthrough links: (dst_buf, c, d, src_buf, a, b, gains, offsets)
+        self.snap_links = []     # snapshot links (read at the start of the macro step)
+        self.outs = []           # (fn, vr_arr, n, buf, kind)
+        self.ins = []            # (fn, vr_arr, n, buf)
+        self.rbuf = None         # Real output buffer (for the finite check)
+        self.rnames = []
+        self.out_bufs = {}
+        self.in_bufs = {}
+        self.do_step = None
+        self.h = 0.0
+
+    # wiring ---------------------------------------------------------------------------------
+    def add_out(self, kind, vr, name) -> int:
+        self._out[kind].append(vr)
+        self._out_names[kind].append(name)
+        return len(self._out[kind]) - 1
+
+    def add_in(self, kind, vr) -> int:
+        self._in[kind].append(vr)
+        return len(self._in[kind]) - 1
+
+    def finalize(self, fmu):
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+        self.fmu = fmu
+        self.comp = fmu.component
+        f = fmu._functions
+        ctype = {"R": fmi2Real, "I": fmi2Integer, "B": fmi2Boolean}
+        get = {"R": f["fmi2GetReal"], "I": f["fmi2GetInteger"], "B": f["fmi2GetBoolean"]}
+        put = {"R": f["fmi2SetReal"], "I": f["fmi2SetInteger"], "B": f["fmi2SetBoolean"]}
+        self.get_fns, self.set_fns, self.ctypes_of = get, put, ctype
+        self.do_step = f["fmi2DoStep"]
+        for k in ("R", "I", "B"):
+            vrs = self._out[k]
+            buf = (ctype[k] * max(1, len(vrs)))()
+            self.out_bufs[k] = buf
+            if vrs:
+                self.outs.append((get[k], (fmi2ValueReference * len(vrs))(*vrs), len(vrs), buf, k))
+            vrs = self._in[k]
+            ibuf = (ctype[k] * max(1, len(vrs)))()
+            self.in_bufs[k] = ibuf
+            if vrs:
+                self.ins.append((put[k], (fmi2ValueReference * len(vrs))(*vrs), len(vrs), ibuf))
+        if self._out["R"]:
+            self.rbuf = self.out_bufs["R"]
+            self.rnames = list(self._out_names["R"])
+        # resolve link buffers now that every slot has buffers (done by the master)
+
+    def make_getter(self, vars_):
+        """(calls, order) reading `vars_` (list of Variable) grouped by kind."""
+        from fmpy.fmi2 import fmi2ValueReference
+
+        calls, order = [], []
+        for k in ("R", "I", "B"):
+            idx = [i for i, v in enumerate(vars_) if _KIND_OF[v.type] == k]
+            if not idx:
+                continue
+            vrs = [vars_[i].vr for i in idx]
+            buf = (self.ctypes_of[k] * len(vrs))()
+            calls.append((self.get_fns[k], (fmi2ValueReference * len(vrs))(*vrs), len(vrs), buf, k))
+            order.extend(idx)
+        return calls, order
+
+
