@@ -11,7 +11,7 @@ PPController, FormationReference, OceanDisturbance) driven by the master:
 
 Every vehicle is independent (the references are functions of time), so the loop runs vehicle by
 vehicle inside each macro step, as the master does. Parameter values come from the checked
-:class:`orchestrator.system.System` (scenario settings, else the modelDescription start values),
+:class:`pppauv_cosim.setup.system.System` (scenario settings, else the modelDescription start values),
 so the run reproduces the co-simulation bit for bit (the benchmark checks it).
 """
 from __future__ import annotations

@@ -2,7 +2,7 @@
 FMU files: a second master for comparison.
 
 :func:`run_ecos` builds an ``EcosSimulationStructure`` from a checked
-:class:`orchestrator.system.System` (every instance, its parameter and start-value settings as a
+:class:`pppauv_cosim.setup.system.System` (every instance, its parameter and start-value settings as a
 parameter set, every connection), steps it ``record_every`` steps at a time (one call into C++
 per chunk) and samples the plant states and τ after each chunk (the signals the benchmark
 compares). ecospy needs Debian's ``libtbb12``.

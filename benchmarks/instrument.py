@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from orchestrator import recording  # noqa: E402
-from orchestrator.master import _KIND_OF, Master  # noqa: E402
+from pppauv_cosim.results import recording  # noqa: E402
+from pppauv_cosim.execution.slots import _KIND_OF  # noqa: E402
+from pppauv_cosim.execution.master import Master  # noqa: E402
 
 _pc = time.perf_counter
 
@@ -95,10 +96,10 @@ def make_recorder(system, folder=None):
 
 
 def algorithm_for(system, compiled=False):
-    """None (the master's default) or the compiled algorithm of orchestrator.fastloop."""
+    """None (the master's default) or the compiled algorithm of pppauv_cosim.execution.fastloop."""
     if not compiled:
         return None
-    from orchestrator import fastloop
+    from pppauv_cosim.execution import fastloop
 
     return fastloop.compiled(system.simulation.algorithm)
 

@@ -55,7 +55,7 @@ SCEN = {"python": ROOT / "scenarios" / "formation.toml",
 # workers (run in a child process, print one JSON line)
 
 def _system(spec):
-    from orchestrator.master import setup
+    from pppauv_cosim.execution.run import setup
 
     ov = [f"simulation.stop={spec['stop']}", f"formation.followers={spec['N']}"]
     if spec.get("algorithm"):
@@ -379,7 +379,7 @@ def main(argv=None):
         print(json.dumps(res))
         return 0
 
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
 
     ensure_built(["AuvPlant", "PPController", "FormationReference", "OceanDisturbance",
                   "NativeAuvPlant"], log=None)
