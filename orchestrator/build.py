@@ -6,6 +6,9 @@
   when missing or stale (a SHA-256 over their sources and the pythonfmu version, stored in the
   FMU as ``resources/pppauv_build.json``) and returns their paths.
 * ``builtin_path(name)`` -- ``ensure_built([name])[name]``.
+* ``ensure_built(..., platforms="linux64,win64")`` -- the binary platforms of the native (C) FMUs
+  (default: this machine's and every one whose compiler is found, orchestrator/fmus/platforms.py);
+  the pythonfmu FMUs carry the binaries pythonfmu ships.
 
 Each FMU is built in a child interpreter (``python -m orchestrator.build --one NAME OUT``) so that
 the model modules the pythonfmu builder imports never end up in the calling process.
@@ -79,7 +82,7 @@ def is_stale(name: str, fmu: Path | None = None) -> bool:
     return _stamp_of(fmu) != source_hash(name)
 
 
-def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
+def ensure_built(names=None, force: bool = False, log=print, platforms=None) -> dict[str, Path]:
     """Build the named built-in FMUs if missing, stale or ``force``; return their paths.
 
     ``names=None``: the four pythonfmu FMUs (what scenarios use by default). The native C plant
@@ -89,7 +92,7 @@ def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
     out = build_dir()
     out.mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
-        return _ensure_built(names, out, force, log)
+        return _ensure_built(names, out, force, log, platforms)
 
 
 class _build_lock:
@@ -112,12 +115,13 @@ class _build_lock:
         self.fh.close()         # closing releases the lock
 
 
-def _ensure_built(names, out, force, log) -> dict[str, Path]:
+def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
     paths = {}
     for name in names:
         if name in NATIVE_FMUS:
             from .native_build import build_native_plant
-            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force)
+            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force,
+                                             platforms=platforms)
             continue
         if name not in BUILTIN_FMUS:
             known = ", ".join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))
@@ -204,6 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("names", nargs="*", help="FMUs to build (default: all of "
                     f"{', '.join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))})")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    ap.add_argument("--platforms", default=None, help="binary platforms of the native FMUs, e.g. "
+                    "linux64,win64 (default: every platform whose compiler is found)")
     ap.add_argument("--one", nargs=2, metavar=("NAME", "DEST"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
@@ -211,12 +217,13 @@ def main(argv=None) -> int:
         return 0
     try:
         paths = ensure_built(args.names or list(BUILTIN_FMUS) + list(NATIVE_FMUS),
-                             force=args.force)
+                             force=args.force, platforms=args.platforms)
     except (KeyError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    from .fmus.platforms import fmu_platforms
     for p in paths.values():
-        print(p)
+        print(f"{p} ({', '.join(fmu_platforms(p))})")
     return 0
 
 

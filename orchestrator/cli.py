@@ -6,7 +6,7 @@
                  [--in-process]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
-    pppauv-cosim build [--force] [NAME ...]      build the built-in FMUs
+    pppauv-cosim build [--force] [--platforms linux64,win64] [NAME ...]   build the built-in FMUs
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
 
 Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
@@ -68,6 +68,9 @@ def _parser():
     b = sub.add_parser("build", help="build the built-in FMUs into build/")
     b.add_argument("names", nargs="*", help="FMUs to build (default: all)")
     b.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    b.add_argument("--platforms", default=None, metavar="LIST",
+                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: every "
+                        "platform whose C compiler is found; win64 needs mingw-w64)")
     for name in LAZY:
         sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
     return top
@@ -155,12 +158,15 @@ def _cmd_build(args) -> int:
         return EXIT_SETUP
     names = args.names or list(buildmod.BUILTIN_FMUS) + list(getattr(buildmod, "NATIVE_FMUS", ()))
     try:
-        paths = ensure(names=names, force=args.force, log=print)
+        paths = ensure(names=names, force=args.force, log=print,
+                       **({"platforms": args.platforms} if args.platforms else {}))
     except (KeyError, RuntimeError) as exc:
         _err(" ".join(str(exc).split()))
         return EXIT_FAILED
+    from .fmus.platforms import fmu_platforms
     for name, p in (paths or {}).items():
-        print(f"{name}: {p}")
+        plats = fmu_platforms(p)
+        print(f"{name}: {p}" + (f" ({', '.join(plats)})" if plats else ""))
     return EXIT_OK
 
 

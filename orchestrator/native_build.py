@@ -10,6 +10,11 @@
   variable table and its generator, this file (compiler flags) and the FMI headers, stored in the
   FMU as ``resources/pppauv_build.json`` exactly like orchestrator/build.py does.
 * ``NativeBuildError`` -- raised with a one-line reason (gcc missing, compile error, platform).
+* ``platforms=`` (build, stale check): ``"linux64,win64"``, a list, or None -- this machine's
+  platform plus every platform whose compiler is found (win64 with mingw-w64); one shared library
+  per platform under ``binaries/``, one modelDescription.  Compilers, flags and the checks of each
+  binary (a win64 DLL: PE32+ x86-64, the FMI 2.0 exports, system DLL imports only) live in
+  orchestrator/fmus/platforms.py; the stamp records the platform set.
 
 Command line: ``python -m orchestrator.native_build [--force] [DEST]``.
 
@@ -32,6 +37,8 @@ import uuid
 import zipfile
 from pathlib import Path
 
+from .fmus import platforms as _plat
+
 ROOT = Path(__file__).resolve().parents[1]
 NATIVE_SRC = ROOT / "fmu_src" / "native_plant"
 C_SOURCE = NATIVE_SRC / "auv_plant.c"
@@ -42,9 +49,8 @@ STAMP = "resources/pppauv_build.json"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 #: gcc flags; -ffp-contract=off: no FMA (same rounding as Python), no sin/cos -> sincos fusion
-CFLAGS = ["-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-ffp-contract=off",
-          "-fno-builtin-sin", "-fno-builtin-cos", "-fvisibility=hidden"]
-LDFLAGS = ["-lm"]
+CFLAGS = [*_plat.PLATFORMS["linux64"].flags, *_plat.COMMON_CFLAGS]
+LDFLAGS = list(_plat.PLATFORMS["linux64"].libs)
 
 
 class NativeBuildError(RuntimeError):
@@ -94,6 +100,7 @@ def native_source_hash() -> str:
     h = hashlib.sha256()
     h.update(b"NativeAuvPlant build 1\n")
     h.update(Path(__file__).read_bytes())
+    h.update(_plat.fingerprint())
     for f in (C_SOURCE, GENERATOR):
         h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
     h.update(gen.table_text().encode() + b"\0")
@@ -121,16 +128,18 @@ def _resolve_dest(dest) -> Path:
     return dest
 
 
-def _stamp_of(fmu: Path) -> str | None:
+def _stamp_of(fmu: Path) -> tuple | None:
+    """(source hash, platforms) of the FMU's build stamp."""
     try:
         with zipfile.ZipFile(fmu) as z:
-            return json.loads(z.read(STAMP))["source_sha256"]
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            st = json.loads(z.read(STAMP))
+        return st["source_sha256"], tuple(st.get("platforms") or [st["platform"]])
+    except (OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile):
         return None
 
 
-def is_native_stale(fmu=None) -> bool:
-    return _stamp_of(_resolve_dest(fmu)) != native_source_hash()
+def is_native_stale(fmu=None, platforms=None) -> bool:
+    return _stamp_of(_resolve_dest(fmu)) != (native_source_hash(), tuple(_plat.resolve(platforms)))
 
 
 def find_compiler() -> str:
@@ -167,23 +176,31 @@ def compiler_version(cc: str) -> str:
         return "?"
 
 
-def build_native_plant(dest: Path | None = None, log=print, force: bool = False) -> Path:
+def build_native_plant(dest: Path | None = None, log=print, force: bool = False,
+                       platforms=None) -> Path:
     """Build ``NativeAuvPlant.fmu`` at ``dest`` (a .fmu path or a directory) if missing/stale/forced.
+
+    ``platforms``: see :func:`orchestrator.fmus.platforms.resolve` (None: this machine's and
+    every one whose compiler is found).  Each binary is checked before it is zipped.
 
     Returns the FMU path.  Raises :class:`NativeBuildError` (a RuntimeError) when gcc is missing or
     the compilation fails; an existing FMU at ``dest`` is never left half-written.
     """
     fmu = _resolve_dest(dest)
     src_hash = native_source_hash()
-    if not force and _stamp_of(fmu) == src_hash:
+    try:
+        plats = _plat.resolve(platforms)
+    except _plat.PlatformError as exc:
+        raise NativeBuildError(str(exc)) from exc
+    if not force and _stamp_of(fmu) == (src_hash, tuple(plats)):
         if log:
             log(f"{fmu} is up to date")
         return fmu
-    folder, ext = _platform()
-    cc = find_compiler()
+    folder = _platform()[0]
+    cc = find_compiler() if folder in plats else None
     hdr = fmi_headers_dir()
     if log:
-        log(f"building {fmu} (gcc, native C) ...")
+        log(f"building {fmu} (native C; {', '.join(plats)}) ...")
     gen = _generator()
     guid = guid_for(src_hash)
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
@@ -192,17 +209,29 @@ def build_native_plant(dest: Path | None = None, log=print, force: bool = False)
         header = gen.c_header(guid)
         (tmp / "auv_plant_vars.h").write_text(header)
         md = gen.model_description(guid, generation_time=now)
-        lib = tmp / f"{NATIVE_NAME}{ext}"
-        warnings = compile_shared_library(lib, [tmp, hdr], cc=cc)
-        if warnings.strip() and log:
-            log(f"compiler diagnostics:\n{warnings}")
+        libs = {}
+        for plat in plats:
+            lib = libs[plat] = tmp / plat / _plat.get(plat).library(NATIVE_NAME)
+            try:
+                warnings = _plat.compile_shared([C_SOURCE], lib, plat, [tmp, hdr],
+                                                cc=cc if plat == folder else None)
+                problems = _plat.check_binary(lib, plat)
+            except _plat.PlatformError as exc:
+                raise NativeBuildError(str(exc)) from exc
+            if problems:
+                raise NativeBuildError(f"the {plat} binary of {NATIVE_NAME} is unusable: "
+                                       + "; ".join(problems))
+            if warnings.strip() and log:
+                log(f"compiler diagnostics ({plat}):\n{warnings}")
         stamp = {"source_sha256": src_hash, "name": NATIVE_NAME, "guid": guid,
-                 "compiler": compiler_version(cc), "cflags": CFLAGS, "platform": folder}
+                 "compiler": compiler_version(cc) if cc else None, "cflags": CFLAGS,
+                 "platform": folder, "platforms": plats, "toolchains": _plat.stamp_info(plats)}
         fmu.parent.mkdir(parents=True, exist_ok=True)
         part = fmu.with_name(fmu.stem + ".tmp.fmu")
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
-            z.write(lib, f"binaries/{folder}/{NATIVE_NAME}{ext}")
+            for plat, lib in libs.items():
+                z.write(lib, f"binaries/{plat}/{lib.name}")
             z.write(C_SOURCE, "sources/auv_plant.c")
             z.writestr("sources/auv_plant_vars.h", header)
             if README.is_file():
@@ -219,9 +248,11 @@ def main(argv=None) -> int:
                                  description=f"Build {NATIVE_NAME}.fmu (the C plant) with gcc.")
     ap.add_argument("dest", nargs="?", default=None, help="FMU path or directory (default build/)")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    ap.add_argument("--platforms", default=None, help="e.g. linux64,win64 (default: every "
+                    "platform whose compiler is found)")
     args = ap.parse_args(argv)
     try:
-        print(build_native_plant(args.dest, force=args.force))
+        print(build_native_plant(args.dest, force=args.force, platforms=args.platforms))
     except NativeBuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
