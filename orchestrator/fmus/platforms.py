@@ -109,8 +109,10 @@ PLATFORMS: dict[str, Platform] = {
         r"^x86_64-.*(mingw32|windows)",
         # DLL exports come from FMI2_Export (__declspec(dllexport)); libgcc and any other MinGW
         # library linked statically (no libgcc_s_seh-1.dll / libwinpthread-1.dll to ship);
-        # stripped; no time stamp in the PE header, so a rebuild is byte-identical
-        ("-shared", "-static-libgcc", "-static", "-s", "-Wl,--no-insert-timestamp"), ("-lm",),
+        # stripped; no time stamp in the PE header and a fixed preferred base (the automatic one
+        # hashes the output path, a temporary folder), so a rebuild is byte-identical
+        ("-shared", "-static-libgcc", "-static", "-s", "-Wl,--no-insert-timestamp",
+         "-Wl,--disable-auto-image-base"), ("-lm",),
         "install the mingw-w64 cross compiler (`apt-get install gcc-mingw-w64-x86-64`) or point "
         "$PPPAUV_CC_WIN64 at one"),
 }
