@@ -6,7 +6,8 @@
                  [--in-process]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
-    pppauv-cosim build [--force] [--out DIR] [NAME ...]   build the built-in FMUs into ./build
+    pppauv-cosim build [--force] [--out DIR] [--platforms linux64,win64] [NAME ...]
+                                                 build the built-in FMUs into ./build
     pppauv-cosim scenarios                       list the shipped scenarios
     pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
@@ -75,6 +76,9 @@ def _parser():
     sub.add_parser("scenarios", help="list the shipped scenario files")
     ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
     ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
+    b.add_argument("--platforms", default=None, metavar="LIST",
+                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: every "
+                        "platform whose C compiler is found; win64 needs mingw-w64)")
     for name in LAZY:
         sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
     return top
@@ -168,13 +172,16 @@ def _cmd_build(args) -> int:
     names = args.names or known
     out = Path(args.out) if args.out else Path.cwd() / "build"
     try:
-        paths = ensure(names=names, force=args.force, log=print, out=out)
+        paths = ensure(names=names, force=args.force, log=print, out=out,
+                       **({"platforms": args.platforms} if args.platforms else {}))
     except (KeyError, RuntimeError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
         _err(" ".join(str(msg).split()))
         return EXIT_FAILED
+    from .fmus.platforms import fmu_platforms
     for name, p in (paths or {}).items():
-        print(f"{name}: {p}")
+        plats = fmu_platforms(p)
+        print(f"{name}: {p}" + (f" ({', '.join(plats)})" if plats else ""))
     return EXIT_OK
 
 

@@ -10,6 +10,9 @@
   when missing or stale (a SHA-256 over their sources and the pythonfmu version, stored in the
   FMU as ``resources/pppauv_build.json``) and returns their paths.
 * ``builtin_path(name)`` -- ``ensure_built([name])[name]``.
+* ``ensure_built(..., platforms="linux64,win64")`` -- the binary platforms of the native (C) FMUs
+  (default: this machine's and every one whose compiler is found, orchestrator/fmus/platforms.py);
+  the pythonfmu FMUs carry the binaries pythonfmu ships.
 
 Each FMU is built in a child interpreter (``python -m pppauv_cosim.fmus.build --one NAME OUT``) so that
 the model modules the pythonfmu builder imports never end up in the calling process.
@@ -78,7 +81,8 @@ def is_stale(name: str, fmu: Path | None = None) -> bool:
     return _stamp_of(fmu) != source_hash(name)
 
 
-def ensure_built(names=None, force: bool = False, log=print, out=None) -> dict[str, Path]:
+def ensure_built(names=None, force: bool = False, log=print, out=None,
+                 platforms=None) -> dict[str, Path]:
     """Build the named built-in FMUs if missing, stale or ``force``; return their paths.
 
     ``out``: the folder (default :func:`build_dir`, where ``builtin:`` FMUs are looked up).
@@ -90,7 +94,7 @@ def ensure_built(names=None, force: bool = False, log=print, out=None) -> dict[s
     out = Path(out) if out is not None else build_dir()
     out.mkdir(parents=True, exist_ok=True)
     with _build_lock(out):
-        return _ensure_built(names, out, force, log)
+        return _ensure_built(names, out, force, log, platforms)
 
 
 class _build_lock:
@@ -113,12 +117,13 @@ class _build_lock:
         self.fh.close()         # closing releases the lock
 
 
-def _ensure_built(names, out, force, log) -> dict[str, Path]:
+def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
     paths = {}
     for name in names:
         if name in NATIVE_FMUS:
             from .native_build import build_native_plant
-            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force)
+            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force,
+                                             platforms=platforms)
             continue
         if name not in BUILTIN_FMUS:
             known = ", ".join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))
@@ -205,6 +210,8 @@ def main(argv=None) -> int:
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
     ap.add_argument("--out", metavar="DIR", default=None,
                     help="folder to write the FMUs into (default: ./build of the current folder)")
+    ap.add_argument("--platforms", default=None, help="binary platforms of the native FMUs, e.g. "
+                    "linux64,win64 (default: every platform whose compiler is found)")
     ap.add_argument("--one", nargs=2, metavar=("NAME", "DEST"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
@@ -218,13 +225,15 @@ def main(argv=None) -> int:
         return 2
     out = Path(args.out) if args.out else Path.cwd() / "build"
     try:
-        paths = ensure_built(args.names or known, force=args.force, out=out)
+        paths = ensure_built(args.names or known, force=args.force, out=out,
+                             platforms=args.platforms)
     except (KeyError, RuntimeError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"pppauv-cosim build: {msg}", file=sys.stderr)
         return 1
+    from .platforms import fmu_platforms
     for p in paths.values():
-        print(p)
+        print(f"{p} ({', '.join(fmu_platforms(p))})")
     return 0
 
 
