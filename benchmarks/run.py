@@ -460,11 +460,14 @@ def main(argv=None):
         for k in ("cosim", "compiled", "direct"):
             if good_j:
                 jac[k] = [x for r in good_j for x in r[k]]
-        results["ecos"] = {"ecos": {k: v for k, v in eco.items() if k != "rec"},
-                           "ours": {k: v for k, v in jac.items() if k != "rec"}}
         if "error" in eco or "error" in jac:
-            out(f"  ERROR: {eco.get('error') or jac.get('error')}")
+            lines = [ln.strip() for ln in str(eco.get("error") or jac.get("error")).splitlines()]
+            why = ([ln for ln in lines if ln] or ["unknown error"])[-1][:300]
+            out(f"  skipped: {why}")
+            results["ecos"] = {"skipped": why}
         else:
+            results["ecos"] = {"ecos": {k: v for k, v in eco.items() if k != "rec"},
+                               "ours": {k: v for k, v in jac.items() if k != "rec"}}
             import numpy as np
 
             n = jac["steps"]

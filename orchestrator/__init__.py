@@ -15,6 +15,7 @@ math, ``fmu_src/``, are the subpackage ``pppauv_cosim.fmu_src``). Subpackages, b
 
 The public API (:mod:`.api`) is importable from here: ``run_scenario``, ``load_scenario``,
 ``setup``, ``RunResult``, ``export_ssp``, ``read_ssp``, ``run_campaign``, ``ScenarioError``.
+(``setup`` is the setup-phase subpackage, callable as the API function ``setup(source, overrides)``.)
 """
 __version__ = "0.2.0"
 
@@ -23,7 +24,7 @@ import importlib.util as _ilu
 import sys as _sys
 from pathlib import Path as _Path
 
-_API = ("run_scenario", "run_system", "RunResult", "setup", "load_scenario", "export_ssp",
+_API = ("run_scenario", "run_system", "RunResult", "load_scenario", "export_ssp",
         "read_ssp", "run_campaign", "ScenarioError", "RunFailure")
 
 
@@ -46,6 +47,10 @@ def _alias_fmu_src() -> None:
 
 
 _alias_fmu_src()
+
+# ``setup`` is both the setup-phase subpackage and the API function ``setup(source, overrides)``:
+# the subpackage is callable (see setup/__init__.py), imported here so the name means one thing.
+from . import setup  # noqa: E402,F401
 
 
 def __getattr__(name):  # lazy: `import pppauv_cosim.fmus.build` stays light

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from .errors import RunFailure, ScenarioError
 from .execution.result import RunResult
-from .execution.run import run_scenario, run_system, setup
+from . import setup  # noqa: F401  (the callable setup subpackage: setup(source, overrides))
+from .execution.run import run_scenario, run_system
 from .setup.scenario import load_scenario
 
 

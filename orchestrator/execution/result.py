@@ -13,6 +13,14 @@ from ..setup.system import System
 
 @dataclass
 class RunResult:
+    """What :func:`~pppauv_cosim.run_scenario` returns.
+
+    ``status``: ``ok`` | ``failed`` | ``interrupted`` (``failure`` says which block, call and time);
+    ``run_dir``: the run folder (timeseries.csv, status.json, metadata.json, metrics.*, plots/);
+    ``series``: ``{'time': ndarray, 'inst.var': ndarray}`` at the recording interval (SI units of
+    the FMU variables); :meth:`to_numpy` / :meth:`to_dataframe` give the same as one table;
+    ``wall_time`` [s]; ``steps_done``: macro steps taken; ``warnings``: setup/run warnings.
+    """
     status: str                      # ok | failed | interrupted
     run_dir: Path | None
     series: dict                     # {'time': ndarray, 'inst.var': ndarray} (decimated)
@@ -32,6 +40,33 @@ class RunResult:
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    def columns(self) -> list:
+        """The recorded signal names, ``time`` first (``inst.var``)."""
+        names = list(self.series)
+        return (["time"] if "time" in names else []) + [n for n in names if n != "time"]
+
+    def to_numpy(self):
+        """The time series as a numpy structured array (one field per column, float64)."""
+        import numpy as np
+
+        cols = self.columns()
+        n = len(self.series[cols[0]]) if cols else 0
+        out = np.empty(n, dtype=[(c, "f8") for c in cols])
+        for c in cols:
+            out[c] = self.series[c]
+        return out
+
+    def to_dataframe(self):
+        """The time series as a pandas DataFrame indexed by ``time`` (needs pandas installed)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("RunResult.to_dataframe needs pandas (pip install pandas); "
+                              "RunResult.to_numpy gives a numpy structured array") from exc
+        cols = self.columns()
+        df = pd.DataFrame({c: self.series[c] for c in cols})
+        return df.set_index("time") if "time" in cols else df
 
 
 def failure_fields(failure: RunFailure | None) -> dict:

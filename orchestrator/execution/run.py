@@ -283,7 +283,7 @@ def run_scenario(path_or_dict, overrides=None, out_dir=None, quiet=True, *, over
     """Load, check and run a scenario; returns a :class:`RunResult`.
 
     ``path_or_dict``: a TOML path or an equivalent dict; ``overrides``: ``['k=v', ...]`` as
-    ``--set``; ``out_dir``: exact run folder (else a new one under ``outputs.directory``).
+    ``--set``, or a dict ``{'simulation.stop': 200}``; ``out_dir``: exact run folder (else a new one under ``outputs.directory``).
     Raises :class:`~pppauv_cosim.errors.ScenarioError` for setup problems; run failures and
     interruptions are reported in the result (``status``, ``failure``), never raised.
     ``log``: callable for warnings/messages (default: print to stderr unless ``quiet``).

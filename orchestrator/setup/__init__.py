@@ -10,3 +10,21 @@
 May import: errors, defaults, fmus (to resolve ``builtin:`` FMUs), fmu_src.pppmath (feasibility);
 never execution, results, campaigns or interop.
 """
+import sys as _sys
+import types as _types
+
+
+class _CallableSetup(_types.ModuleType):
+    """``pppauv_cosim.setup`` is this subpackage *and* the API function ``setup(source,
+    overrides=None, log=None)``: calling the package loads and checks a scenario (no FMU is
+    instantiated) and returns the checked :class:`~pppauv_cosim.setup.system.System`."""
+
+    def __call__(self, source, overrides=None, log=None):
+        from .scenario import Scenario, load_scenario
+        from .system import build_system
+
+        sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
+        return build_system(sc, log=log)
+
+
+_sys.modules[__name__].__class__ = _CallableSetup

@@ -456,11 +456,56 @@ def _override_error_key(parts) -> str:
     return out
 
 
+def _toml_value(v) -> str:
+    """A Python value as a TOML literal (for overrides given as a dict)."""
+    import json
+    import math as _math
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return ("nan" if _math.isnan(v) else ("inf" if v > 0 else "-inf")) if not _math.isfinite(v) else repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise ScenarioError(f"override value {v!r} is a {type(v).__name__}", file="overrides",
+                        hint="use numbers, strings, booleans, lists or tables")
+
+
+def override_texts(overrides) -> list:
+    """Overrides as ``'k=v'`` strings: ``overrides`` may be None, one ``'k=v'`` string, a list of
+    them (as ``--set``), or a dict ``{"simulation.stop": 200, ...}`` (values as Python values)."""
+    if overrides is None:
+        return []
+    if isinstance(overrides, str):
+        return [overrides]
+    if isinstance(overrides, dict):
+        out = []
+        for k, v in overrides.items():
+            if not isinstance(k, str) or not k.strip():
+                raise ScenarioError(f"override key {k!r} is not a dotted key", file="overrides",
+                                    hint='write e.g. {"simulation.stop": 200}')
+            out.append(f"{k}={_toml_value(v)}")
+        return out
+    out = []
+    for text in overrides:
+        if not isinstance(text, str):
+            raise ScenarioError(f"override {text!r} is a {type(text).__name__}", file="overrides",
+                                hint="give 'key=value' strings or a dict {key: value}")
+        out.append(text)
+    return out
+
+
 def apply_overrides(data: dict, overrides, file: str) -> dict:
-    """Apply ``--set`` overrides (list of 'k=v' strings) to the raw TOML data; returns the
-    map error-key -> original text (for messages)."""
+    """Apply ``--set`` overrides (see :func:`override_texts` for the accepted forms) to the raw TOML
+    data; returns the map error-key -> original text (for messages)."""
     origin = {}
-    for text in overrides or ():
+    for text in override_texts(overrides):
         parts, value = parse_override(text)
         cur = data
         for i, p in enumerate(parts):
@@ -527,7 +572,8 @@ def load_scenario(source, overrides=None) -> Scenario:
 
     ``source``: path (str/Path) of a TOML file, or a dict with the same structure (relative FMU
     paths are then relative to the current directory; an extra string key ``name`` names the run
-    folders, default "scenario"). ``overrides``: list of ``'k=v'`` strings.
+    folders, default "scenario"). ``overrides``: ``'k=v'`` strings as ``--set`` (a list), or a dict
+    ``{"simulation.stop": 200}``.
     Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
     into the same dict form by :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp`.
     """
@@ -549,9 +595,10 @@ def load_scenario(source, overrides=None) -> Scenario:
         data = read_toml(path, label)
         base_dir = path.resolve().parent
         stem = path.stem
+    overrides = override_texts(overrides)
     override_keys = apply_overrides(data, overrides, label)
     ctx = _Ctx(label, override_keys)
-    return _build(ctx, data, path, label, base_dir, stem, list(overrides or []), override_keys)
+    return _build(ctx, data, path, label, base_dir, stem, overrides, override_keys)
 
 
 def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> Scenario:
