@@ -1,7 +1,7 @@
-"""Build the native (C) plant FMU ``NativeAuvPlant`` from fmu_src/native_plant/ with gcc (issue 4).
+"""Build the native (C) plant FMU ``NativeAuvPlant`` from fmu_src/native/plant/ with gcc (issue 4).
 
 * ``build_native_plant(dest=None, log=print, force=False) -> Path`` -- compile
-  ``fmu_src/native_plant/auv_plant.c`` with ``gcc -shared -fPIC -O2`` against the FMI 2.0 headers
+  ``fmu_src/native/plant/auv_plant.c`` with ``gcc -shared -fPIC -O2`` against the FMI 2.0 headers
   of the installed fmpy (``<fmpy>/c-code``) and zip ``modelDescription.xml``,
   ``binaries/<platform>/NativeAuvPlant.so``, ``sources/`` (the C source and the generated header)
   and a build stamp; only when the FMU is missing, stale or ``force``.  ``dest`` is the .fmu path
@@ -33,7 +33,7 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-NATIVE_SRC = ROOT / "fmu_src" / "native_plant"
+NATIVE_SRC = ROOT / "fmu_src" / "native" / "plant"
 C_SOURCE = NATIVE_SRC / "auv_plant.c"
 GENERATOR = NATIVE_SRC / "generate.py"
 README = NATIVE_SRC / "README.md"
@@ -66,7 +66,7 @@ def fmi_headers_dir() -> Path:
 
 
 def _generator():
-    """fmu_src/native_plant/generate.py as a module (loaded by path: native_plant is data)."""
+    """fmu_src/native/plant/generate.py as a module (loaded by path: native/ is data)."""
     spec = importlib.util.spec_from_file_location("_pppauv_native_plant_generate", GENERATOR)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod    # dataclasses need the module registered

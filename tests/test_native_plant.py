@@ -1,6 +1,6 @@
 """NativeAuvPlant: the REMUS 100 plant as a native C FMI 2.0 FMU (issue 4 item 4).
 
-* built from fmu_src/native_plant/ by orchestrator.native_build (gcc, fmpy's FMI headers),
+* built from fmu_src/native/plant/ by orchestrator.native_build (gcc, fmpy's FMI headers),
   rebuilt only when stale, a clear error without gcc;
 * ``fmpy validate`` clean, exactly the variables of the pythonfmu AuvPlant;
 * agrees with the pythonfmu AuvPlant to 1e-9 over 100 s with the same inputs (tau sequence with
@@ -41,7 +41,7 @@ REL_TOL = 1e-9
 
 
 def inputs(t):
-    """The input sequence (the same formulas as inputs() in fmu_src/native_plant/c_host.c)."""
+    """The input sequence (the same formulas as inputs() in fmu_src/native/plant/c_host.c)."""
     return [3.0 + 1.5 * math.sin(0.2 * t), 2.0 * math.sin(0.13 * t + 0.3),
             -1.0 + 2.0 * math.sin(0.07 * t), 0.3 * math.sin(0.31 * t), 0.8 * math.cos(0.17 * t),
             0.02 * math.sin(0.5 * t), 0.01 * math.cos(0.3 * t), 0.015 * math.sin(0.2 * t + 1.0),

@@ -19,7 +19,7 @@
  * error (fmi2Error, logged with the time), never a crash.
  *
  * Variables (names, value references, start values) come from the generated header
- * auv_plant_vars.h (fmu_src/native_plant/generate.py, the same table as modelDescription.xml).
+ * auv_plant_vars.h (fmu_src/native/plant/generate.py, the same table as modelDescription.xml).
  * All values live in the component (no globals); the FMU state is a copy of NapData.
  */
 #include <math.h>

@@ -4,7 +4,7 @@
  * tests/test_native_plant.py; build and run by hand with
  *
  *     unzip build/NativeAuvPlant.fmu -d /tmp/nap
- *     gcc -O2 -I<fmpy>/c-code -I/tmp/nap/sources fmu_src/native_plant/c_host.c -o /tmp/nap/host -ldl -lm
+ *     gcc -O2 -I<fmpy>/c-code -I/tmp/nap/sources fmu_src/native/plant/c_host.c -o /tmp/nap/host -ldl -lm
  *     env -i /tmp/nap/host /tmp/nap/binaries/linux64/NativeAuvPlant.so 1000 0.01
  *
  * Usage: c_host LIBRARY [N_STEPS [H [CYCLES]]]
