@@ -33,8 +33,11 @@ BUILTIN_FMUS = {
     "FormationReference": "pppauv_formation_reference.py",
     "OceanDisturbance": "pppauv_ocean_disturbance.py",
 }
-#: built-ins that are not pythonfmu FMUs: compiled from C by orchestrator.native_build
-NATIVE_FMUS = ("NativeAuvPlant",)
+#: built-ins that are not pythonfmu FMUs: compiled from C by orchestrator.native_build (its
+#: registry; an entry counts once its C sources exist)
+from .native_build import available_names as _native_names  # noqa: E402
+
+NATIVE_FMUS = _native_names()
 _COMMON = ["pppauv_fmu_base.py"]
 STAMP = "resources/pppauv_build.json"
 
@@ -82,8 +85,9 @@ def is_stale(name: str, fmu: Path | None = None) -> bool:
 def ensure_built(names=None, force: bool = False, log=print) -> dict[str, Path]:
     """Build the named built-in FMUs if missing, stale or ``force``; return their paths.
 
-    ``names=None``: the four pythonfmu FMUs (what scenarios use by default). The native C plant
-    ``NativeAuvPlant`` is built when named (``pppauv-cosim build`` names it too).
+    ``names=None``: the four pythonfmu FMUs (what scenarios use by default). The native C FMUs
+    (``NATIVE_FMUS``: NativeAuvPlant, NativeFormationReference, ...) are built when named
+    (``pppauv-cosim build`` names them too).
     """
     names = list(BUILTIN_FMUS) if names is None else list(names)
     out = build_dir()
@@ -116,8 +120,8 @@ def _ensure_built(names, out, force, log) -> dict[str, Path]:
     paths = {}
     for name in names:
         if name in NATIVE_FMUS:
-            from .native_build import build_native_plant
-            paths[name] = build_native_plant(out / f"{name}.fmu", log=log, force=force)
+            from .native_build import build_native
+            paths[name] = build_native(name, out / f"{name}.fmu", log=log, force=force)
             continue
         if name not in BUILTIN_FMUS:
             known = ", ".join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))

@@ -176,10 +176,11 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_compiles_without_warnings_even_pedantic(tmp_path):
-    gen = nb._generator()
-    (tmp_path / "auv_plant_vars.h").write_text(gen.c_header("{test}"))
-    diag = nb.compile_shared_library(tmp_path / "x.so", [tmp_path, nb.fmi_headers_dir()],
-                                     extra_flags=["-pedantic", "-Werror"])
+    spec = nb.spec_of("NativeAuvPlant")
+    nb.generate(spec.name, tmp_path, "{test}")
+    diag = nb.compile_shared([nb.COMMON / "fmi2_slave.c", *spec.source_files], tmp_path / "x.so",
+                             None, [tmp_path, spec.dir, nb.COMMON, nb.fmi_headers_dir()],
+                             extra_flags=["-pedantic", "-Werror"])
     assert diag.strip() == ""
 
 

@@ -25,6 +25,7 @@
 #include <time.h>
 
 #include "fmi2Functions.h"
+#define FMI2_NO_TABLES         /* only the macros of the generated header */
 #include "auv_plant_vars.h"   /* value references and GUID (from the FMU's sources/) */
 
 static int n_errors_logged = 0;
@@ -87,7 +88,7 @@ int main(int argc, char **argv) {
 
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     printf("fmi2GetVersion = %s\n", fmi2GetVersion());
-    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, NAP_GUID, "", &cb, fmi2False,
+    fmi2Component c = fmi2Instantiate("c_host", fmi2CoSimulation, FMI2_GUID, "", &cb, fmi2False,
                                       fmi2False);
     if (!c) { fprintf(stderr, "fmi2Instantiate failed\n"); return 1; }
     CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
@@ -127,7 +128,7 @@ int main(int argc, char **argv) {
     CHECK(fmi2SerializedFMUstateSize(c, half, &size));
     fmi2Byte *buf = (fmi2Byte *)malloc(size);
     CHECK(fmi2SerializeFMUstate(c, half, buf, size));
-    fmi2Component c2 = fmi2Instantiate("c_host_2", fmi2CoSimulation, NAP_GUID, "", &cb,
+    fmi2Component c2 = fmi2Instantiate("c_host_2", fmi2CoSimulation, FMI2_GUID, "", &cb,
                                        fmi2False, fmi2False);
     if (!c2) return 1;
     fmi2FMUstate restored = NULL;
@@ -162,7 +163,7 @@ int main(int argc, char **argv) {
     struct mallinfo2 m0 = mallinfo2();
     for (long k = -1; k < cycles; ++k) {   /* k = -1: warm-up, not counted */
         if (k == 0) m0 = mallinfo2();
-        fmi2Component ci = fmi2Instantiate("cycle", fmi2CoSimulation, NAP_GUID, "", &cb,
+        fmi2Component ci = fmi2Instantiate("cycle", fmi2CoSimulation, FMI2_GUID, "", &cb,
                                            fmi2False, fmi2False);
         if (!ci) return 1;
         CHECK(fmi2SetupExperiment(ci, fmi2False, 0.0, 0.0, fmi2False, 0.0));
