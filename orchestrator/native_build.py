@@ -99,7 +99,10 @@ class NativeFmu:
         return self.twin.split(":")[0]
 
     def available(self) -> bool:
-        return bool(self.source_files)
+        """The C sources exist and one of them defines the model (``const Fmi2Model fmi2_model``):
+        a folder still being written is not built."""
+        return any("Fmi2Model fmi2_model" in p.read_text(errors="replace")
+                   for p in self.source_files)
 
 
 _TWIN_NOTE = "native C implementation (no Python), same variables as {}"
@@ -273,8 +276,9 @@ def compile_shared(sources, out: Path, platform: str | None, include_dirs, cc: s
     name, None = this machine); returns the compiler's diagnostics (warnings)."""
     _platform(platform)
     cc = cc or find_compiler()
+    ld = ["-Wl,--no-undefined"] if sys.platform.startswith("linux") else []
     cmd = [cc, *CFLAGS, *extra_flags, *[f"-I{d}" for d in include_dirs],
-           *[str(s) for s in sources], "-o", str(out), *LDFLAGS]
+           *[str(s) for s in sources], "-o", str(out), *ld, *LDFLAGS]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as exc:
@@ -307,8 +311,8 @@ def build_native(name: str, dest=None, log=print, force: bool = False,
     """
     spec = spec_of(name)
     if not spec.available():
-        raise NativeBuildError(f"{name}: no C sources {', '.join(spec.sources)} in "
-                               f"{spec.dir.relative_to(ROOT)}")
+        raise NativeBuildError(f"{name}: no C sources {', '.join(spec.sources)} defining "
+                               f"'const Fmi2Model fmi2_model' in {spec.dir.relative_to(ROOT)}")
     fmu = _resolve_dest(name, dest)
     src_hash = source_hash(name, platform)
     if not force and _stamp_of(fmu) == src_hash:

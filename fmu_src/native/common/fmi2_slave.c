@@ -153,7 +153,7 @@ const char *fmi2_fmtnum(double x, char buf[40]) {
     return buf;
 }
 
-char *fmi2_string(Fmi2Slave *s, unsigned index) { return s->str + (size_t)index * STR_SLOT; }
+char *fmi2_string(const Fmi2Slave *s, unsigned index) { return s->str + (size_t)index * STR_SLOT; }
 
 const Fmi2Var *fmi2_real_var(const Fmi2Slave *s, unsigned k) {
     return &s->model->vars[s->model->real_var[k]];

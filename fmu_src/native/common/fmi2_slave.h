@@ -198,7 +198,7 @@ void fmi2_add_problem(char *buf, size_t size, const char *fmt, ...)
 /* the shortest text that reads back as x (as Python's repr): "0.01", "1e-09", "nan", "inf" */
 const char *fmi2_fmtnum(double x, char buf[40]);
 /* String value number index (NUL-terminated, at most FMI2_STRING_MAX bytes) */
-char *fmi2_string(Fmi2Slave *s, unsigned index);
+char *fmi2_string(const Fmi2Slave *s, unsigned index);
 /* the variable of a Real / Integer / Boolean / String index */
 const Fmi2Var *fmi2_real_var(const Fmi2Slave *s, unsigned index);
 const Fmi2Var *fmi2_integer_var(const Fmi2Slave *s, unsigned index);
