@@ -1,6 +1,8 @@
 """FMI 2.0 conformance of every FMU in build/ over the C API, through fmpy (issue 4 item 1).
 
-Parametrized over the five built-in FMUs (the four pythonfmu FMUs and the native C plant):
+Parametrized over every built-in FMU: the four pythonfmu FMUs and the native C FMUs of
+orchestrator.native_build's registry (NativeAuvPlant, NativeFormationReference,
+NativeOceanDisturbance, and NativePPController once its sources exist):
 
 * the tools: ``fmutool -input X.fmu -check`` (fmu-manipulation-toolbox) and ``fmpy validate``
   (the command lines CI would run) are clean;
@@ -22,7 +24,7 @@ The statuses, as measured (``ANSWERS`` below is the documentation and the assert
 
 ================================  =========================================  ==================
 case                              pythonfmu FMUs (AuvPlant, PPController,    NativeAuvPlant (C)
-                                  FormationReference, OceanDisturbance)
+                                  FormationReference, OceanDisturbance)      (every Native*)
 ================================  =========================================  ==================
 doStep before/in initialization,  fmi2Discard + an error-status log line;    fmi2Error + log;
 after terminate                   the next legal call works                  usable after Reset
@@ -60,7 +62,9 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "fmi_conformance_driver.py"
 PYTHONFMU = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance"]
-NATIVE = ["NativeAuvPlant"]
+from orchestrator.native_build import available_names  # noqa: E402
+
+NATIVE = list(available_names())
 NAMES = PYTHONFMU + NATIVE
 BIN = Path(sys.executable).parent
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
