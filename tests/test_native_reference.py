@@ -188,3 +188,14 @@ def test_scenario_with_native_reference_and_disturbance(tmp_path):
             out[tag] = list(csv.reader(fh))
     assert out["native"][0] == out["python"][0]
     assert out["native"] == out["python"]         # every recorded value, bit for bit
+
+
+@pytest.mark.parametrize("name", [NAME, "NativeOceanDisturbance"])
+def test_compiles_without_warnings_even_pedantic(name, tmp_path):
+    from orchestrator import native_build as nb
+    spec = nb.spec_of(name)
+    nb.generate(name, tmp_path, "{test}")
+    diag = nb.compile_shared([nb.COMMON / "fmi2_slave.c", *spec.source_files], tmp_path / "x.so",
+                             None, [tmp_path, spec.dir, nb.COMMON, nb.fmi_headers_dir()],
+                             extra_flags=["-pedantic", "-Werror"])
+    assert diag.strip() == ""
