@@ -66,6 +66,7 @@ def test_observer_single_step_oracle(fmus, observer, gamma, z_prev, z2, Ud_exp):
     ({"t_f": 0.0}, "t_f"),
     ({"law": "pid"}, "law"),
     ({"observer": "kalman"}, "observer"),
+    ({"inverse_model": "linear"}, "inverse_model"),
 ])
 def test_parameter_validation_names_the_parameter(fmus, params, word, capfd):
     from fmpy.fmi1 import FMICallException
@@ -116,3 +117,43 @@ def test_get_set_state_restores_controller(fmus):
     d = run(20, 0.3)
     c.free()
     assert a == b == d
+
+
+@pytest.mark.parametrize("model", ["full", "inertia"])
+def test_inverse_model_parameter(fmus, model):
+    """SPEC §12.2: with 'inertia' τ = M_nom J⁻¹(U − J̇ν) exactly; 'full' is the exact inverse."""
+    from pppauv_cosim.fmu_src.pppmath.vehicle import Vehicle
+    c = Loaded(fmus["PPController"]).init(inverse_model=model)
+    eta, nu = [52.0, 10.0, 3.0, 0.1, 0.5], [0.3, 0.05, -0.02, 0.01, 0.02]
+    c.set(dict(zip(S, eta + nu)))
+    c.set({"x_d": 60.0, "psi_d": 1.5707963, "y_d_dot": 0.37})
+    c.fmu.doStep(0.0, 0.01)
+    tau = list(c.get("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N"))
+    U = list(c.get("U_x", "U_y", "U_z", "U_theta", "U_psi"))
+    c.free()
+    veh = Vehicle()
+    exp = veh.inverse_inertia(eta, nu, U) if model == "inertia" else veh.inverse(eta, nu, U)
+    assert tau == exp
+
+
+def test_envelope_counts_per_channel(fmus):
+    """SPEC §12.3 outputs: a margin exit in x (w = 0.97), a strict violation in θ (w = 1.5);
+    both re-arm; totals: violations = strict only."""
+    from pppauv_cosim.fmu_src.pppmath.performance import ImprovedPerformance
+    c = Loaded(fmus["PPController"]).init()
+    c.set(dict(zip(S, [0.03, 0, 0, 0, 0, 0, 0, 0, 0, 0])))
+    c.fmu.doStep(0.0, 0.01)                           # arms every channel, rho0 = 0.15
+    rho = ImprovedPerformance(0.15, 0.0224, 0.1, 80.0).eval
+    c.set({"x": 0.97 * rho(0.01)[0]})
+    c.fmu.doStep(0.01, 0.01)
+    c.set({"x": 0.0, "theta": 1.5 * rho(0.02)[0]})
+    c.fmu.doStep(0.02, 0.01)
+    names = [f"{k}_{ch}" for k in ("violations", "margin_exits", "rearms")
+             for ch in ("x", "y", "z", "theta", "psi")]
+    got = dict(zip(names, c.get(*names)))
+    tot = c.get("violations", "margin_exits", "rearms")
+    c.free()
+    assert [got[f"violations_{ch}"] for ch in "x y z theta psi".split()] == [0, 0, 0, 1, 0]
+    assert [got[f"margin_exits_{ch}"] for ch in "x y z theta psi".split()] == [1, 0, 0, 0, 0]
+    assert [got[f"rearms_{ch}"] for ch in "x y z theta psi".split()] == [1, 0, 0, 1, 0]
+    assert tot == [1, 1, 2]

@@ -1,6 +1,6 @@
 """NativeAuvPlant: the REMUS 100 plant as a native C FMI 2.0 FMU (issue 4 item 4).
 
-* built from fmu_src/native_plant/ by pppauv_cosim.fmus.native_build (gcc, fmpy's FMI headers),
+* built from fmu_src/native/plant/ by pppauv_cosim.fmus.native_build (gcc, fmpy's FMI headers),
   rebuilt only when stale, a clear error without gcc;
 * ``fmpy validate`` clean, exactly the variables of the pythonfmu AuvPlant;
 * agrees with the pythonfmu AuvPlant to 1e-9 over 100 s with the same inputs (tau sequence with
@@ -41,7 +41,7 @@ REL_TOL = 1e-9
 
 
 def inputs(t):
-    """The input sequence (the same formulas as inputs() in fmu_src/native_plant/c_host.c)."""
+    """The input sequence (the same formulas as inputs() in fmu_src/native/plant/c_host.c)."""
     return [3.0 + 1.5 * math.sin(0.2 * t), 2.0 * math.sin(0.13 * t + 0.3),
             -1.0 + 2.0 * math.sin(0.07 * t), 0.3 * math.sin(0.31 * t), 0.8 * math.cos(0.17 * t),
             0.02 * math.sin(0.5 * t), 0.01 * math.cos(0.3 * t), 0.015 * math.sin(0.2 * t + 1.0),
@@ -176,10 +176,11 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_compiles_without_warnings_even_pedantic(tmp_path):
-    gen = nb._generator()
-    (tmp_path / "auv_plant_vars.h").write_text(gen.c_header("{test}"))
-    diag = nb.compile_shared_library(tmp_path / "x.so", [tmp_path, nb.fmi_headers_dir()],
-                                     extra_flags=["-pedantic", "-Werror"])
+    spec = nb.spec_of("NativeAuvPlant")
+    nb.generate(spec.name, tmp_path, "{test}")
+    diag = nb.compile_shared([nb.COMMON / "fmi2_slave.c", *spec.source_files], tmp_path / "x.so",
+                             None, [tmp_path, spec.dir, nb.COMMON, nb.fmi_headers_dir()],
+                             extra_flags=["-pedantic", "-Werror"])
     assert diag.strip() == ""
 
 

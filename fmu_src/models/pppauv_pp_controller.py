@@ -4,7 +4,8 @@ At doStep(t, h) the controller samples its inputs at t (SPEC §7): z2 = J(η)ν,
 (ψ wrapped), the observer estimate Ûd, the envelope bookkeeping (auto ρ0, violation, re-arm), the
 law U, the exact feedback-linearization inverse τ(η, ν, U) with the nominal vehicle model, the
 saturation, and the observer update with the U that τ_sat really produces. τ is held over
-[t, t+h). Law and observer are selected by the String parameters ``law`` and ``observer``.
+[t, t+h). Law, observer and inverse are selected by the String parameters ``law``, ``observer``
+and ``inverse_model`` ('full' exact inverse, or 'inertia' = M_nom ν̇_des only, SPEC §12.2).
 """
 from __future__ import annotations
 
@@ -31,6 +32,9 @@ OUT_E = tuple(f"e_{c}" for c in CH)
 OUT_RHO = tuple(f"rho_{c}" for c in CH)
 OUT_EPS = tuple(f"eps_{c}" for c in CH)
 OUT_S = tuple(f"s_{c}" for c in CH)
+OUT_VIOL = tuple(f"violations_{c}" for c in CH)
+OUT_MEXIT = tuple(f"margin_exits_{c}" for c in CH)
+OUT_REARM = tuple(f"rearms_{c}" for c in CH)
 #: every Real output written by a step, in the order of _step's value list
 OUT_ALL = TAU + OUT_U + OUT_UD + OUT_E + OUT_RHO + OUT_EPS + OUT_S
 #: the Real inputs read by a step: eta, nu, z1d, z2d, z1d_ddot
@@ -77,6 +81,9 @@ PARAM_DOC = {
     "floor_ks": ("1", "safety factor k_s of the rho_inf floor (SPEC §9 P2)"),
     "floor_policy": ("", "rho_inf below the P2 floor: error | warn | off"),
     "eso_zero_init": ("", "ESO starts from x_hat = 0 (SPEC literal) instead of the first measurement"),
+    "inverse_model": ("", "feedback-linearization inverse: full (exact inverse of the nominal model, "
+                      "SPEC §1) | inertia (tau = M_nom J^-1 (U - Jdot nu) only; Coriolis, damping, "
+                      "lift, restoring forces and current are left to the observer, SPEC §12.2)"),
 }
 _CMP_DOC = "comparison law gain (SPEC §6.2)"
 
@@ -125,8 +132,20 @@ class PPController(PppauvSlave):
             self._real(f"eps_{c}", "output", 0.0, f"transformed error eps_{c} (SPEC §4)", "1")
         for c in CH:
             self._real(f"s_{c}", "output", 0.0, f"sliding variable s_{c} (SPEC §6)", "1")
-        self._var("Integer", "violations", "output", 0, "envelope violations so far, all channels (SPEC §9 P4)")
+        self._var("Integer", "violations", "output", 0, "strict envelope violations so far (w outside "
+                  "(lo, hi)), all channels (SPEC §9 P4, §12.3; margin exits are counted apart)")
         self._var("Integer", "rearms", "output", 0, "envelope re-arms so far, all channels (SPEC §9 P4)")
+        self._var("Integer", "margin_exits", "output", 0, "envelope margin-band exits so far with w "
+                  "still inside (lo, hi), all channels (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"violations_{c}", "output", 0,
+                      f"strict envelope violations of channel {c} so far (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"margin_exits_{c}", "output", 0,
+                      f"margin-band exits of channel {c} so far, still inside (lo, hi) (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"rearms_{c}", "output", 0,
+                      f"envelope re-arms of channel {c} so far (SPEC §9 P4)")
         # every ControllerConfig field as a parameter
         defaults = ControllerConfig()
         for f in fields(ControllerConfig):
@@ -161,6 +180,7 @@ class PPController(PppauvSlave):
                    "|theta| or |theta_d| >= theta_max is an error (SPEC §1)", "rad", vmin=0.0, vmax=1.5)
         self._core = None
         self._veh = None
+        self._inertia = False
         self._validated_h = None
 
     # ------------------------------------------------------------------
@@ -183,6 +203,7 @@ class PPController(PppauvSlave):
         if problems:
             raise ModelError("parameter validation failed (SPEC §9 P8): " + "; ".join(problems))
         self._core, self._veh = self._build()
+        self._inertia = self._core.cfg.inverse_model == "inertia"
         self._validated_h = None
         # initial outputs: the tracking error; tau, U, ... stay 0 until the first doStep, so every
         # host (Jacobi ones included) starts from the same, host-independent values
@@ -238,22 +259,33 @@ class PPController(PppauvSlave):
         cs, cd = (d["nom_current_speed"], d["nom_current_direction"]) if d["current_known"] \
             else (0.0, 0.0)
         veh = self._veh
-        tau = veh.inverse(eta, nu, U, cs, cd)
+        inertia = self._inertia
+        tau = veh.inverse_inertia(eta, nu, U) if inertia else veh.inverse(eta, nu, U, cs, cd)
         sat = False
         for i, lim in enumerate(_read_limits(d)):
             if tau[i] > lim:
                 tau[i], sat = lim, True
             elif tau[i] < -lim:
                 tau[i], sat = -lim, True
-        U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
+        if sat:
+            U_applied = (veh.applied_U_inertia(eta, nu, tau) if inertia
+                         else veh.applied_U(eta, nu, tau, cs, cd))
+        else:
+            U_applied = U
         return tau, U, res, U_applied
 
     def _publish_outputs(self, tau, U, res):
         d = self.__dict__
         d.update(zip(OUT_ALL, tau + U + res.Ud_hat + res.e + res.rho + res.eps + res.s))
         if res.events:   # the counters change only together with an event (SPEC §9 P4)
-            d["violations"] = self._core.violations
-            d["rearms"] = self._core.rearms
+            core = self._core
+            d["violations"] = core.violations
+            d["margin_exits"] = core.margin_exits
+            d["rearms"] = core.rearms
+            v, m, r = core.counts_per_channel()
+            d.update(zip(OUT_VIOL, v))
+            d.update(zip(OUT_MEXIT, m))
+            d.update(zip(OUT_REARM, r))
 
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):
@@ -264,5 +296,6 @@ class PPController(PppauvSlave):
         if st["core"] is not None:
             if self._core is None:
                 self._core, self._veh = self._build()
+                self._inertia = self._core.cfg.inverse_model == "inertia"
             self._core.set_state(st["core"])
         self._validated_h = st["validated_h"]

@@ -23,6 +23,7 @@ from .control_laws import (LAW_NAMES, PP_VARIANTS, AFTSMCGains, FTSMCGains, NTSM
 from .conversion import convert
 from .envelope import FLOOR_RTOL, EnvelopeChannel, rho_inf_floor, validate_parameters
 from .observers import OBSERVER_NAMES, make_observer
+from .vehicle import INVERSE_MODELS
 
 __all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors", "CHANNELS",
            "FMU_PARAMETER_NAMES", "config_from_fmu"]
@@ -63,6 +64,9 @@ class ControllerConfig:
         model of the observers);  floor_ks (k_s = 2);  floor_policy: 'error' | 'warn' | 'off'.
     Comparison laws (SPEC §6.2)
         aftsmc_*, ftsmc_*, ntsmc_* as in the SPEC table.
+    Inverse (SPEC §1, §12.2; used by the controller FMU and run_auv_loop, not by the core)
+        inverse_model: 'full' (exact inverse of the nominal model, default) | 'inertia'
+        (tau = M_nom J⁻¹(U − J̇ν) only; the rest of the dynamics is left to the observer).
     The law gains' defaults are those of control_laws' gain classes (one table).
     """
 
@@ -130,6 +134,8 @@ class ControllerConfig:
     ntsmc_p: int = NTSMCGains.p
     ntsmc_q: int = NTSMCGains.q
     ntsmc_lam: float = NTSMCGains.lam
+    # inverse (SPEC §12.2)
+    inverse_model: str = "full"
 
     @classmethod
     def from_dict(cls, d: dict) -> "ControllerConfig":
@@ -194,7 +200,8 @@ class StepResult:
 class ControllerCore:
     """Five scalar channels of observer + envelope + law (SPEC §7 steps 3–5, 7).
 
-    Counters ``violations`` and ``rearms`` are totals over channels (SPEC §9 P4).
+    Counters ``violations`` (strict exits), ``margin_exits`` and ``rearms`` are totals over the
+    channels (SPEC §9 P4, §12.3); ``*_per_channel`` give them per channel (x y z θ ψ).
     ``get_state()``/``set_state()`` restore the core exactly (observer + envelope states).
     ``events`` keeps the first MAX_EVENTS envelope events (the counters keep counting).
     """
@@ -209,6 +216,9 @@ class ControllerCore:
             raise ValueError(f"pp_variant = {cfg.pp_variant!r} is not one of {PP_VARIANTS} (SPEC §6.1)")
         if cfg.observer not in OBSERVER_NAMES:
             raise ValueError(f"observer = {cfg.observer!r} is not one of {OBSERVER_NAMES} (SPEC §5.2)")
+        if cfg.inverse_model not in INVERSE_MODELS:
+            raise ValueError(f"inverse_model = {cfg.inverse_model!r} is not one of "
+                             f"{INVERSE_MODELS} (SPEC §12.2)")
         if cfg.floor_policy not in ("error", "warn", "off"):
             raise ValueError(f"floor_policy = {cfg.floor_policy!r} is not one of 'error', 'warn', 'off'")
         self.cfg = cfg
@@ -288,13 +298,24 @@ class ControllerCore:
     # -- counters ----------------------------------------------------------------------------
     @property
     def violations(self) -> int:
-        """Total envelope violations over all channels (SPEC §9 P4)."""
+        """Total strict envelope violations (w ∉ (lo, hi)) over all channels (SPEC §12.3)."""
         return int(sum(env.violations for env in self.envelopes))
+
+    @property
+    def margin_exits(self) -> int:
+        """Total margin-band exits still inside (lo, hi) over all channels (SPEC §12.3)."""
+        return int(sum(env.margin_exits for env in self.envelopes))
 
     @property
     def rearms(self) -> int:
         """Total re-arms over all channels (SPEC §9 P4)."""
         return int(sum(env.rearms for env in self.envelopes))
+
+    def counts_per_channel(self) -> tuple[list[int], list[int], list[int]]:
+        """(violations, margin_exits, rearms), each a list of 5 ints (SPEC §12.3)."""
+        envs = self.envelopes
+        return ([int(env.violations) for env in envs], [int(env.margin_exits) for env in envs],
+                [int(env.rearms) for env in envs])
 
     # -- execution ---------------------------------------------------------------------------
     def step(self, t: float, e, e_dot, z1d_ddot, z2) -> StepResult:

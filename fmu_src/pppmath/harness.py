@@ -61,7 +61,8 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
 
     Returns a dict of numpy arrays sampled at t_k = k h, k = 0..N (N = round(T/h)):
     t (N+1,), z1, z2, e, e_dot, U, Ud, Ud_hat, rho, eps, s (N+1, 5); and scalars/lists
-    violations, rearms, viol_per_channel, rearms_per_channel, events, core, and nonfinite_at (the
+    violations (strict), margin_exits, rearms, viol_per_channel, margin_exits_per_channel,
+    rearms_per_channel (SPEC §12.3), events, core, and nonfinite_at (the
     first t at which the plant state is not finite, else None; later samples are NaN).  U at the
     last sample is computed but not applied.
     """
@@ -113,10 +114,10 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
             z1[i] = z1[i] + z2[i] * h + u * hh + i2[i]
             z2[i] = z2[i] + u * h + i1[i]
     out = dict(rec)
-    out.update(t=tk, Ud=UdA, violations=core.violations, rearms=core.rearms, nonfinite_at=nonfinite_at,
-               events=list(core.events), core=core,
-               viol_per_channel=[int(env.violations) for env in core.envelopes],
-               rearms_per_channel=[int(env.rearms) for env in core.envelopes])
+    vpc, mpc, rpc = core.counts_per_channel()
+    out.update(t=tk, Ud=UdA, violations=core.violations, margin_exits=core.margin_exits,
+               rearms=core.rearms, nonfinite_at=nonfinite_at, events=list(core.events), core=core,
+               viol_per_channel=vpc, margin_exits_per_channel=mpc, rearms_per_channel=rpc)
     return out
 
 
@@ -181,12 +182,14 @@ def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, ma
     computes τ_k (SPEC §7 with the exact inverse and the observer fed U_applied); the plant then
     integrates [t_k, t_k+1) with RK4 sub-steps ≤ ``max_internal_step`` and the disturbance held at
     U_d(t_k). ``delay=0`` is Gauss–Seidel; ``delay=1`` applies τ_{k−1} (τ_{−1} = 0, the controller
-    FMU's initial output), which is what a Jacobi master does. Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
+    FMU's initial output), which is what a Jacobi master does. ``cfg.inverse_model`` selects the
+    controller's inverse (SPEC §12.2; the nominal model is the plant's, ``params``). Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
     (e, U, τ computed at t_k; eta, nu the state at t_k).
     """
     cfg = ControllerConfig() if cfg is None else cfg
     core = ControllerCore(cfg)
     veh = Vehicle(params)
+    inertia = cfg.inverse_model == "inertia"
     path = HelixPath() if path is None else path
     ab = slot_offset(R_f, beta_f, side) if side else (0.0, 0.0)
     dist = Disturbance("paper63") if disturbance is None else disturbance
@@ -204,7 +207,8 @@ def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, ma
         z1d, z2d, zdd = formation_reference(t, path, *ab)
         e, e_dot = tracking_errors(eta, z2, z1d, z2d)
         res = core.step(t, e, e_dot, zdd, z2)
-        tau = veh.inverse(eta, nu, res.U, ics, icd)
+        tau = (veh.inverse_inertia(eta, nu, res.U) if inertia
+               else veh.inverse(eta, nu, res.U, ics, icd))
         core.advance(res.U, h)
         out["eta"][k], out["nu"][k], out["e"][k], out["U"][k], out["tau"][k] = eta, nu, res.e, res.U, tau
         if delay:

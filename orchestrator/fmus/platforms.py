@@ -44,10 +44,10 @@ class PlatformError(RuntimeError):
     """A platform cannot be built (unknown name, compiler missing, compile failed)."""
 
 
-#: compile flags of every native FMU on every platform: -ffp-contract=off (no FMA) and no sin/cos
-#: -> sincos fusion, so every operation rounds as in CPython
+#: compile flags of every native FMU on every platform: -ffp-contract=off (no FMA), no sin/cos
+#: -> sincos fusion and no pow(x, 3) expansion, so every operation rounds as in CPython
 COMMON_CFLAGS = ("-O2", "-std=c99", "-Wall", "-Wextra", "-ffp-contract=off",
-                 "-fno-builtin-sin", "-fno-builtin-cos")
+                 "-fno-builtin-sin", "-fno-builtin-cos", "-fno-builtin-pow")
 
 #: FMI 2.0 functions every co-simulation FMU exports (fmi2Functions.h, FMI 2.0.x §2.1.x, §4.2)
 FMI2_COMMON_FUNCTIONS = (
@@ -96,7 +96,7 @@ class Platform:
 PLATFORMS: dict[str, Platform] = {
     "linux64": Platform(
         "linux64", ".so", "PPPAUV_CC", ("gcc",), r"^x86_64-.*linux",
-        ("-shared", "-fPIC", "-fvisibility=hidden"), ("-lm",),
+        ("-shared", "-fPIC", "-fvisibility=hidden", "-Wl,--no-undefined"), ("-lm",),
         "install gcc (e.g. `apt-get install gcc`) or point $PPPAUV_CC at a C compiler"),
     "darwin64": Platform(
         "darwin64", ".dylib", "PPPAUV_CC", ("cc", "gcc", "clang"), r"^(x86_64|arm64|aarch64)-.*darwin",
@@ -107,11 +107,13 @@ PLATFORMS: dict[str, Platform] = {
         ("x86_64-w64-mingw32-gcc", "x86_64-w64-mingw32-gcc-win32", "x86_64-w64-mingw32-gcc-posix",
          "x86_64-w64-mingw32-clang"),
         r"^x86_64-.*(mingw32|windows)",
+        # C99 printf formats (%zu) from MinGW's own stdio, not msvcrt's;
         # DLL exports come from FMI2_Export (__declspec(dllexport)); libgcc and any other MinGW
         # library linked statically (no libgcc_s_seh-1.dll / libwinpthread-1.dll to ship);
         # stripped; no time stamp in the PE header and a fixed preferred base (the automatic one
         # hashes the output path, a temporary folder), so a rebuild is byte-identical
-        ("-shared", "-static-libgcc", "-static", "-s", "-Wl,--no-insert-timestamp",
+        ("-shared", "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-static", "-s",
+         "-Wl,--no-insert-timestamp",
          "-Wl,--disable-auto-image-base"), ("-lm",),
         "install the mingw-w64 cross compiler (`apt-get install gcc-mingw-w64-x86-64`) or point "
         "$PPPAUV_CC_WIN64 at one"),
