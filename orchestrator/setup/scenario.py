@@ -8,7 +8,9 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
     description = "free text"
     [simulation]  start, stop, step, algorithm = "gauss-seidel" | "jacobi", output_interval,
                   seed, order = [instance names], timeout = wall-clock seconds of the run
-                  (0 = none), step_timeout = wall-clock seconds of one macro step (0 = none)
+                  (0 = none), step_timeout = wall-clock seconds of one macro step (0 = none),
+                  real_time = FACTOR (pace simulated time to FACTOR x wall clock; 0 = as fast
+                  as possible)
     [fmus]        NAME = "builtin:AuvPlant" | "path/relative/to/this/file.fmu"
     [instances.NAME]  fmu = "NAME in [fmus]" (required), rate = k (step every k macro steps),
                       parameters = {var = value}, start = {input = value}
@@ -21,6 +23,8 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   missing ones are added as the built-ins)
     [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
                   directory = "runs"
+    [[events]]    time, target = "inst.var", action = override|bias|scale|ramp|reset, value,
+                  duration (see :mod:`pppauv_cosim.setup.events`)
     [metrics], [plots]  settings of the results layer (keys of pppauv_cosim.defaults, e.g.
                   tol_position = 0.01); passed on as Scenario.metrics / Scenario.plots
 
@@ -65,6 +69,8 @@ SIMULATION = {
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
     "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
                                          "of an instance) [s], 0 = none"),
+    "real_time": Field("number", 0.0, "pace the run: simulated time advances at real_time x "
+                                      "wall-clock time (0 = as fast as possible)"),
 }
 INSTANCE = {
     "fmu": Field("str", None, "name of an entry of [fmus] (required)"),
@@ -121,7 +127,7 @@ OUTPUTS = {
     "directory": Field("str", "runs", "folder of the run folders (relative to the cwd)"),
 }
 TOP = ("description", "simulation", "fmus", "instances", "connections", "connect_by_name",
-       "formation", "outputs", "metrics", "plots", "sweep")   # [sweep]: read by `sweep` only
+       "formation", "outputs", "metrics", "plots", "sweep", "events")   # [sweep]: read by `sweep` only
 RESULTS_SECTIONS = ("metrics", "plots")   # settings of the results layer (pppauv_cosim.defaults)
 
 #: the defaults table (section -> key -> default); None = derived or required
@@ -197,6 +203,7 @@ class SimulationSpec:
     n_steps: int = 0
     step_timeout: float = 0.0
     record_every: int = 1
+    real_time: float = 0.0          # pacing factor, 0 = none (execution.pacing)
 
 
 @dataclass
@@ -219,6 +226,7 @@ class Scenario:
     override_keys: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)   # [metrics] settings (pppauv_cosim.defaults)
     plots: dict = field(default_factory=dict)     # [plots] settings
+    events: list = field(default_factory=list)    # setup.events.EventSpec, in time order
 
     def error(self, key: str | None, message: str, hint: str | None = None) -> ScenarioError:
         return _error(self.file, self.override_keys, key, message, hint)
@@ -226,7 +234,7 @@ class Scenario:
     def resolved(self) -> dict:
         """The fully resolved scenario (defaults, overrides and formation applied), JSON-able."""
         sim = self.simulation
-        return {
+        out = {
             "description": self.description,
             "simulation": {"start": sim.start, "stop": sim.stop, "step": sim.step,
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
@@ -246,6 +254,11 @@ class Scenario:
             "vehicles": [v.as_dict() for v in self.vehicles],
             "overrides": list(self.overrides),
         }
+        if sim.real_time:     # only when used: the resolved form of other scenarios is unchanged
+            out["simulation"]["real_time"] = sim.real_time
+        if self.events:
+            out["events"] = [e.as_dict() for e in self.events]
+        return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -684,12 +697,15 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
             raise ctx.err("simulation.order", "does not list " + ", ".join(f"'{n}'" for n in missing),
                           "list every instance once (or remove order for the automatic one)")
 
+    from .events import parse_events
+    events = parse_events(ctx, data.get("events"), simulation)
+
     return Scenario(file=label, path=path, base_dir=base_dir, stem=stem, simulation=simulation,
                     fmus=fmus, instances=instances, connections=conns, by_name=by_name,
                     outputs=outputs, vehicles=vehicles, formation=formation,
                     description=description, overrides=overrides, warnings=warnings,
                     override_keys=override_keys, metrics=results["metrics"],
-                    plots=results["plots"])
+                    plots=results["plots"], events=events)
 
 
 def _results_section(ctx, data, sec) -> dict:
@@ -756,7 +772,7 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
                         f"of step = {step}; the run ends at {end!r}")
     if sim["seed"] < 0:
         raise ctx.err("simulation.seed", f"must be >= 0, got {sim['seed']}")
-    for k in ("timeout", "step_timeout"):
+    for k in ("timeout", "step_timeout", "real_time"):
         if sim[k] < 0:
             raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
                           f"write e.g. {k} = 60")
@@ -764,7 +780,7 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
-                       step_timeout=sim["step_timeout"])
+                       step_timeout=sim["step_timeout"], real_time=sim["real_time"])
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 

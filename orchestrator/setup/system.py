@@ -160,6 +160,7 @@ class System:
     signals: list               # Signal
     warnings: list
     cycle_breaks: list = field(default_factory=list)   # "a.y -> b.u" links cut to break loops
+    events: list = field(default_factory=list)         # setup.events.Event, in time order
 
     @property
     def file(self) -> str:
@@ -762,9 +763,13 @@ def build_system(scenario: Scenario, log=None) -> System:
     # --- signals
     signals = resolve_signals(scenario, instances, warnings)
 
+    # --- events (setup.events: targets, causality/variability, values, conflicts)
+    from .events import resolve_events
+    events = resolve_events(scenario, instances, connections, vehicles, warnings)
+
     system = System(scenario=scenario, simulation=sim, fmus=fmus, instances=instances,
                     connections=connections, order=order, vehicles=vehicles, signals=signals,
-                    warnings=warnings, cycle_breaks=breaks)
+                    warnings=warnings, cycle_breaks=breaks, events=events)
     _run_feasibility(system)
     return system
 
