@@ -64,6 +64,9 @@ def _parser():
     run.add_argument("--in-process", action="store_true",
                      help="run the FMUs in this process instead of a supervised worker process "
                           "(no protection against a crashing or hanging FMU)")
+    run.add_argument("--real-time", nargs="?", const=1.0, type=float, default=None,
+                     metavar="FACTOR", help="pace the run: simulated time advances at FACTOR x "
+                     "wall-clock time (default 1; shorthand for --set simulation.real_time=F)")
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
     _scenario_args(chk)
     chk.add_argument("-q", "--quiet", action="store_true", help="print only problems")
@@ -102,6 +105,8 @@ def _overrides(args):
     ov = list(args.overrides)
     if args.stop is not None:
         ov.append(f"simulation.stop={args.stop!r}")
+    if getattr(args, "real_time", None) is not None:
+        ov.append(f"simulation.real_time={args.real_time!r}")
     return ov
 
 
@@ -149,7 +154,27 @@ def _cmd_run(args) -> int:
         print(f"status: {res.status}" + ("" if res.ok else f" ({res.message})"))
         print(f"wall time: {res.wall_time:.3f} s; simulated {done:.6g} s "
               f"({speed:.3g} simulated s per wall s)")
+        _print_run_extras(res.run_dir)
     return res.exit_code
+
+
+def _print_run_extras(run_dir) -> None:
+    """Summary lines of scenario events and real-time pacing (from status.json)."""
+    if not run_dir:
+        return
+    try:
+        import json
+
+        st = json.loads((Path(run_dir) / "status.json").read_text())
+    except (OSError, ValueError):
+        return
+    if "events_applied" in st:
+        print(f"events: {st['events_applied']} applied ({Path(run_dir) / st['events_file']})")
+    from .execution.pacing import summary_line
+
+    line = summary_line(st.get("real_time"))
+    if line:
+        print(line)
 
 
 def _cmd_build(args) -> int:

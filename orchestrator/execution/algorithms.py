@@ -59,7 +59,10 @@ def _copy_split(plain, scaled):
 
 
 def _set_inputs(s, t):
-    """Set s's input buffers on the FMU; t (or None) names the time of a failure."""
+    """Set s's input buffers on the FMU; t (or None) names the time of a failure. A slot with
+    scenario events first lets their manipulator rewrite the buffers (execution.events)."""
+    if s.manip is not None:
+        s.manip(s, t)
     comp = s.comp
     for fn, vr, n, buf in s.ins:
         st = fn(comp, vr, n, buf)

@@ -55,7 +55,8 @@ class _Compiled(_alg.Algorithm):
         self._fallback = None
         slots = list(master._ordered)
         ok = all(s.rate == 1 for s in slots) and all(
-            all(hasattr(s, a) for a in _NEEDED) for s in slots)
+            all(hasattr(s, a) for a in _NEEDED) for s in slots) and \
+            getattr(master, "events", None) is None     # scenario events: the generic loop
         if not ok:
             self._fallback = self.generic()
             self._fallback.bind(master)

@@ -137,6 +137,15 @@ class Master:
         self._phase_v = ("starting", None)
         self._shut = False
         self._hard_interrupt = False
+        # scenario events (a manipulator, execution.events) and real-time pacing (execution.pacing)
+        self.events = None
+        if getattr(system, "events", None):
+            from .events import EventManipulator
+            self.events = EventManipulator(system.events)
+        self.pacer = None
+        if getattr(sim, "real_time", 0.0):
+            from .pacing import Pacer
+            self.pacer = Pacer(sim.real_time, sim.start, warn=self.log)
 
     @property
     def _phase(self):
@@ -465,6 +474,11 @@ class Master:
         next_rec = rec
         next_prog = pstride
         c0 = 0.0
+        events = self.events
+        ev_next = events.bind(self) if events is not None else -1
+        pace = self.pacer
+        if pace is not None:
+            pace.start()
         for m in range(n):
             t = t0 + m * h
             if beat[HB_STOP]:
@@ -474,6 +488,8 @@ class Master:
             beat[HB_TIME] = t
             if st_to:
                 c0 = clock()
+            if m == ev_next:
+                ev_next = events.fire(m, t)
             step(m, t)
             m1 = m + 1
             self.steps_done = m1
@@ -497,6 +513,8 @@ class Master:
                 next_prog += pstride
                 for ob in progress:
                     ob.progress(m1)
+            if pace is not None:
+                pace(t0 + m1 * h)
         self.time = t0 + n * h
         beat[HB_STEP] = n
         beat[HB_TIME] = self.time

@@ -213,6 +213,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                       "timeseries": recording.CSV_NAME,
                       "timeseries_sha256": recording.file_sha256(rec.final),
                       "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+            status.update(_events_and_pacing(master, run_dir, emit))
             if status["execution"] == "worker":    # this is the worker; pid = the supervisor
                 status.update(pid=os.getppid(), worker_pid=os.getpid())
             if failure is not None and getattr(failure, "traceback", None):
@@ -248,6 +249,25 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     recording.write_json_atomic(run_dir / "metadata.json", meta)
     beat[HB_PHASE] = _PHASE_CODE["done"]
     return result
+
+
+def _events_and_pacing(master, run_dir, emit) -> dict:
+    """events.csv of the applied scenario events (execution.events) and the real-time report
+    (execution.pacing) -> the fields they add to status.json (none for a run without either)."""
+    out = {}
+    if master.events is not None:
+        from .events import EVENTS_CSV, write_events_csv
+
+        write_events_csv(run_dir / EVENTS_CSV, master.events.records)
+        out.update(events_applied=len(master.events.records), events_file=EVENTS_CSV)
+    if master.pacer is not None:
+        from .pacing import summary_line
+
+        rep = master.pacer.report()
+        out["real_time"] = rep
+        if not rep["kept_up"]:
+            emit("warning: " + summary_line(rep))
+    return out
 
 
 def _postprocess(run_dir, series, system, emit) -> list:

@@ -117,6 +117,7 @@ class Slot:
         self.in_bufs = {}
         self.do_step = None
         self.h = 0.0
+        self.manip = None        # scenario events: hook(slot, t) before the inputs are set
 
     # wiring ---------------------------------------------------------------------------------
     def add_out(self, kind, vr, name) -> int:
