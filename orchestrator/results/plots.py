@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as M
+from .event_marks import mark_events
 from ..defaults import get_param
 
 log = logging.getLogger(__name__)
@@ -213,6 +214,7 @@ def plot_errors(ctx: _Ctx, v, path: Path) -> Path | None:
             axes[0, 0].legend(loc="upper right", fontsize="small")
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
+    mark_events(axes, ctx.run_dir / "events.csv")   # scenario events (issue 15)
     return _save(fig, path, ctx.dpi)
 
 
@@ -239,6 +241,7 @@ def plot_control(ctx: _Ctx, v, path: Path) -> Path | None:
     axes[0, 1].set_title("virtual control U (η̈ coordinates)")
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
+    mark_events(axes, ctx.run_dir / "events.csv")   # scenario events (issue 15)
     return _save(fig, path, ctx.dpi)
 
 
@@ -275,6 +278,7 @@ def plot_disturbance(ctx: _Ctx, v, path: Path) -> Path | None:
                                                f" ({sig['info']['ud_source']})"[:70]))
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
+    mark_events(axes, ctx.run_dir / "events.csv")   # scenario events (issue 15)
     return _save(fig, path, ctx.dpi)
 
 
@@ -312,6 +316,7 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
     axes[0, 0].legend(loc="upper right", fontsize="small")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
+    mark_events(axes, ctx.run_dir / "events.csv")   # scenario events (issue 15)
     return _save(fig, path, ctx.dpi)
 
 
