@@ -126,6 +126,11 @@ def _cmd_check(args) -> int:
         for v in system.vehicles:
             print(f"  vehicle {v.name}: plant={v.plant} controller={v.controller} "
                   f"reference={v.reference} disturbance={v.disturbance}")
+        for e in system.events:
+            print(f"  event t = {e.time!r} s (step {e.step}): {e.action} {e.target}"
+                  + ("" if e.value is None else f" {e.value!r}")
+                  + (f" over {e.duration!r} s" if e.action == "ramp" else "")
+                  + (f" (connection {e.via})" if e.via else ""))
         for k, f in system.fmus.items():
             print(f"  fmu {k}: {f.model_name} ({f.path}, sha256 {f.sha256[:12]})")
     return EXIT_OK

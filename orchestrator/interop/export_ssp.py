@@ -19,6 +19,9 @@ The package (a zip) holds
   (``osp:FixedStepAlgorithm baseStepSize``; without a step libcosim segfaults), and a
   ``osp:StepSizeHint`` on instances with ``rate > 1``;
 * ``resources/<Model>.fmu``: every FMU the scenario uses, byte for byte;
+* scenario events (``[[events]]``; SSP 1.0 has no timed events): in our annotation (read back by
+  :mod:`pppauv_cosim.setup.ssp`) and as an OSP scenario file ``OUT.scenario.json`` beside the
+  package for libcosim/cosim-cli (:mod:`pppauv_cosim.interop.osp_scenario`);
 * an annotation ``org.pppauv-cosim.scenario`` with what SSP has no place for (algorithm, step,
   recording, output signals, metrics/plots settings, instance rates, seed) as JSON, so that
   :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp` reads the package back into the same scenario.
@@ -133,7 +136,19 @@ def _scenario_annotation(system) -> dict:
         "rates": {n: i.rate for n, i in system.instances.items() if i.rate != 1},
         "vehicles": [v.as_dict() for v in system.vehicles],
         "source_scenario": str(sc.path) if sc.path is not None else None,
+        # scenario events (SSP 1.0 has no timed events): every one, targets resolved; also as an
+        # OSP scenario file beside the .ssp (interop.osp_scenario)
+        **({"events": [_event_table(e) for e in system.events]} if system.events else {}),
     }
+
+
+def _event_table(ev) -> dict:
+    d = {"time": ev.time, "target": ev.target, "action": ev.action}
+    if ev.value is not None:
+        d["value"] = ev.value
+    if ev.action == "ramp":
+        d["duration"] = ev.duration
+    return d
 
 
 def build_ssd(system, resources: dict, ssv: bool):
@@ -269,11 +284,15 @@ def export_ssp(source, out, overrides=None, *, ssv: bool = False, overwrite: boo
         except OSError:
             pass
         raise
+    from .osp_scenario import write_osp_scenario
+
+    scen_path, scen_warn = write_osp_scenario(system, out)
     return {"path": out, "components": len(system.instances),
             "connections": len(system.connections), "fmus": dict(resources),
             "parameters": sum(len(i.parameters) + len(i.starts)
                               for i in system.instances.values()),
-            "step": system.simulation.step, "warnings": list(system.warnings)}
+            "step": system.simulation.step, "warnings": list(system.warnings) + scen_warn,
+            "events": len(system.events), "scenario_file": scen_path}
 
 
 def _now():
@@ -309,5 +328,8 @@ def main(argv=None) -> int:
     print(f"wrote {summary['path']}: {summary['components']} components, "
           f"{summary['connections']} connections, {summary['parameters']} parameter values, "
           f"{len(summary['fmus'])} FMUs, step {summary['step']!r} s")
+    if summary.get("scenario_file"):
+        print(f"wrote {summary['scenario_file']}: the {summary['events']} scenario events as an "
+              "OSP scenario (cosim run ... --scenario FILE; libcosimpy load_scenario)")
     return EXIT_OK
 

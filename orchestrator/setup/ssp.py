@@ -381,4 +381,6 @@ def scenario_dict_from_ssp(path, parameter_set: str | None = None) -> dict:
     for sec in ("metrics", "plots"):
         if ours.get(sec):
             out[sec] = dict(ours[sec])
+    if ours.get("events"):          # scenario events (our export; targets resolved)
+        out["events"] = [dict(e) for e in ours["events"]]
     return out
