@@ -81,15 +81,14 @@ def mark_events(axes, events, label: bool = True) -> int:
             ylim = ax.get_ylim()
             for t in inside:
                 ax.axvline(t, color=COLOR, lw=0.8, ls=":", zorder=0.5)
-            if i == 0:
-                seen: dict = {}
-                for t, text in labels:
+            if i == 0:      # labels staggered in three lines so neighbours do not overlap
+                k = 0
+                for t, text in sorted(labels):
                     if lo <= t <= hi:
-                        k = seen.get(t, 0)
-                        seen[t] = k + 1
                         ax.annotate(text, xy=(t, 1.0), xycoords=("data", "axes fraction"),
-                                    xytext=(2, -2 - 9 * k), textcoords="offset points",
+                                    xytext=(2, -2 - 8 * (k % 3)), textcoords="offset points",
                                     fontsize=6.5, color=COLOR, va="top", ha="left")
+                        k += 1
             ax.set_xlim(lo, hi)
             ax.set_ylim(*ylim)
             n += 1
