@@ -3,7 +3,7 @@
 ::
 
     pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
-                 [--in-process]
+                 [--in-process] [--real-time [FACTOR]]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
     pppauv-cosim build [--force] [--out DIR] [NAME ...]   build the built-in FMUs into ./build
