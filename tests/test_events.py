@@ -5,7 +5,6 @@ formation with vehicle names and globs, and the shipped events scenario (shorten
 from __future__ import annotations
 
 import csv
-import textwrap
 
 import numpy as np
 import pytest

@@ -5,11 +5,9 @@ formation with its events agrees with our run, and differs from the run without 
 from __future__ import annotations
 
 import json
-import sys
 import tomllib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import host_util as H
