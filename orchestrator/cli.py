@@ -3,7 +3,7 @@
 ::
 
     pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
-                 [--in-process]
+                 [--in-process] [--real-time [FACTOR]]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
     pppauv-cosim build [--force] [--out DIR] [--platforms linux64,win64] [NAME ...]
@@ -65,6 +65,9 @@ def _parser():
     run.add_argument("--in-process", action="store_true",
                      help="run the FMUs in this process instead of a supervised worker process "
                           "(no protection against a crashing or hanging FMU)")
+    run.add_argument("--real-time", nargs="?", const=1.0, type=float, default=None,
+                     metavar="FACTOR", help="pace the run: simulated time advances at FACTOR x "
+                     "wall-clock time (default 1; shorthand for --set simulation.real_time=F)")
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
     _scenario_args(chk)
     chk.add_argument("-q", "--quiet", action="store_true", help="print only problems")
@@ -106,6 +109,8 @@ def _overrides(args):
     ov = list(args.overrides)
     if args.stop is not None:
         ov.append(f"simulation.stop={args.stop!r}")
+    if getattr(args, "real_time", None) is not None:
+        ov.append(f"simulation.real_time={args.real_time!r}")
     return ov
 
 
@@ -125,6 +130,11 @@ def _cmd_check(args) -> int:
         for v in system.vehicles:
             print(f"  vehicle {v.name}: plant={v.plant} controller={v.controller} "
                   f"reference={v.reference} disturbance={v.disturbance}")
+        for e in system.events:
+            print(f"  event t = {e.time!r} s (step {e.step}): {e.action} {e.target}"
+                  + ("" if e.value is None else f" {e.value!r}")
+                  + (f" over {e.duration!r} s" if e.action == "ramp" else "")
+                  + (f" (connection {e.via})" if e.via else ""))
         for k, f in system.fmus.items():
             print(f"  fmu {k}: {f.model_name} ({f.path}, sha256 {f.sha256[:12]})")
     return EXIT_OK
@@ -153,7 +163,27 @@ def _cmd_run(args) -> int:
         print(f"status: {res.status}" + ("" if res.ok else f" ({res.message})"))
         print(f"wall time: {res.wall_time:.3f} s; simulated {done:.6g} s "
               f"({speed:.3g} simulated s per wall s)")
+        _print_run_extras(res.run_dir)
     return res.exit_code
+
+
+def _print_run_extras(run_dir) -> None:
+    """Summary lines of scenario events and real-time pacing (from status.json)."""
+    if not run_dir:
+        return
+    try:
+        import json
+
+        st = json.loads((Path(run_dir) / "status.json").read_text())
+    except (OSError, ValueError):
+        return
+    if "events_applied" in st:
+        print(f"events: {st['events_applied']} applied ({Path(run_dir) / st['events_file']})")
+    from .execution.pacing import summary_line
+
+    line = summary_line(st.get("real_time"))
+    if line:
+        print(line)
 
 
 def _cmd_build(args) -> int:

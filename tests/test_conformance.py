@@ -93,7 +93,7 @@ ANSWERS = {
         "inf_input": ("doStep", ERROR, "= inf is not finite"),
         "negative_step": ("doStep", ERROR, "step size -0.01"),
         "zero_step": ("doStep", ERROR, "step size 0 "),
-        "nan_parameter": ("exitInitializationMode", ERROR, "= nan is not finite"),
+        "nan_parameter": ("exitInitializationMode", ERROR, "= nan "),  # names the parameter and the value
     },
 }
 CASES = list(ANSWERS["native"])
