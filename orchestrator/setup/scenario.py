@@ -71,6 +71,10 @@ INSTANCE = {
     "rate": Field("int", 1, "step every `rate` macro steps with h*rate"),
     "parameters": Field("params", None, "parameter values"),
     "start": Field("params", None, "start values of inputs"),
+    "nominal_from_plant": Field("bool", False, "controller: copy the connected plant's own "
+                                               "coefficients into nom_* (SPEC §12.2)"),
+    "plant_scale": Field("params", None, "plant: scale coefficient groups mass, added_mass, "
+                                         "damping, lift, restoring (0 = term missing)"),
 }
 CONNECTION = {
     "from": Field("str", None, "'instance.output' (required)"),
@@ -100,6 +104,13 @@ FORMATION = {
                             "follower initial states drawn uniformly (state name -> [lo, hi])"),
     "sides": Field("int_list", None, "slot side per follower, +1 starboard / -1 port "
                                      "(default +1, -1, +1, ...)"),
+    "pattern": Field("str", "wedge", "slot pattern for one R_f/beta_f (formation_slots)",
+                     ("wedge", "v")),
+    "min_separation": Field("number", 2.0, "minimum distance between two slots [m]"),
+    "nominal_from_plant": Field("bool", False, "every controller copies its plant's coefficients "
+                                               "into nom_* (SPEC §12.2)"),
+    "plant_scale": Field("params", None, "scale every plant's coefficient groups (mass, "
+                                         "added_mass, damping, lift, restoring; 0 = missing)"),
     "controller": Field("params", None, "parameters of every PPController"),
     "plant": Field("params", None, "parameters of every AuvPlant"),
     "reference": Field("params", None, "parameters of every FormationReference"),
@@ -151,6 +162,8 @@ class InstanceSpec:
     key: str = ""                                    # where it was declared
     param_keys: dict = field(default_factory=dict)   # var -> key of the value's origin
     start_keys: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)      # nominal_from_plant, plant_scale (plant_match)
+    option_keys: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -633,6 +646,10 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
         for var, val in (t.get("start") or {}).items():
             spec.start[var] = val
             spec.start_keys[var] = f"{key}.start.{var}"
+        for opt in ("nominal_from_plant", "plant_scale"):
+            if opt in t:
+                spec.options[opt] = t[opt]
+                spec.option_keys[opt] = f"{key}.{opt}"
         if spec.rate < 1:
             raise ctx.err(f"{key}.rate", f"must be an integer >= 1, got {spec.rate}",
                           "rate = k steps the instance every k macro steps")
@@ -833,6 +850,14 @@ def _expand_formation(ctx, f: dict, fmus: dict, seed: int):
     for i, r in enumerate(R_f):
         if r < 0:
             raise ctx.err("formation.R_f", f"must be >= 0, got {r}")
+    if f["min_separation"] < 0:
+        raise ctx.err("formation.min_separation", f"must be >= 0 m, got {f['min_separation']}")
+    patterned = not isinstance(f["R_f"], list) and not isinstance(f["beta_f"], list)
+    if patterned and n:     # one R_f, beta_f: the default slot pattern (formation_slots)
+        from .formation_slots import pattern_slots
+        slots = pattern_slots(R_f[0], beta_f[0], sides, f["pattern"])
+        R_f = [x[0] for x in slots]
+        beta_f = [x[1] for x in slots]
 
     # FMU entries: add built-ins for missing names
     for role, builtin in FORMATION_BUILTINS.items():
@@ -903,7 +928,13 @@ def _expand_formation(ctx, f: dict, fmus: dict, seed: int):
                 pk["beta_f"] = f"formation.beta_f[{i - 1}]"
         inst(f"{V}_ref", "reference_fmu", p, pk)
         p, pk = with_common("controller", {}, "")
-        inst(f"{V}_ctrl", "controller_fmu", p, pk)
+        c = inst(f"{V}_ctrl", "controller_fmu", p, pk)
+        if f["nominal_from_plant"]:
+            c.options["nominal_from_plant"] = True
+            c.option_keys["nominal_from_plant"] = "formation.nominal_from_plant"
+        if f["plant_scale"]:
+            instances[V].options["plant_scale"] = dict(f["plant_scale"])
+            instances[V].option_keys["plant_scale"] = "formation.plant_scale"
         p, pk = with_common("disturbance_params", {"profile": f["disturbance"]},
                             "formation.disturbance")
         inst(f"{V}_dist", "disturbance_fmu", p, pk)

@@ -765,6 +765,11 @@ def build_system(scenario: Scenario, log=None) -> System:
     system = System(scenario=scenario, simulation=sim, fmus=fmus, instances=instances,
                     connections=connections, order=order, vehicles=vehicles, signals=signals,
                     warnings=warnings, cycle_breaks=breaks)
+    from .formation_slots import check_slot_separation
+    from .plant_match import apply_plant_match
+    system.setting_type = Setting
+    apply_plant_match(system)          # nominal_from_plant, plant_scale, inverse-model warnings
+    check_slot_separation(system)      # formation slots distinct (SPEC §2)
     _run_feasibility(system)
     return system
 
