@@ -35,7 +35,7 @@ SWEEP_KEYS = {
     "run_plots": "make each run's own plots too",
     "max_trajectories": "runs drawn in the x-y trajectory overlay",
     "random": "table KEY = { uniform | normal | loguniform | integers | choice = ... }",
-    "grid": "table KEY = [values]",
+    "grid": "table KEY = [values] (a value may be an inline table, set as a whole)",
     "cases": "array of tables KEY = value (one run each)",
 }
 DISTRIBUTIONS = ("uniform", "normal", "loguniform", "integers", "choice")
@@ -230,9 +230,13 @@ def _parse_dist(ctx, where, v) -> Dist:
     return Dist(kind, args, clip, where)
 
 
-def _check_value(ctx, where, v):
+def _check_value(ctx, where, v, tables=False):
     if isinstance(v, float) and not math.isfinite(v):
         raise ctx.err(where, f"must be finite, got {v}", "give a finite number")
+    if isinstance(v, dict) and tables:      # a grid value may be an inline table, set as a whole
+        for k, x in v.items():
+            _check_value(ctx, f"{where}.{k}", x)
+        return
     if isinstance(v, dict):
         raise ctx.err(where, f"expected a value, got a table {_show(v)}",
                       "give one dotted key per value")
@@ -320,7 +324,7 @@ def parse_sweep(table, ctx: _Ctx, stem: str) -> SweepSpec:
             raise ctx.err(where, f"expected a non-empty array of values, got {_show(v)}",
                           f"write e.g. \"{key}\" = [1.0, 2.0]")
         for i, x in enumerate(v):
-            _check_value(ctx, f"{where}[{i}]", x)
+            _check_value(ctx, f"{where}[{i}]", x, tables=True)
         if key in s.random:
             raise ctx.err(where, "the key is also in [sweep.random]", "sweep each key in one table only")
         s.grid[key] = list(v)
@@ -398,6 +402,8 @@ def toml_literal(v) -> str:
         return json.dumps(v)
     if isinstance(v, list):
         return "[" + ", ".join(toml_literal(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))} = {toml_literal(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {v!r} as TOML")
 
 

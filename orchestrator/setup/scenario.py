@@ -11,11 +11,15 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   (0 = none), step_timeout = wall-clock seconds of one macro step (0 = none)
     [fmus]        NAME = "builtin:AuvPlant" | "path/relative/to/this/file.fmu"
     [instances.NAME]  fmu = "NAME in [fmus]" (required), rate = k (step every k macro steps),
-                      parameters = {var = value}, start = {input = value}
+                      parameters = {var = value}, start = {input = value},
+                      nominal_from_plant = true (a controller), plant_scale = {group = k}
+                      (a plant; both in setup/plant_match.py)
     [[connections]]      from = "inst.var", to = "inst.var", gain = 1.0, offset = 0.0
     [[connect_by_name]]  from = "inst", to = "inst", exclude = ["var", ...]
     [formation]   followers, R_f, beta_f, current_speed, current_direction, disturbance,
                   leader = {plant parameters}, initial_ranges = {x = [lo, hi], ...}, sides,
+                  pattern = "wedge" | "v", min_separation (setup/formation_slots.py),
+                  nominal_from_plant, plant_scale (every vehicle),
                   controller = {...}, plant = {...}, reference = {...}, disturbance_params = {...},
                   plant_fmu, controller_fmu, reference_fmu, disturbance_fmu (names in [fmus];
                   missing ones are added as the built-ins)
