@@ -51,7 +51,8 @@ typedef struct {
 } Comp;
 
 static void logmsg(Comp *c, fmi2Status st, const char *msg) {
-    if (c->cb.logger) c->cb.logger(c->cb.componentEnvironment, c->name, st, "logError", "%s", msg);
+    /* the message is the format string (no %): some hosts do not expand varargs */
+    if (c->cb.logger) c->cb.logger(c->cb.componentEnvironment, c->name, st, "logError", msg);
 }
 
 static void deriv(const Comp *c, const double *s, double *ds) {
@@ -180,9 +181,9 @@ fmi2Status fmi2DoStep(fmi2Component cc, fmi2Real t, fmi2Real h, fmi2Boolean noSe
     }
     c->time = t + h;
     for (int j = 0; j < 10; j++)
-        if (!isfinite(s[j])) { logmsg(c, fmi2Error, "non-finite state"); return fmi2Error; }
+        if (!isfinite(s[j])) { logmsg(c, fmi2Error, "non-finite state (diverged)"); return fmi2Error; }
     if (fabs(s[3]) >= c->v[VR_PAR + 13]) {
-        logmsg(c, fmi2Error, "|theta| reached theta_max");
+        logmsg(c, fmi2Error, "abs(theta) reached theta_max (kinematics singular at pi/2)");
         return fmi2Error;
     }
     publish(c);
