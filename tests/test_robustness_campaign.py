@@ -1,6 +1,6 @@
 """The robustness campaign and the limited formation (issue 11 items 3-4).
 
-* scenarios/robustness_campaign.toml plans 156 runs; grid values that are inline tables become
+* scenarios/robustness_campaign.toml plans 208 runs; grid values that are inline tables become
   one ``--set KEY={...}`` each, and every swept value passes the setup checks;
 * pppauv_cosim.campaigns.robustness classifies runs (bounded / settled / failed) from run records;
 * scenarios/formation_limited.toml behaves as the README says: with REMUS-100-class limits the
@@ -28,7 +28,7 @@ def test_campaign_plan_and_table_values(tmp_path):
     data = tomllib.loads(path.read_text(encoding="utf-8"))
     spec = parse_sweep(data["sweep"], _Ctx(str(path)), path.stem)
     plan = expand(spec)
-    assert len(plan) == 13 * 2 * 2 * 3
+    assert len(plan) == 13 * 2 * 2 * 4
     assert toml_literal({"mass": 0.5, "lift": 0}) == '{"mass" = 0.5, "lift" = 0}'
     r = next(p for p in plan if p.values["instances.leader.plant_scale"] == {"damping": 0.0}
              and p.values["instances.leader_ctrl.parameters"])
@@ -36,7 +36,7 @@ def test_campaign_plan_and_table_values(tmp_path):
     assert 'instances.leader.plant_scale={"damping" = 0.0}' in ov
     system = check_scenario(path, ov)
     assert system.instance("leader").value("Y_vv") == 0.0
-    assert system.instance("leader_ctrl").value("tau_M_max") in (8.0, 80.0)
+    assert system.instance("leader_ctrl").value("tau_M_max") in (8.0, 80.0, 240.0)
     if system.instance("leader_ctrl").value("inverse_model") == "full":
         assert any("differ from the plant's own coefficients" in w for w in system.warnings)
 
