@@ -121,7 +121,14 @@ def _cell(r) -> str:
 
 
 def _limits_key(lim: str):
-    return (lim != "none", "x" not in lim, lim)
+    """none, REMUS-100, REMUS-100 x10, x30, ..., other limits."""
+    if lim == "none":
+        return (0, 0.0, lim)
+    if lim == "REMUS-100":
+        return (1, 1.0, lim)
+    if lim.startswith("REMUS-100 x"):
+        return (1, float(lim.split("x", 1)[1]), lim)
+    return (2, 0.0, lim)
 
 
 def _combo_key(c):
