@@ -141,3 +141,11 @@ def test_third_party_controller_with_only_tau_outputs_runs_the_formation(tmp_pat
         assert np.max(e[t >= 25.0]) < 3.0, (v, np.max(e[t >= 25.0]))
     # the controller has no inverse_model parameter: no inverse-model warning about it
     assert not [w for w in res.warnings if "inverse_model" in w]
+
+
+@pytest.mark.parametrize("name", ["controller_comparison", "observer_comparison"])
+def test_independent_vehicles_on_one_path_are_not_a_formation(name):
+    """The comparison studies put one AUV per law/observer on the same leader path on purpose."""
+    system = check_scenario(ROOT / "scenarios" / f"{name}.toml")
+    refs = [system.instance(v.reference) for v in system.vehicles]
+    assert len(refs) >= 4 and all(r.value("side") == 0 for r in refs)

@@ -18,10 +18,11 @@ Per-follower lists ``R_f = [...]`` or ``beta_f = [...]`` give each slot explicit
 An arm slot is given to the reference as (r·R_f, β_f, side), exactly; an inner slot as
 (√(a² + b²), atan2(|b|, −a), side).
 
-**Separation check.** At setup, every pair of slots on the same leader path (the leader's own
-slot (0, 0) included) must be at least ``formation.min_separation`` apart (default 2 m, a REMUS 100
-is 1.6 m long), and every slot closer to the leader than the helix radius R0 (the
-FormationReference requires R_f < R0).
+**Separation check.** At setup, in a scenario with a ``[formation]``, every pair of its vehicles'
+slots on the same leader path (the leader's own slot (0, 0) included) must be at least
+``formation.min_separation`` apart (default 2 m, a REMUS 100 is 1.6 m long); independent vehicles
+of other scenarios (the comparison studies) may share a path. In every scenario a slot must be
+closer to the leader than the helix radius R0 (the FormationReference requires R_f < R0).
 """
 from __future__ import annotations
 
@@ -74,8 +75,11 @@ def check_slot_separation(system) -> None:
 
     from pppauv_cosim.fmu_src.pppmath.reference import slot_offset
 
-    form = system.scenario.formation or {}
-    dmin = float(form.get("min_separation", MIN_SEPARATION_DEFAULT) or 0.0)
+    form = system.scenario.formation
+    dmin = float((form or {}).get("min_separation", MIN_SEPARATION_DEFAULT) or 0.0)
+    # separation: among the vehicles of a [formation] only (independent vehicles of a comparison
+    # scenario may share one path on purpose: they do not interact)
+    in_formation = {v.reference for v in system.vehicles} if form is not None else set()
     groups: dict = {}
     for inst in system.instances.values():
         vs = inst.fmu.variables
@@ -91,7 +95,8 @@ def check_slot_separation(system) -> None:
                                f"not inside the helix radius R0 = {R0:g} m",
                                "give a smaller formation.R_f (the default pattern puts row r at "
                                "r*R_f) or per-follower R_f/beta_f lists")
-        groups.setdefault(_path_key(inst), []).append((inst, a, b))
+        if inst.name in in_formation:
+            groups.setdefault(_path_key(inst), []).append((inst, a, b))
     for members in groups.values():
         if len(members) < 2:
             continue
