@@ -68,6 +68,12 @@ def _set(system, inst, name: str, value, key: str) -> None:
     """Set (or replace) a parameter of a built Instance and mirror it in the scenario spec."""
     Setting = system.setting_type
     var = inst.fmu.variables[name]
+    value = float(value)
+    for bound, bad in ((var.min, lambda b: value < b), (var.max, lambda b: value > b)):
+        if bound is not None and bad(bound):
+            raise system.error(key, f"{name} = {value:g} of '{inst.name}' is outside the declared "
+                               f"[{var.min}, {var.max}] of {inst.model_name}",
+                               "use a factor that keeps it inside")
     inst.parameters = [s for s in inst.parameters if s.var.name != name]
     inst.parameters.append(Setting(var, float(value), key))
     spec = system.scenario.instances.get(inst.name)
