@@ -49,7 +49,10 @@ def test_contract_variable_names(fmus):
                          + [f"{c}_d_dot" for c in ch] + [f"{c}_d_ddot" for c in ch],
                          "output": [f"tau_{c}" for c in "XYZMN"]
                          + [f"{p}_{c}" for p in ("U", "Ud_hat", "e", "rho", "eps", "s") for c in ch]
-                         + ["violations", "rearms"]},
+                         + ["violations", "rearms"]
+                         # SPEC §12.3 (docs/FMU-CONTRACT.md): margin exits apart, counts per channel
+                         + ["margin_exits"] + [f"{k}_{c}" for k in ("violations", "margin_exits", "rearms")
+                                               for c in ch]},
         "FormationReference": {"output": [f"{c}_d{s}" for s in ("", "_dot", "_ddot") for c in ch]},
         "OceanDisturbance": {"output": [f"dist_{c}" for c in ch]},
     }

@@ -18,10 +18,10 @@ import pytest
 
 from native_util import Inst, ldd, shared_library, status, variable_table
 
-from fmu_src.pppmath.disturbance import Disturbance
-from fmu_src.pppmath.interface import CHANNELS
-from fmu_src.pppmath.reference import HelixPath, formation_reference
-from fmu_src.pppmath.vehicle import Vehicle
+from pppauv_cosim.fmu_src.pppmath.disturbance import Disturbance
+from pppauv_cosim.fmu_src.pppmath.interface import CHANNELS
+from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference
+from pppauv_cosim.fmu_src.pppmath.vehicle import Vehicle
 
 NAME, TWIN = "NativePPController", "PPController"
 STATE = ["x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r"]
@@ -35,7 +35,7 @@ MEASURED = {}
 
 @pytest.fixture(scope="module")
 def fmus():
-    from orchestrator.build import ensure_built
+    from pppauv_cosim.fmus.build import ensure_built
     return ensure_built([NAME, TWIN], log=None)
 
 
