@@ -26,18 +26,19 @@ def _cleanup_extracted():
 
 
 def extracted_dir(fmu) -> str:
-    """Folder with the extracted FMU (one per FMU file content, kept for the process)."""
+    """Folder with the extracted FMU (one per FMU file content, kept for the process), extracted
+    by :func:`pppauv_cosim.setup.archives.safe_extract` (unsafe members refused)."""
     d = _EXTRACTED.get(fmu.sha256)
     if d is not None and os.path.isdir(d):
         return d
-    from fmpy import extract
+    from ..setup.archives import safe_extract
 
-    if not _EXTRACT_ROOT:
+    if not _EXTRACT_ROOT:      # private to this process (mkdtemp: 0700), never shared
         _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="pppauv-cosim-fmus-"))
         atexit.register(_cleanup_extracted)
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        extract(str(fmu.path), unzipdir=d)
+        safe_extract(fmu.path, d)     # the members are checked again (the file may have changed)
     _EXTRACTED[fmu.sha256] = d
     return d
 

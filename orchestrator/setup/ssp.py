@@ -4,8 +4,9 @@ The dict has the structure of a scenario TOML file (what ``pppauv_cosim.run_scen
 ``pppauv_cosim.setup.scenario.load_scenario`` accept), so every check of the setup phase applies:
 
 * ``[fmus]``: one entry per FMU file the components use (absolute paths into the extracted
-  package: ``$PPPAUV_SSP_CACHE``, default ``<temp dir>/pppauv-cosim-ssp``, one folder per
-  package content, extracted once and reused by later runs and other processes);
+  package: ``$PPPAUV_SSP_CACHE``, default the user's cache folder, private to the user, one
+  folder per package content, extracted once and verified against the package when reused);
+  component sources and parameter files outside the package are refused;
 * ``[instances.NAME]``: one per ``ssd:Component``; the values of its ``ssd:ParameterBinding``
   (inline ``ssd:ParameterValues`` or an ``.ssv`` file) go to ``parameters`` or, for inputs, to
   ``start`` (causality from the FMU's modelDescription);
@@ -65,42 +66,109 @@ def _child(el, name):
 
 
 def cache_root() -> Path:
+    """``$PPPAUV_SSP_CACHE``, default the user's cache folder (``platformdirs``:
+    ``~/.cache/pppauv-cosim/ssp`` on Linux) -- private to the user, never a shared temp folder."""
     env = os.environ.get(CACHE_ENV)
-    return Path(env) if env else Path(tempfile.gettempdir()) / "pppauv-cosim-ssp"
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("pppauv-cosim")) / "ssp"
+
+
+_PRIVATE_FALLBACK: list = []      # a per-process folder when the cache cannot be trusted
+
+
+def _fallback_root() -> Path:
+    if not _PRIVATE_FALLBACK:
+        import atexit
+
+        d = tempfile.mkdtemp(prefix="pppauv-cosim-ssp-")
+        _PRIVATE_FALLBACK.append(d)
+        atexit.register(shutil.rmtree, d, True)
+    return Path(_PRIVATE_FALLBACK[0])
 
 
 def _extract(path: Path, label: str) -> Path:
-    """The folder of an extracted .ssp (one per content hash; extracted once, atomically)."""
+    """The folder of an extracted .ssp: one per content hash in the private cache
+    (:func:`cache_root`; 0700, owned by this user), extracted once by
+    :func:`~pppauv_cosim.setup.archives.safe_extract` and verified against the archive (every
+    member's size and CRC-32, no extra file) each time it is reused. A cache folder that is not
+    private, or a cached copy that differs, is not used (a fresh private copy is made)."""
+    from . import archives
+
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
-    dest = cache_root() / h.hexdigest()[:20]
-    if (dest / ".complete").exists():
-        return dest
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=dest.name + ".", dir=str(dest.parent)))
+    digest = h.hexdigest()
     try:
         with zipfile.ZipFile(path) as zf:
-            for info in zf.infolist():
-                target = (tmp / info.filename).resolve()
-                if not str(target).startswith(str(tmp.resolve())):
-                    raise ScenarioError(f"unsafe member path '{info.filename}' in the package",
-                                        file=label, hint="re-export the package")
-            zf.extractall(tmp)
-        (tmp / ".complete").write_text("ok\n")
-        try:
-            os.replace(tmp, dest)
-        except OSError:           # another process finished first
-            shutil.rmtree(tmp, ignore_errors=True)
+            archives.check_zip(zf)
     except zipfile.BadZipFile as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
         raise ScenarioError(f"not an SSP package (not a zip archive: {exc})", file=label,
                             hint="give a .ssp file exported by an SSP tool") from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    except archives.UnsafeArchive as exc:
+        raise ScenarioError(str(exc), file=label,
+                            hint="refusing to extract it; re-export the package") from None
+    try:
+        root = archives.private_dir(cache_root())
+    except OSError:
+        root = _fallback_root()
+    dest = root / digest[:32]
+    if (dest / ".complete").exists() and archives.owned_private(dest):
+        try:
+            marker = (dest / ".complete").read_text(encoding="utf-8").strip()
+        except OSError:
+            marker = ""
+        if marker == digest and archives.verify_extracted(path, dest, ignore={".complete"}) is None:
+            return dest
+    # (re)extract into a fresh private folder, then move it into place
+    tmp = Path(tempfile.mkdtemp(prefix=dest.name + ".", dir=str(root)))
+    os.rmdir(tmp)
+    try:
+        archives.safe_extract(path, tmp)
+        (tmp / ".complete").write_text(digest + "\n", encoding="utf-8")
+    except zipfile.BadZipFile as exc:
+        raise ScenarioError(f"not an SSP package (a corrupt zip archive: {exc})", file=label,
+                            hint="give a .ssp file exported by an SSP tool") from None
+    except archives.UnsafeArchive as exc:
+        raise ScenarioError(str(exc), file=label,
+                            hint="refusing to extract it; re-export the package") from None
+    if dest.exists() or dest.is_symlink():        # a stale, foreign or different copy
+        aside = Path(tempfile.mkdtemp(prefix=dest.name + ".old.", dir=str(root)))
+        try:
+            os.replace(dest, aside / "x")
+        except OSError:
+            pass
+        shutil.rmtree(aside, ignore_errors=True)
+    try:
+        os.replace(tmp, dest)
+    except OSError:           # another process of this user finished first: use our own copy
+        return tmp
     return dest
+
+
+def _check_fmu_bounds(src: Path) -> None:
+    """An FMU inside a package: safe members and a modelDescription within
+    ``MAX_MODEL_DESCRIPTION_BYTES`` before fmpy reads it (ScenarioError without a file)."""
+    from .. import limits
+    from . import archives
+
+    if not zipfile.is_zipfile(src):
+        return                      # fmpy's own error names it
+    with zipfile.ZipFile(src) as zf:
+        try:
+            archives.check_zip(zf)
+        except archives.UnsafeArchive as exc:
+            raise ScenarioError(str(exc)) from None
+        try:
+            size = zf.getinfo("modelDescription.xml").file_size
+        except KeyError:
+            return
+    if limits.exceeded("MAX_MODEL_DESCRIPTION_BYTES", size):
+        raise ScenarioError(f"modelDescription.xml is {size} bytes "
+                            f"({limits.describe('MAX_MODEL_DESCRIPTION_BYTES')})")
 
 
 def _locate(path) -> tuple[Path, Path, str]:
@@ -145,6 +213,12 @@ def _resolve_source(root: Path, source: str, label: str, key: str) -> Path:
     else:
         p = root / unquote(source)
     p = p.resolve()
+    try:
+        p.relative_to(root.resolve())
+    except ValueError:
+        raise ScenarioError(f"{key}: source '{source}' is outside the package", file=label,
+                            hint="an SSP package may only use the FMUs and parameter files it "
+                                 "holds; re-export it") from None
     if not p.exists():
         raise ScenarioError(f"{key}: source '{source}' not found in the package", file=label,
                             hint="the package is incomplete; re-export it")
@@ -299,8 +373,12 @@ def scenario_dict_from_ssp(path, parameter_set: str | None = None) -> dict:
         fmus[fkey] = str(src)
         if src not in md_cache:
             try:
+                _check_fmu_bounds(src)
                 md_cache[src] = {v.name: v.causality for v in
                                  read_model_description(str(src)).modelVariables}
+            except ScenarioError as exc:
+                raise ScenarioError(f"{key}: {src.name}: {exc}", file=label,
+                                    hint="refusing to read it; re-export the package") from None
             except Exception as exc:
                 raise ScenarioError(f"{key}: cannot read the modelDescription of "
                                     f"{src.name}: {exc}", file=label) from None

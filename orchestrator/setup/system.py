@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from .. import limits
+from . import archives
 from ..errors import ScenarioError, did_you_mean
 from .scenario import (Scenario, SimulationSpec, VehicleSpec, builtin_name, load_scenario,
                        resolve_fmu_path)
@@ -337,16 +339,26 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   "give a .fmu file exported by an FMI 2.0 tool")
     try:
         with zipfile.ZipFile(path) as zf:
+            try:
+                archives.check_zip(zf)
+            except archives.UnsafeArchive as exc:
+                raise err(f"{shown}: {exc}", "refusing to extract it; re-export the FMU with a "
+                          "plain zip tool") from None
             names = set(zf.namelist())
             if "modelDescription.xml" not in names:
                 raise err(f"{shown} has no modelDescription.xml at the top level of the archive",
                           "it is a zip but not an FMU; re-export it")
+            md_size = zf.getinfo("modelDescription.xml").file_size
+            if limits.exceeded("MAX_MODEL_DESCRIPTION_BYTES", md_size):
+                raise err(f"{shown}: modelDescription.xml is {md_size} bytes "
+                          f"({limits.describe('MAX_MODEL_DESCRIPTION_BYTES')})",
+                          "check the FMU, or raise the limit if it is really that big")
             xml = zf.read("modelDescription.xml")
             heads = {}
             for n in names:     # the first bytes of every binary (checked below)
                 if n.startswith("binaries/") and not n.endswith("/"):
                     with zf.open(n) as fh:
-                        heads[n] = fh.read(20)
+                        heads[n] = fh.read(4096)
     except ScenarioError:
         raise
     except Exception as exc:  # BadZipFile, zlib.error, CRC errors, truncated archives ...
@@ -422,25 +434,81 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
     return info
 
 
-def _binary_problem(head: bytes, plat: str) -> str | None:
+#: CPU names of platform.machine() -> (ELF e_machine, Mach-O cputype, PE Machine)
+_ARCH = {
+    "x86_64": (62, 0x01000007, 0x8664), "amd64": (62, 0x01000007, 0x8664),
+    "aarch64": (183, 0x0100000C, 0xAA64), "arm64": (183, 0x0100000C, 0xAA64),
+    "i386": (3, 7, 0x14C), "i686": (3, 7, 0x14C), "x86": (3, 7, 0x14C),
+    "armv7l": (40, 12, 0x1C4), "ppc64le": (21, None, None), "riscv64": (243, None, None),
+    "s390x": (22, None, None),
+}
+_ELF_NAMES = {3: "x86 (i386)", 40: "ARM (32-bit)", 62: "x86-64", 183: "AArch64 (ARM64)",
+              21: "PowerPC64", 22: "IBM S/390", 243: "RISC-V", 8: "MIPS", 20: "PowerPC"}
+_MACHO_NAMES = {7: "i386", 0x01000007: "x86-64", 12: "ARM", 0x0100000C: "ARM64",
+                18: "PowerPC", 0x01000012: "PowerPC64"}
+_PE_NAMES = {0x14C: "x86 (i386)", 0x8664: "x86-64", 0xAA64: "ARM64", 0x1C4: "ARM (Thumb-2)",
+             0x200: "Itanium"}
+
+
+def _machine() -> str:
+    import platform
+
+    return platform.machine().lower()
+
+
+def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str | None:
     """Why ``head`` (the first bytes of the FMU's binary) cannot be this platform's shared
-    library, or None. Cheap magic-number checks (ELF / Mach-O / PE), no loading."""
+    library, or None. Cheap magic-number and architecture checks (ELF ``e_machine``, Mach-O
+    ``cputype``, PE ``Machine``), no loading. ``machine``: ``platform.machine()`` (default: this
+    one); an unknown machine skips the architecture check."""
+    import struct
+
+    want = _ARCH.get((machine or _machine()).lower())
     if plat.startswith("linux"):
         if head[:4] != b"\x7fELF":
             return "not an ELF file"
         bits = {1: 32, 2: 64}.get(head[4] if len(head) > 4 else 0)
-        want = 64 if plat.endswith("64") else 32
-        if bits != want:
-            return f"an ELF file for {bits or '?'}-bit, this is {want}-bit"
-        if len(head) >= 18 and head[16:18] not in (b"\x03\x00", b"\x00\x03"):   # ET_DYN
+        want_bits = 64 if plat.endswith("64") else 32
+        if bits != want_bits:
+            return f"an ELF file for {bits or '?'}-bit, this is {want_bits}-bit"
+        order = "<" if len(head) > 5 and head[5] == 1 else ">"
+        if len(head) >= 18 and struct.unpack(order + "H", head[16:18])[0] != 3:   # ET_DYN
             return "an ELF file that is not a shared object"
+        if want and want[0] and len(head) >= 20:
+            em = struct.unpack(order + "H", head[18:20])[0]
+            if em != want[0]:
+                return (f"an ELF shared object for {_ELF_NAMES.get(em, f'e_machine {em}')}, "
+                        f"this machine is {_ELF_NAMES.get(want[0], machine or _machine())}")
         return None
     if plat.startswith("darwin"):
-        magics = (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe",
-                  b"\xfe\xed\xfa\xcf", b"\xfe\xed\xfa\xce")
-        return None if head[:4] in magics else "not a Mach-O file"
+        magics = {b"\xcf\xfa\xed\xfe": "<", b"\xce\xfa\xed\xfe": "<",
+                  b"\xfe\xed\xfa\xcf": ">", b"\xfe\xed\xfa\xce": ">"}
+        if head[:4] == b"\xca\xfe\xba\xbe":           # universal binary: any slice will do
+            n = struct.unpack(">I", head[4:8])[0] if len(head) >= 8 else 0
+            cpus = [struct.unpack(">i", head[8 + 20 * k: 12 + 20 * k])[0]
+                    for k in range(min(n, 16)) if len(head) >= 12 + 20 * k]
+            if want and want[1] and cpus and want[1] not in cpus:
+                return ("a universal Mach-O file without a slice for this machine (has "
+                        + ", ".join(_MACHO_NAMES.get(c, str(c)) for c in cpus) + ")")
+            return None
+        if head[:4] not in magics:
+            return "not a Mach-O file"
+        cpu = struct.unpack(magics[head[:4]] + "i", head[4:8])[0] if len(head) >= 8 else None
+        if want and want[1] and cpu is not None and cpu != want[1]:
+            return (f"a Mach-O file for {_MACHO_NAMES.get(cpu, f'cputype {cpu}')}, this machine "
+                    f"is {_MACHO_NAMES.get(want[1], machine or _machine())}")
+        return None
     if plat.startswith("win"):
-        return None if head[:2] == b"MZ" else "not a Windows DLL"
+        if head[:2] != b"MZ":
+            return "not a Windows DLL"
+        if len(head) >= 64:
+            off = struct.unpack("<I", head[60:64])[0]
+            if off + 6 <= len(head) and head[off:off + 4] == b"PE\0\0":
+                mach = struct.unpack("<H", head[off + 4:off + 6])[0]
+                if want and want[2] and mach != want[2]:
+                    return (f"a Windows DLL for {_PE_NAMES.get(mach, f'Machine {mach:#x}')}, "
+                            f"this machine is {_PE_NAMES.get(want[2], machine or _machine())}")
+        return None
     return None
 
 
