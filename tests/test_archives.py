@@ -140,7 +140,7 @@ def test_a_whitespace_bomb_modelDescription_is_refused(fixture_fmus, work):
     fmu = rewrite(src, work / "gain-mdbomb.fmu", replace={"modelDescription.xml": padded})
     sc = scenario(fixture_fmus, work, fmu, "md-bomb")
     rc, _, err = cli("check", sc)
-    one_error_line(rc, err, "gain-mdbomb.fmu", "MAX_MODEL_DESCRIPTION_BYTES")
+    one_error_line(rc, err, "gain-mdbomb.fmu", "limit MAX_", "PPPAUV_MAX_")
 
 
 def test_a_foreign_architecture_is_named_at_setup(fixture_fmus, work):
