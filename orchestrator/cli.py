@@ -88,6 +88,25 @@ def _warn(text):
     print(text if text.startswith("warning:") else f"warning: {text}", file=sys.stderr)
 
 
+def _warn_all(warnings):
+    """Setup warnings, once each (formation blocks repeat them), the first MAX_WARNINGS_SHOWN
+    and then a count (all of them are in metadata.json)."""
+    from .limits import summarize
+
+    for w in summarize(dict.fromkeys(warnings)):
+        _warn(w)
+
+
+def _finalize_runs(status, message):
+    """The last resort of an unexpected end: no run folder of this process stays 'running'."""
+    try:
+        from .results.runfolder import finalize_all
+
+        finalize_all(status, message)
+    except Exception:
+        pass
+
+
 def _info_log(quiet):
     """Messages of the setup phase (FMU builds); silent with --quiet; 'up to date' dropped."""
     def log(text=""):
@@ -109,8 +128,7 @@ def _cmd_check(args) -> int:
     from .execution.run import setup
 
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
-    for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
-        _warn(w)
+    _warn_all(system.warnings)
     if not args.quiet:
         sim = system.simulation
         print(f"{args.scenario}: ok -- {len(system.instances)} instances, "
@@ -129,9 +147,11 @@ def _cmd_check(args) -> int:
 def _cmd_run(args) -> int:
     from .execution.run import run_system, setup
 
+    if args.overwrite and args.out is None:
+        _warn("--overwrite has no effect without --out (every run gets a new folder under "
+              "outputs.directory)")
     system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
-    for w in dict.fromkeys(system.warnings):     # once each (formation blocks repeat them)
-        _warn(w)
+    _warn_all(system.warnings)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
                      log=_warn, postprocess=not args.no_postprocess,
                      argv=[PROG] + list(getattr(args, "_argv", [])),
@@ -282,12 +302,20 @@ def main(argv=None) -> int:
         _err(str(exc))
         return EXIT_SETUP
     except KeyboardInterrupt:
+        _finalize_runs("interrupted", "interrupted (Ctrl-C)")
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except RecursionError:     # hostile nesting that slipped past the limits
+        _finalize_runs("error", "RecursionError: input nested too deeply")
+        _err(f"{getattr(args, 'scenario', '')}: input nested too deeply (see the README, "
+             "section Limits: MAX_TOML_DEPTH)")
+        return EXIT_SETUP
     except Exception as exc:  # a bug: one line, the traceback on request
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())
+        _finalize_runs("error", f"internal error: {text}")
         if os.environ.get("PPPAUV_DEBUG"):
             raise
-        _err(f"internal error: {type(exc).__name__}: {exc} (set PPPAUV_DEBUG=1 for the "
+        _err(f"internal error: {text} (set PPPAUV_DEBUG=1 for the "
              "traceback; please report it)")
         return EXIT_FAILED
 

@@ -33,7 +33,9 @@ def test_run_summary_folder_and_files(tmp_path, loop, capsys):
     assert d.name.startswith("loop-") and len(d.name) == len("loop-20260101-120000")
     assert f"run folder: {d}" in out and "status: ok" in out
     assert "simulated s per wall s" in out
-    assert sorted(p.name for p in d.iterdir()) == ["metadata.json", "status.json", "timeseries.csv"]
+    # (hidden: the run's lock file, .pppauv-run.lock)
+    assert sorted(p.name for p in d.iterdir() if not p.name.startswith(".")) == [
+        "metadata.json", "status.json", "timeseries.csv"]
     header = (d / "timeseries.csv").read_text().splitlines()[0]
     assert header == "time,ctrl.y,ctrl.steps,plant.x"
     meta = json.loads((d / "metadata.json").read_text())

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 from .heartbeat import HB_INST
-from .slots import _NonFinite, _StepFail
+from .slots import _NonFinite, _StepFail, check_status
 
 # ----------------------------------------------------------------------------------------------
 # algorithms
@@ -63,8 +63,8 @@ def _set_inputs(s, t):
     comp = s.comp
     for fn, vr, n, buf in s.ins:
         st = fn(comp, vr, n, buf)
-        if st > 1:
-            raise _StepFail(s, "fmi2Set*", st, t)
+        if st:
+            check_status(s, "fmi2Set*", st, t)
 
 
 def _pull_inputs(s):
@@ -83,8 +83,8 @@ def _read_outputs(s, t):
     comp = s.comp
     for fn, vr, n, buf, k in s.outs:
         st = fn(comp, vr, n, buf)
-        if st > 1:
-            raise _StepFail(s, GET_NAMES[k], st, t)
+        if st:
+            check_status(s, GET_NAMES[k], st, t)
     rb = s.rbuf
     if rb is not None:
         x = sum(rb[:])
@@ -115,8 +115,8 @@ class GaussSeidel(Algorithm):
             _set_inputs(s, t)
             hs = s.h if m + s.rate <= n else (n - m) * h
             st = s.do_step(s.comp, t, hs, 1)
-            if st > 1:
-                raise _StepFail(s, "fmi2DoStep", st, t)
+            if st:
+                check_status(s, "fmi2DoStep", st, t)
             _read_outputs(s, t + hs)
 
 
@@ -138,8 +138,8 @@ class Jacobi(Algorithm):
             hs = s.h if m + s.rate <= n else (n - m) * h
             beat[HB_INST] = s.index
             st = s.do_step(s.comp, t, hs, 1)
-            if st > 1:
-                raise _StepFail(s, "fmi2DoStep", st, t)
+            if st:
+                check_status(s, "fmi2DoStep", st, t)
         for s in active:
             hs = s.h if m + s.rate <= n else (n - m) * h
             beat[HB_INST] = s.index

@@ -105,8 +105,8 @@ class _Compiled(_alg.Algorithm):
     def _sets(self, ns, s, sk, ck, out, indent):
         for fn, vr, nv, buf in s.ins:
             out.append(f"{indent}st = {self._call(ns, fn, s, vr, nv, buf)}")
-            out.append(f"{indent}if st > 1:")
-            out.append(f"{indent}    raise StepFail({sk}, 'fmi2Set*', st, t)")
+            out.append(f"{indent}if st:")
+            out.append(f"{indent}    StepFail({sk}, 'fmi2Set*', st, t)")
 
     def _dostep(self, ns, s, sk, ck, out, indent):
         raw = _raw(s.do_step)
@@ -117,14 +117,14 @@ class _Compiled(_alg.Algorithm):
             hh = self._names(ns, "h", ctypes.c_double(s.h))
             out.append(f"{indent}st = {self._names(ns, 'f', raw)}({c}, c_double(t), {hh}, "
                        "fmi2True)")
-        out.append(f"{indent}if st > 1:")
-        out.append(f"{indent}    raise StepFail({sk}, 'fmi2DoStep', st, t)")
+        out.append(f"{indent}if st:")
+        out.append(f"{indent}    StepFail({sk}, 'fmi2DoStep', st, t)")
 
     def _gets(self, ns, s, sk, ck, out, indent):
         for fn, vr, nv, buf, k in s.outs:
             out.append(f"{indent}st = {self._call(ns, fn, s, vr, nv, buf)}")
-            out.append(f"{indent}if st > 1:")
-            out.append(f"{indent}    raise StepFail({sk}, {_alg.GET_NAMES[k]!r}, st, t + {s.h!r})")
+            out.append(f"{indent}if st:")
+            out.append(f"{indent}    StepFail({sk}, {_alg.GET_NAMES[k]!r}, st, t + {s.h!r})")
         if s.rbuf is not None:
             rk = self._names(ns, "r", s.rbuf)
             out.append(f"{indent}x = sum({rk}[:])")
@@ -133,7 +133,7 @@ class _Compiled(_alg.Algorithm):
 
     def _namespace(self, master):
         have_beat = getattr(master, "beat", None) is not None and hasattr(_hb, "HB_INST")
-        ns = {"StepFail": _slots._StepFail, "nonfinite": _nonfinite, "__builtins__": __builtins__,
+        ns = {"StepFail": _slots.check_status, "nonfinite": _nonfinite, "__builtins__": __builtins__,
               "c_double": ctypes.c_double, "fmi2True": ctypes.c_int(1)}
         if have_beat:
             ns["beat"] = master.beat

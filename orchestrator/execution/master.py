@@ -36,7 +36,7 @@ from ..setup.system import System
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
 from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
 from .observers import Observer
-from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, extracted_dir
+from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status, extracted_dir
 
 # ----------------------------------------------------------------------------------------------
 # master
@@ -313,8 +313,8 @@ class Master:
         for s, fn, vr, n, buf, k in self._rec_calls:
             beat[HB_INST] = s.index
             st = fn(s.comp, vr, n, buf)
-            if st > 1:
-                raise _StepFail(s, "fmi2Get* (recording)", st, t)
+            if st:
+                check_status(s, "fmi2Get* (recording)", st, t)
             vals.extend(buf[:])
         row = self._rec_perm(vals)
         for a, b, s in self._rec_real:

@@ -19,7 +19,7 @@ from .result import RunResult, failure_fields
 
 from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
 from .master import Master, _Interrupt, _PythonWarningsToLog
-from .observers import ProgressBar
+from .observers import ProgressBar, TextProgress
 from .slots import _KIND_OF
 
 # ----------------------------------------------------------------------------------------------
@@ -122,12 +122,36 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
     process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
     names the block, the time and how it failed. ``False``: everything in this process."""
-    from ..results import recording
+    from ..results import recording, runfolder
 
     emit = log or (lambda msg: None)
     sc = system.scenario
     run_dir = recording.make_run_dir(sc.outputs["directory"], sc.stem, out=out_dir,
                                      overwrite=overwrite)
+    try:
+        return _run_in(system, run_dir, emit, quiet=quiet, postprocess=postprocess,
+                       progress=progress, argv=argv, isolate=isolate)
+    except OSError as exc:      # a write error outside the run proper (e.g. extracting the FMUs)
+        msg = runfolder.describe_write_error(exc, "the run's files")
+        runfolder.finalize(run_dir, "error", msg, kind="write_error",
+                           how={"errno": exc.errno, "exception": type(exc).__name__})
+        return RunResult(status="error", run_dir=run_dir, series={}, system=system,
+                         wall_time=0.0, message=msg)
+    except BaseException as exc:   # a bug or Ctrl-C outside the master: never leave 'running'
+        if isinstance(exc, KeyboardInterrupt):
+            runfolder.finalize(run_dir, "interrupted", "interrupted (Ctrl-C)", kind="interrupted")
+        else:
+            runfolder.finalize(run_dir, "error", f"{type(exc).__name__}: {exc}", kind="error",
+                               how={"exception": type(exc).__name__})
+        raise
+    finally:
+        runfolder.finish(run_dir)
+
+
+def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolate):
+    from ..results import recording, runfolder
+
+    runfolder.reserve(run_dir)
     use_worker = False
     if isolate:
         from . import supervisor
@@ -137,17 +161,57 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
             emit("warning: no os.fork on this platform; running the FMUs in this process")
     meta = metadata_for(system, run_dir, argv)
     meta["execution"] = "worker" if use_worker else "in-process"
-    recording.write_json_atomic(run_dir / "metadata.json", meta)
     status = {"status": "running", "message": "", "instance": None, "variable": None,
               "time": None, "steps_done": 0, "steps_total": system.simulation.n_steps,
               "pid": os.getpid(), "execution": meta["execution"]}
-    recording.write_json_atomic(run_dir / "status.json", status)
-    show_bar = progress if progress is not None else (not quiet and sys.stderr.isatty())
+    try:
+        write_metadata(run_dir, meta)
+        recording.write_json_atomic(run_dir / "status.json", status)
+    except OSError as exc:
+        msg = runfolder.describe_write_error(exc, "metadata.json/status.json")
+        runfolder.write_status(run_dir, dict(status, status="error", message=msg,
+                                             kind="write_error", how={"errno": exc.errno}))
+        return RunResult(status="error", run_dir=run_dir, series={}, system=system,
+                         wall_time=0.0, message=msg)
+    tty = sys.stderr.isatty()
+    show_bar = progress if progress is not None else (not quiet and tty)
+    show_text = progress is None and not quiet and not tty
     if use_worker:
         return supervisor.run_supervised(system, run_dir, meta, execute=execute, emit=emit,
-                                         postprocess=postprocess, show_bar=show_bar)
+                                         postprocess=postprocess, show_bar=show_bar,
+                                         show_text=show_text)
+    observers = [ProgressBar()] if show_bar else [TextProgress()] if show_text else []
     return execute(system, run_dir, meta, emit=emit, postprocess=postprocess,
-                   observers=[ProgressBar()] if show_bar else [])
+                   observers=observers)
+
+
+def write_metadata(run_dir, meta: dict) -> None:
+    """metadata.json, within ``MAX_METADATA_BYTES`` (:mod:`pppauv_cosim.limits`): above it the
+    warnings are cut to the first ``MAX_WARNINGS_SHOWN`` (and a count), then the resolved
+    scenario is replaced by a note (its sha256 stays)."""
+    import json
+
+    from .. import limits
+    from ..results import recording
+
+    cap = limits.get("MAX_METADATA_BYTES")
+
+    def size(m):
+        return len(json.dumps(recording._clean(m), default=recording._json_default))
+
+    if cap and size(meta) > cap:
+        meta = dict(meta)
+        ws = list(meta.get("warnings") or [])
+        n = limits.get("MAX_WARNINGS_SHOWN") or 20
+        if len(ws) > n:
+            meta["warnings"] = ws[:n]
+            meta["warnings_omitted"] = len(ws) - n
+        if size(meta) > cap:
+            meta["resolved_scenario"] = {
+                "omitted": f"too big for metadata.json ({limits.describe('MAX_METADATA_BYTES')})"
+                           "; see resolved_scenario_sha256 and the scenario file"}
+        meta["truncated"] = limits.describe("MAX_METADATA_BYTES")
+    recording.write_json_atomic(Path(run_dir) / "metadata.json", meta)
 
 
 def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess=True,
@@ -159,17 +223,14 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     metrics/plots hooks (status.json updated with their errors). ``beat``: the heartbeat array
     (shared with a supervisor); ``flush_seconds``: see TimeseriesRecorder; ``signals``: those
     turned into a clean stop (default SIGINT and SIGTERM)."""
-    from ..results import recording
+    from ..results import recording, runfolder
+    from .messagelog import MessageLog
+    from .slots import warning_summary
 
     emit = emit or (lambda msg: None)
     sc = system.scenario
     beat = beat if beat is not None else new_heartbeat()
-    msg_file = [None]
-
-    def sink(inst, line):
-        if msg_file[0] is None:   # line-buffered: a crash right after a message keeps it
-            msg_file[0] = open(run_dir / "fmu_messages.log", "a", encoding="utf-8", buffering=1)
-        msg_file[0].write(f"{inst}: {' '.join(line.splitlines())}\n")
+    sink = MessageLog(run_dir)
 
     kinds = [_KIND_OF[s.var.type] for s in system.signals]
     n_rows = system.simulation.n_steps // system.simulation.record_every + 2
@@ -178,6 +239,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     master = Master(system, recorder=rec, observers=list(observers), log=emit, message_sink=sink,
                     beat=beat)
     failure = None
+    write_error = None
     warnings = list(system.warnings)
     wall0 = time.perf_counter()
     sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
@@ -189,8 +251,11 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                 failure = f
             wall = time.perf_counter() - wall0
             beat[HB_PHASE] = _PHASE_CODE["writing results"]
-            rec.close()
-            if sc.outputs["format"] == "parquet":
+            try:
+                rec.close()
+            except OSError as exc:     # a full disk: the complete rows are kept
+                write_error = exc
+            if sc.outputs["format"] == "parquet" and write_error is None:
                 try:
                     rec.write_parquet()
                 except ImportError:
@@ -202,22 +267,41 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                     emit("warning: " + warnings[-1])
             st = "ok" if failure is None else failure.status
             msg = "completed" if failure is None else failure.message
+            if write_error is not None:
+                st = "error"
+                msg = (runfolder.describe_write_error(write_error, "the time series") +
+                       f"; {rec.rows_on_disk or 0} complete rows kept" +
+                       (f" (the run had stopped: {failure.message})" if failure else ""))
+            fmi_warn, warn_lines = warning_summary(master._ordered)
+            for w in warn_lines:
+                emit("warning: " + w)
+            warnings.extend(warn_lines)
             sim_t = master.time - system.simulation.start
             status = {"status": st, "message": msg,
                       "time": failure.time if failure else master.time,
                       **failure_fields(failure),
                       "steps_done": master.steps_done, "steps_total": system.simulation.n_steps,
-                      "sim_time": master.time, "rows": rec.rows,
+                      "sim_time": master.time,
+                      "rows": rec.rows if rec.rows_on_disk is None else rec.rows_on_disk,
                       "memory_stride": rec.memory_stride, "wall_time": wall,
                       "realtime_factor": (sim_t / wall) if wall > 0 else None,
                       "timeseries": recording.CSV_NAME,
-                      "timeseries_sha256": recording.file_sha256(rec.final),
+                      "timeseries_sha256": _sha_or_none(recording, rec.final),
                       "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+            if write_error is not None:
+                status.update(kind="write_error", how={"errno": write_error.errno,
+                                                       "file": recording.PARTIAL_NAME,
+                                                       "disk_full": runfolder.is_disk_full(
+                                                           write_error)})
+            if fmi_warn:
+                status["fmi_warnings"] = fmi_warn
+            if sink.dropped:
+                status["fmu_messages_dropped"] = sink.dropped
             if status["execution"] == "worker":    # this is the worker; pid = the supervisor
                 status.update(pid=os.getppid(), worker_pid=os.getpid())
             if failure is not None and getattr(failure, "traceback", None):
                 status["traceback"] = failure.traceback
-            recording.write_json_atomic(run_dir / "status.json", status)
+            runfolder.write_status(run_dir, status)
             beat[HB_PHASE] = _PHASE_CODE["shutdown"]
             master.shutdown()
         finally:
@@ -227,8 +311,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                 except Exception:
                     pass
             master.shutdown()
-            if msg_file[0] is not None:
-                msg_file[0].close()
+            sink.close()
     if pyw.count:
         emit(f"warning: the FMUs issued {pyw.count} Python warning(s) during the run; see "
              f"{run_dir / 'fmu_messages.log'}")
@@ -236,18 +319,28 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     result = RunResult(status=st, run_dir=run_dir, series=series, system=system, wall_time=wall,
                        message=msg, failure=failure, steps_done=master.steps_done,
                        warnings=warnings)
-    if failure is None and postprocess:
+    if failure is None and write_error is None and postprocess:
         beat[HB_PHASE] = _PHASE_CODE["postprocess"]
         post = _postprocess(run_dir, series, system, emit)
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
-            recording.write_json_atomic(run_dir / "status.json", status)
+            runfolder.write_status(run_dir, status)
     meta["wall_time"] = wall
     meta["warnings"] = warnings
-    recording.write_json_atomic(run_dir / "metadata.json", meta)
+    try:
+        write_metadata(run_dir, meta)
+    except OSError as exc:
+        emit("warning: " + runfolder.describe_write_error(exc, "metadata.json (final)"))
     beat[HB_PHASE] = _PHASE_CODE["done"]
     return result
+
+
+def _sha_or_none(recording, path):
+    try:
+        return recording.file_sha256(path)
+    except OSError:
+        return None
 
 
 def _postprocess(run_dir, series, system, emit) -> list:

@@ -83,6 +83,45 @@ class _StepFail(Exception):
         self.slot, self.func, self.status, self.t = slot, func, status, t
 
 
+#: FMI Warning statuses of one (instance, call) logged line by line; later ones only counted
+WARNINGS_LOGGED = 10
+
+
+def check_status(slot, func, status, t):
+    """An FMI call returned ``status`` != fmi2OK: > fmi2Warning fails the run (:class:`_StepFail`);
+    fmi2Warning is counted on the slot (``slot.fmi_warnings[func]``) and logged with the
+    instance, the call and the time (fmu_messages.log; the first ones of each call)."""
+    if status > 1:
+        raise _StepFail(slot, func, status, t)
+    w = slot.fmi_warnings
+    n = w.get(func, 0) + 1
+    w[func] = n
+    if n == 1:
+        slot.first_warning.setdefault(func, t)
+    if n <= WARNINGS_LOGGED:
+        line = (f"[WARNING] {func} returned fmi2Warning at t = {t!r}" +
+                (" (later ones are only counted)" if n == WARNINGS_LOGGED else ""))
+        slot.log.append(line)
+        if _ACTIVE and _ACTIVE[-1].message_sink is not None:
+            try:
+                _ACTIVE[-1].message_sink(slot.name, line)
+            except Exception:
+                pass
+
+
+def warning_summary(slots) -> tuple:
+    """(``{instance: {call: count}}``, one-line messages) of the fmi2Warning statuses seen."""
+    counts, lines = {}, []
+    for s in slots:
+        if s.fmi_warnings:
+            counts[s.name] = dict(s.fmi_warnings)
+            for func, n in s.fmi_warnings.items():
+                lines.append(f"{s.name} ({s.inst.model_name}): {func} returned fmi2Warning "
+                             f"{n} time{'s' if n != 1 else ''} (first at t = "
+                             f"{s.first_warning.get(func)!r}); see fmu_messages.log")
+    return counts, lines
+
+
 class _NonFinite(Exception):
     def __init__(self, slot, var, value, t):
         self.slot, self.var, self.value, self.t = slot, var, value, t
@@ -104,6 +143,8 @@ class Slot:
         self.healthy = True      # False once an FMI call failed: never free it
         self.instantiated = False
         self.log = deque(maxlen=20)
+        self.fmi_warnings = {}   # call -> number of fmi2Warning statuses (check_status)
+        self.first_warning = {}  # call -> time of the first
         # per kind: vr list (python) built during wiring; arrays after finalize()
         self._out = {"R": [], "I": [], "B": []}
         self._out_names = {"R": [], "I": [], "B": []}

@@ -268,7 +268,7 @@ class _Signals:
 
 
 def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, postprocess=True,
-                   show_bar=False, grace: float = GRACE, poll: float = 0.05):
+                   show_bar=False, grace: float = GRACE, poll: float = 0.05, show_text=False):
     """Run ``system`` in a forked worker (see the module docstring); returns a RunResult.
 
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
@@ -305,6 +305,11 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                            dynamic_ncols=True, leave=False, desc=system.scenario.stem)
             except Exception:
                 bar = None
+        lines = None
+        if show_text:       # stderr is not a terminal: a progress line every few seconds
+            from .observers import ProgressLines
+
+            lines = ProgressLines(system.scenario.stem, sim.start, sim.step, sim.n_steps)
         run_code = HB.PHASES.index("run")
         shut_code = HB.PHASES.index("shutdown")
         writing_code = HB.PHASES.index("writing results")
@@ -363,6 +368,8 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 if bar is not None and step > bar_pos and phase <= run_code:
                     bar.update(step - bar_pos)
                     bar_pos = step
+                if lines is not None and phase == run_code:
+                    lines.update(step)
                 if killed is not None:
                     continue
                 if sigs.count > handled and phase != writing_code:
@@ -435,7 +442,7 @@ def _exit_how(wstatus) -> dict:
 
 def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     from . import heartbeat as HB, result as R, slots as S
-    from ..results import recording
+    from ..results import recording, runfolder
 
     run_dir = Path(run_dir)
     sim = system.simulation
@@ -446,7 +453,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
         status = recording.read_json(run_dir / "status.json")
     except Exception:
         status = {}
-    finished = status.get("status") in ("ok", "failed", "interrupted")
+    finished = status.get("status") in ("ok", "failed", "interrupted", "error")
     clean_exit = how_exit.get("exit_code") in (0, 1, 130) and result is not None
     crash = run_dir / _CRASH_TMP
     crash_text = ""
@@ -474,7 +481,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
                 status["crash_stack"] = _crash_frame(crash_text)
             if status.get("status") == "ok" and phase == "postprocess":
                 status.setdefault("postprocess_errors", []).append(note)
-            recording.write_json_atomic(run_dir / "status.json", status)
+            runfolder.write_status(run_dir, status)
         failure = None
         if status["status"] != "ok":
             failure = _failure_from_status(status)
@@ -507,10 +514,13 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
     if crash_text.strip():
         status["crash_log"] = CRASH_LOG
         status["crash_stack"] = _crash_frame(crash_text)
-    recording.write_json_atomic(run_dir / "status.json", status)
+    runfolder.write_status(run_dir, status)
     meta["wall_time"] = wall
     meta["warnings"] = list(system.warnings)
-    recording.write_json_atomic(run_dir / "metadata.json", meta)
+    try:
+        recording.write_json_atomic(run_dir / "metadata.json", meta)
+    except OSError:
+        pass             # status.json (written first, with the reserve) says what happened
     return R.RunResult(status=failure.status, run_dir=run_dir, series=LazySeries(run_dir),
                        system=system, wall_time=wall, message=failure.message, failure=failure,
                        steps_done=steps, warnings=list(system.warnings))

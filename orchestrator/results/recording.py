@@ -16,6 +16,9 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
 * ``status.json`` -- ``running`` while the run goes on, then ``ok`` | ``failed`` | ``interrupted``
   with message, instance, variable, time and steps done.
 * ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
+* ``.pppauv-run.lock`` -- the run's exclusive lock (:mod:`pppauv_cosim.results.runlock`);
+  ``.status.reserve`` -- room for the final status while the run goes on
+  (:mod:`pppauv_cosim.results.runfolder`).
 
 JSON files are written atomically (temporary ``.NAME.PID.tmp`` + fsync + ``os.replace``): a
 reader sees the old or the new content, never a part.
@@ -34,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScenarioError
+from . import runlock
 
 PARTIAL_NAME = "timeseries.partial.csv"
 CSV_NAME = "timeseries.csv"
@@ -46,9 +50,11 @@ RUN_MARKERS = ("status.json", "metadata.json")
 
 
 def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Path:
-    """Create the run folder. ``out``: exact folder (refused if it exists and is not empty,
-    unless ``overwrite`` and it looks like a run folder). Else a fresh
-    ``directory/<stem>-<YYYYmmdd-HHMMSS>[-N]`` -- an existing folder is never reused."""
+    """Create the run folder and take its lock (:func:`pppauv_cosim.results.runlock.claim`;
+    released by :func:`~pppauv_cosim.results.runlock.release`). ``out``: exact folder (refused
+    if it exists and is not empty, unless ``overwrite`` and it looks like a run folder; refused
+    if another run holds it). Else a fresh ``directory/<stem>-<YYYYmmdd-HHMMSS>[-N]`` -- an
+    existing folder is never reused."""
     if out is not None:
         try:
             return _make_out_dir(Path(out), overwrite)
@@ -70,6 +76,7 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
         p = base / (name if n == 1 else f"{name}-{n}")
         try:
             p.mkdir(exist_ok=False)
+            runlock.claim(p, label="outputs.directory")
             return p
         except FileExistsError:
             n += 1
@@ -80,12 +87,16 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
 
 def _make_out_dir(p: Path, overwrite: bool) -> Path:
     """``--out DIR``: refused if it exists and is not empty, unless ``overwrite`` and it looks like
-    a run folder (status.json or metadata.json in it)."""
-    if p.exists():
-        if not p.is_dir():
-            raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
-                                hint="pick another folder")
-        if any(p.iterdir()):
+    a run folder (status.json or metadata.json in it); refused if another run holds it (its
+    lock, :mod:`pppauv_cosim.results.runlock`, taken before anything is deleted)."""
+    if p.exists() and not p.is_dir():
+        raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
+                            hint="pick another folder")
+    p.mkdir(parents=True, exist_ok=True)
+    runlock.claim(p)
+    try:
+        entries = [e for e in p.iterdir() if e.name != runlock.LOCK_NAME]
+        if entries:
             if not overwrite:
                 raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
                                     hint="pick another folder or add --overwrite")
@@ -95,8 +106,14 @@ def _make_out_dir(p: Path, overwrite: bool) -> Path:
                                     hint="refusing to delete it; pick another folder")
             import shutil
 
-            shutil.rmtree(p)
-    p.mkdir(parents=True, exist_ok=True)
+            for e in entries:       # the folder itself (and its lock) stays
+                if e.is_dir() and not e.is_symlink():
+                    shutil.rmtree(e)
+                else:
+                    e.unlink()
+    except BaseException:
+        runlock.release(p)
+        raise
     return p
 
 
@@ -202,6 +219,7 @@ class TimeseriesRecorder:
         self._mrows = 0
         self._mstride = 1
         self.closed = False
+        self.rows_on_disk = None     # set when close() had to cut the file (write error)
 
     def write(self, t: float, values) -> None:
         """Append one row (``values`` in column order)."""
@@ -236,10 +254,21 @@ class TimeseriesRecorder:
 
     def close(self) -> Path:
         """Flush, fsync and rename to timeseries.csv (complete with respect to what was
-        recorded). Returns the final path."""
+        recorded). Returns the final path. If the flush fails (a full disk), the file is cut
+        after its last complete row and renamed all the same (``rows_on_disk`` rows), then the
+        OSError is raised."""
         if self.closed:
             return self.final
-        self._fh.flush()
+        try:
+            self._fh.flush()
+        except OSError:      # e.g. the disk is full: keep the complete rows on disk, then raise
+            try:
+                self._fh.close()
+            except OSError:
+                pass
+            _, self.rows_on_disk = recover_partial(self.run_dir)
+            self.closed = True
+            raise
         try:
             os.fsync(self._fh.fileno())
         except OSError:

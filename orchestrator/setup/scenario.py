@@ -429,6 +429,9 @@ def _split_ref(ctx, key, ref: str):
 def parse_override(text: str):
     """``'simulation.stop=200'`` -> (['simulation', 'stop'], 200). The value is parsed as TOML;
     if it is not valid TOML it is taken as a plain string (so ``algorithm=jacobi`` works)."""
+    from . import bounds
+
+    bounds.check_override(text)
     key, eq, value = text.partition("=")
     key = key.strip()
     if not eq or not key:
@@ -440,7 +443,7 @@ def parse_override(text: str):
                             hint="write e.g. --set instances.leader.parameters.x0=3.0")
     value = value.strip()
     try:
-        parsed = tomllib.loads(f"v = {value}")["v"]
+        parsed = bounds.loads(f"v = {value}", "--set", key)["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
     return parts, parsed
@@ -498,8 +501,10 @@ def apply_overrides(data: dict, overrides, file: str) -> dict:
 
 
 def read_toml(path: Path, label: str) -> dict:
+    from . import bounds    # issue 13: regular files, a size cap, bounded nesting
+
     try:
-        raw = path.read_bytes()
+        raw = bounds.read_scenario_file(path, label)
     except FileNotFoundError:
         raise ScenarioError("scenario file not found", file=label,
                             hint="check the path") from None
@@ -516,7 +521,7 @@ def read_toml(path: Path, label: str) -> dict:
         raise ScenarioError(f"not UTF-8 text (byte {exc.start})", file=label,
                             hint="save the file as UTF-8") from None
     try:
-        return tomllib.loads(text)
+        return bounds.loads(text, label)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"TOML syntax error: {exc}", file=label,
                             hint="fix the TOML at that line") from None
@@ -535,6 +540,9 @@ def load_scenario(source, overrides=None) -> Scenario:
         from .ssp import scenario_dict_from_ssp
         source = scenario_dict_from_ssp(source)
     if isinstance(source, dict):
+        from . import bounds
+
+        bounds.check_depth(source, "<dict>")
         data = copy.deepcopy(source)
         path = None
         label = "<dict>"
@@ -550,6 +558,10 @@ def load_scenario(source, overrides=None) -> Scenario:
         base_dir = path.resolve().parent
         stem = path.stem
     override_keys = apply_overrides(data, overrides, label)
+    if overrides:
+        from . import bounds
+
+        bounds.check_depth(data, f"{label} (--set)")
     ctx = _Ctx(label, override_keys)
     return _build(ctx, data, path, label, base_dir, stem, list(overrides or []), override_keys)
 

@@ -1,0 +1,75 @@
+"""The exclusive lock of a run folder (issue 13 item 3): a run folder belongs to one run.
+
+``.pppauv-run.lock`` in the folder, an OS lock (``filelock``: ``flock`` on POSIX) taken by
+:func:`claim` when the folder is made (:func:`pppauv_cosim.results.recording.make_run_dir`) and
+held for the run's lifetime (a forked worker shares it); the lock file holds the holder's pid. A
+second run with the same ``--out``, or an ``--overwrite`` of a folder in use, is refused with a
+setup error naming that pid. The lock file stays (hidden) after the run; the OS releases the
+lock when the holding process ends, however it ends.
+
+May import: errors; filelock.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import ScenarioError
+
+LOCK_NAME = ".pppauv-run.lock"
+_HELD: dict = {}      # resolved folder -> FileLock
+
+
+def _key(path) -> str:
+    return str(Path(path).resolve())
+
+
+def holder_pid(path) -> int | None:
+    """The pid written into the folder's lock file (the run holding it, or the last one)."""
+    try:
+        text = (Path(path) / LOCK_NAME).read_text(encoding="ascii", errors="replace").strip()
+        return int(text.split()[0]) if text else None
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _write_pid(fd: int) -> None:
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+
+
+def claim(path, label: str = "--out"):
+    """Take the exclusive lock of the run folder ``path`` (it must exist); a
+    :class:`ScenarioError` naming the holder's pid if another run holds it."""
+    from filelock import FileLock, Timeout
+
+    key = _key(path)
+    if key in _HELD:
+        raise ScenarioError(f"'{path}' is in use by another run of this process "
+                            f"(pid {os.getpid()})", file=label,
+                            hint="pick another folder")
+    lock = FileLock(str(Path(path) / LOCK_NAME), timeout=0, thread_local=False,
+                    preserve_lock_file=True, on_acquired=_write_pid)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        pid = holder_pid(path)
+        raise ScenarioError(f"'{path}' is in use by a running run (pid "
+                            f"{pid if pid is not None else 'unknown'})", file=label,
+                            hint="wait until it ends, or pick another folder") from None
+    _HELD[key] = lock
+    return lock
+
+
+def release(path) -> None:
+    lock = _HELD.pop(_key(path), None)
+    if lock is not None:
+        try:
+            lock.release(force=True)
+        except Exception:
+            pass
+
+
+def held() -> list:
+    """The run folders this process holds now."""
+    return [Path(k) for k in _HELD]
