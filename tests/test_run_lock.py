@@ -90,6 +90,30 @@ def test_a_second_run_or_an_overwrite_of_a_folder_in_use_is_refused(fixture_fmus
     assert status(out)["status"] == "ok"
 
 
+def test_a_folder_another_run_has_just_made_is_refused(fixture_fmus, tmp_path):
+    """The race of two runs started together, made deterministic: this process makes the run
+    folder (as a run does first, before writing anything into it); a CLI run with the same
+    --out, started while the folder is still empty, is refused naming this pid."""
+    from pppauv_cosim.results import recording, runlock
+
+    p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
+    out = tmp_path / "claimed"
+    recording.make_run_dir(tmp_path / "runs", "x", out=out)
+    try:
+        r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
+                            "-q", "--no-postprocess"], cwd=ROOT_DIR, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert f"in use by a running run (pid {os.getpid()})" in r.stderr, r.stderr
+        assert [q.name for q in out.iterdir() if not q.name.startswith(".")] == []
+    finally:
+        runlock.release(out)
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
+                        "-q", "--no-postprocess"], cwd=ROOT_DIR, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
 def test_runs_started_together_on_one_folder(fixture_fmus, tmp_path):
     """Three runs at once with the same --out: one runs, the others are refused (exit 2); the
     folder holds one consistent run (status, metadata and checksum agree)."""
