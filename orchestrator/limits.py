@@ -21,9 +21,9 @@ LIMITS: dict[str, tuple[int, str, str]] = {
     "MAX_SCENARIO_BYTES": (16 << 20, "bytes", "size of a scenario TOML file"),
     "MAX_TOML_DEPTH": (32, "levels", "nesting of tables/arrays in a scenario (file, dict or --set)"),
     "MAX_SET_LENGTH": (65536, "characters", "length of one --set KEY=VALUE"),
-    "MAX_MODEL_DESCRIPTION_BYTES": (64 << 20, "bytes", "uncompressed modelDescription.xml of an FMU"),
+    "MAX_MODEL_DESCRIPTION_BYTES": (16 << 20, "bytes", "uncompressed modelDescription.xml of an FMU"),
     "MAX_ARCHIVE_MEMBERS": (20000, "members", "files and folders in an FMU or SSP archive"),
-    "MAX_ARCHIVE_BYTES": (4 << 30, "bytes", "uncompressed size of an FMU or SSP archive"),
+    "MAX_ARCHIVE_BYTES": (1 << 30, "bytes", "uncompressed size of an FMU or SSP archive"),
     "MAX_COMPRESSION_RATIO": (200, "x", "uncompressed/compressed size of one archive member "
                                         "(members above 1 MiB)"),
     "MAX_FMU_LOG_BYTES": (16 << 20, "bytes", "fmu_messages.log of one run (then a truncation note)"),
@@ -97,5 +97,7 @@ def table_markdown() -> str:
     """The README table of the limits."""
     rows = ["| limit | default | environment variable | bounds |", "|---|---|---|---|"]
     for name, (default, unit, what) in LIMITS.items():
-        rows.append(f"| `{name}` | {default} {unit} | `{env_name(name)}` | {what} |")
+        shown = f"{default >> 20} MiB" if unit == "bytes" and default >= 1 << 20 else \
+            f"{default} {unit}"
+        rows.append(f"| `{name}` | {shown} | `{env_name(name)}` | {what} |")
     return "\n".join(rows)

@@ -291,3 +291,11 @@ def test_overwrite_without_out_is_a_warning(fixture_fmus, tmp_path):
     rc, _, err = cli(p, "-q", "--no-postprocess", "--overwrite")
     assert rc == 0, err
     assert "warning: --overwrite has no effect without --out" in err, err
+
+
+def test_every_limit_is_in_the_readme():
+    from pppauv_cosim import limits
+
+    text = (ROOT_DIR / "README.md").read_text(encoding="utf-8")
+    assert "## Limits" in text
+    assert limits.table_markdown() in text, "README's Limits table is out of date"
