@@ -4,12 +4,13 @@
 * :mod:`.slots` -- one FMU instance at run time (extraction cache, callbacks, prebuilt calls);
 * :mod:`.algorithms` -- :class:`~.algorithms.GaussSeidel`, :class:`~.algorithms.Jacobi`;
   :mod:`.fastloop` -- the same macro step compiled per system;
-* :mod:`.observers` -- observers of a run (progress);
+* :mod:`.observers` -- observers of a run (progress bar; progress lines without a terminal);
+* :mod:`.messagelog` -- ``fmu_messages.log``, capped;
 * :mod:`.master` -- :class:`~.master.Master`: instantiate, initialize, step, stop cleanly;
 * :mod:`.run` -- one run end to end (run folder, metadata, status.json, results hooks);
   :mod:`.result` -- :class:`~.result.RunResult`;
 * :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
 
-May import: errors, defaults, setup, results (recording; metrics and plots as hooks); never
+May import: errors, defaults, limits, setup, results (recording; metrics and plots as hooks); never
 campaigns, interop or the CLI.
 """
