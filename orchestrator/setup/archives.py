@@ -206,7 +206,7 @@ class UnsafeCache(OSError):
 def private_dir(path) -> Path:
     """``path`` as a folder private to this user: created 0700 if missing; an existing one must
     be a real folder (no link) owned by this user and not writable by others (else
-    :class:`UnsafeCache`); readable-by-others bits are removed."""
+    :class:`UnsafeCache`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -220,8 +220,6 @@ def private_dir(path) -> Path:
         raise UnsafeCache(f"{path} belongs to user id {st.st_uid}, not to this user")
     if st.st_mode & 0o022:
         raise UnsafeCache(f"{path} is writable by other users (mode {stat.S_IMODE(st.st_mode):o})")
-    if st.st_mode & 0o055:
-        os.chmod(path, 0o700)
     return path
 
 
