@@ -90,6 +90,40 @@ def test_a_second_run_or_an_overwrite_of_a_folder_in_use_is_refused(fixture_fmus
     assert status(out)["status"] == "ok"
 
 
+def test_the_worker_keeps_the_folder_locked_after_its_supervisor_died(fixture_fmus, tmp_path):
+    """kill -9 of the CLI: its worker finishes the run's files (SIGTERM from the dying parent);
+    until it has ended the folder stays locked."""
+    import signal
+
+    p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
+    out = tmp_path / "orphan"
+    first = _start(p, out)
+    st = _wait_running(out, first)
+    deadline = time.monotonic() + 30
+    while not st.get("worker_pid") and time.monotonic() < deadline:
+        time.sleep(0.02)
+        st = status(out)
+    wpid = st["worker_pid"]
+    os.kill(first.pid, signal.SIGKILL)
+    first.wait(timeout=30)
+    os.kill(wpid, signal.SIGSTOP)          # hold the orphan still while we try
+    try:
+        rc, _, err = cli(p, "-q", "--no-postprocess", "--out", out, "--overwrite")
+        assert rc == 2 and "in use" in err, err
+    finally:
+        os.kill(wpid, signal.SIGCONT)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            os.kill(wpid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    assert status(out)["status"] == "interrupted"
+    rc, _, err = cli(p, "-q", "--no-postprocess", "--out", out, "--overwrite")
+    assert rc == 0, err
+
+
 def test_a_folder_another_run_has_just_made_is_refused(fixture_fmus, tmp_path):
     """The race of two runs started together, made deterministic: this process makes the run
     folder (as a run does first, before writing anything into it); a CLI run with the same

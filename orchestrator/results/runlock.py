@@ -2,7 +2,8 @@
 
 ``.pppauv-run.lock`` in the folder, an OS lock (``filelock``: ``flock`` on POSIX) taken by
 :func:`claim` when the folder is made (:func:`pppauv_cosim.results.recording.make_run_dir`) and
-held for the run's lifetime (a forked worker shares it); the lock file holds the holder's pid. A
+held for the run's lifetime (a forked worker inherits it: it stays held until the worker has
+ended too); the lock file holds the holder's pid. A
 second run with the same ``--out``, or an ``--overwrite`` of a folder in use, is refused with a
 setup error naming that pid. The lock file stays (hidden) after the run; the OS releases the
 lock when the holding process ends, however it ends.
@@ -33,9 +34,18 @@ def holder_pid(path) -> int | None:
         return None
 
 
-def _write_pid(fd: int) -> None:
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+_DUPS: dict = {}      # resolved folder -> our duplicate of the lock's descriptor
+
+
+def _on_acquired(key):
+    """Write the pid; keep a duplicate of the descriptor. filelock closes its own descriptors in
+    a forked child; the duplicate (the same open file description, so the same flock) is
+    inherited by the worker, which then keeps the folder locked if the supervisor dies first."""
+    def cb(fd: int) -> None:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        _DUPS[key] = os.dup(fd)
+    return cb
 
 
 def claim(path, label: str = "--out"):
@@ -49,7 +59,7 @@ def claim(path, label: str = "--out"):
                             f"(pid {os.getpid()})", file=label,
                             hint="pick another folder")
     lock = FileLock(str(Path(path) / LOCK_NAME), timeout=0, thread_local=False,
-                    preserve_lock_file=True, on_acquired=_write_pid)
+                    preserve_lock_file=True, on_acquired=_on_acquired(key))
     try:
         lock.acquire(timeout=0)
     except Timeout:
@@ -62,6 +72,12 @@ def claim(path, label: str = "--out"):
 
 
 def release(path) -> None:
+    fd = _DUPS.pop(_key(path), None)
+    if fd is not None:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
     lock = _HELD.pop(_key(path), None)
     if lock is not None:
         try:
