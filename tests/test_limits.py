@@ -299,3 +299,38 @@ def test_every_limit_is_in_the_readme():
     text = (ROOT_DIR / "README.md").read_text(encoding="utf-8")
     assert "## Limits" in text
     assert limits.table_markdown() in text, "README's Limits table is out of date"
+
+
+def test_an_fmi_warning_from_a_setup_call_is_logged(fixture_fmus, tmp_path, monkeypatch):
+    """fmi2EnterInitializationMode (called through fmpy, which ignores a warning) returns
+    fmi2Warning: logged and counted like a warning in the loop."""
+    import ctypes
+
+    from pppauv_cosim.execution import slots
+
+    orig = slots.Slot.finalize
+
+    def finalize(self, fmu):
+        orig(self, fmu)
+        if self.name != "plant":
+            return
+        real = fmu._functions["fmi2EnterInitializationMode"]
+
+        class Warn:
+            restype = ctypes.c_int
+            argnames, argtypes = real.argnames, real.argtypes
+
+            def __call__(self, *args):
+                real(*args)
+                return 1
+
+        fmu._functions["fmi2EnterInitializationMode"] = Warn()
+
+    monkeypatch.setattr(slots.Slot, "finalize", finalize)
+    p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
+    rc, _, err = cli(p, "-q", "--no-postprocess", "--in-process", "--out", tmp_path / "run")
+    assert rc == 0, err
+    assert "plant (FixtureIntegrator): fmi2EnterInitializationMode returned fmi2Warning 1 " \
+           "time (first at t = 0.0)" in err, err
+    status = json.loads((tmp_path / "run" / "status.json").read_text())
+    assert status["fmi_warnings"] == {"plant": {"fmi2EnterInitializationMode": 1}}

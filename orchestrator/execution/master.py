@@ -36,7 +36,7 @@ from ..setup.system import System
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
 from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
 from .observers import Observer
-from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status, extracted_dir
+from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status, extracted_dir, watch_fmpy_calls
 
 # ----------------------------------------------------------------------------------------------
 # master
@@ -208,6 +208,7 @@ class Master:
             self._phase = ("instantiate", s)
             fmu = FMU2Slave(guid=fi.guid, unzipDirectory=extracted_dir(fi),
                             modelIdentifier=fi.model_identifier, instanceName=s.name)
+            watch_fmpy_calls(fmu, s, lambda: self.time)   # fmi2Warning of setup calls logged
             try:
                 fmu.instantiate(visible=False, callbacks=cb, loggingOn=True)
             except Exception:

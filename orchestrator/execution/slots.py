@@ -109,6 +109,25 @@ def check_status(slot, func, status, t):
                 pass
 
 
+def watch_fmpy_calls(fmu, slot, now) -> None:
+    """The calls made through fmpy's wrappers (setup, initialization, shutdown; the loop calls
+    the function pointers directly): an fmi2Warning they return is handled by
+    :func:`check_status` like one in the loop (``now()`` gives the time). fmpy itself raises for
+    > fmi2Warning and ignores a warning."""
+    import ctypes
+
+    orig = fmu._call
+    funcs = fmu._functions
+
+    def call(fname, *args):
+        res = orig(fname, *args)
+        if res == 1 and getattr(funcs.get(fname), "restype", None) is ctypes.c_int:
+            check_status(slot, fname, 1, now())
+        return res
+
+    fmu._call = call
+
+
 def warning_summary(slots) -> tuple:
     """(``{instance: {call: count}}``, one-line messages) of the fmi2Warning statuses seen."""
     counts, lines = {}, []
