@@ -157,7 +157,7 @@ def test_metadata_json_is_capped(fixture_fmus, tmp_path, monkeypatch):
     assert rc == 0, err
     path = tmp_path / "run" / "metadata.json"
     meta = json.loads(path.read_text())
-    assert path.stat().st_size <= 30000 * 1.5, path.stat().st_size   # indented vs compact
+    assert path.stat().st_size <= 30000, path.stat().st_size
     assert meta["warnings_omitted"] >= 400 - 20 and len(meta["warnings"]) == 20
     assert "MAX_METADATA_BYTES" in meta["truncated"]
     assert meta["resolved_scenario_sha256"]

@@ -197,7 +197,7 @@ def write_metadata(run_dir, meta: dict) -> None:
     cap = limits.get("MAX_METADATA_BYTES")
 
     def size(m):
-        return len(json.dumps(recording._clean(m), default=recording._json_default))
+        return len(json.dumps(recording._clean(m), indent=2, default=recording._json_default))
 
     if cap and size(meta) > cap:
         meta = dict(meta)
