@@ -42,8 +42,12 @@ def _on_acquired(key):
     a forked child; the duplicate (the same open file description, so the same flock) is
     inherited by the worker, which then keeps the folder locked if the supervisor dies first."""
     def cb(fd: int) -> None:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        try:
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        except OSError:       # a full disk: the lock holds all the same, the pid is unknown
+            pass
         _DUPS[key] = os.dup(fd)
     return cb
 
