@@ -26,18 +26,19 @@ def _cleanup_extracted():
 
 
 def extracted_dir(fmu) -> str:
-    """Folder with the extracted FMU (one per FMU file content, kept for the process)."""
+    """Folder with the extracted FMU (one per FMU file content, kept for the process), extracted
+    by :func:`pppauv_cosim.setup.archives.safe_extract` (unsafe members refused)."""
     d = _EXTRACTED.get(fmu.sha256)
     if d is not None and os.path.isdir(d):
         return d
-    from fmpy import extract
+    from ..setup.archives import safe_extract
 
-    if not _EXTRACT_ROOT:
+    if not _EXTRACT_ROOT:      # private to this process (mkdtemp: 0700), never shared
         _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="pppauv-cosim-fmus-"))
         atexit.register(_cleanup_extracted)
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        extract(str(fmu.path), unzipdir=d)
+        safe_extract(fmu.path, d)     # the members are checked again (the file may have changed)
     _EXTRACTED[fmu.sha256] = d
     return d
 
@@ -82,6 +83,64 @@ class _StepFail(Exception):
         self.slot, self.func, self.status, self.t = slot, func, status, t
 
 
+#: FMI Warning statuses of one (instance, call) logged line by line; later ones only counted
+WARNINGS_LOGGED = 10
+
+
+def check_status(slot, func, status, t):
+    """An FMI call returned ``status`` != fmi2OK: > fmi2Warning fails the run (:class:`_StepFail`);
+    fmi2Warning is counted on the slot (``slot.fmi_warnings[func]``) and logged with the
+    instance, the call and the time (fmu_messages.log; the first ones of each call)."""
+    if status > 1:
+        raise _StepFail(slot, func, status, t)
+    w = slot.fmi_warnings
+    n = w.get(func, 0) + 1
+    w[func] = n
+    if n == 1:
+        slot.first_warning.setdefault(func, t)
+    if n <= WARNINGS_LOGGED:
+        line = (f"[WARNING] {func} returned fmi2Warning at t = {t!r}" +
+                (" (later ones are only counted)" if n == WARNINGS_LOGGED else ""))
+        slot.log.append(line)
+        if _ACTIVE and _ACTIVE[-1].message_sink is not None:
+            try:
+                _ACTIVE[-1].message_sink(slot.name, line)
+            except Exception:
+                pass
+
+
+def watch_fmpy_calls(fmu, slot, now) -> None:
+    """The calls made through fmpy's wrappers (setup, initialization, shutdown; the loop calls
+    the function pointers directly): an fmi2Warning they return is handled by
+    :func:`check_status` like one in the loop (``now()`` gives the time). fmpy itself raises for
+    > fmi2Warning and ignores a warning."""
+    import ctypes
+
+    orig = fmu._call
+    funcs = fmu._functions
+
+    def call(fname, *args):
+        res = orig(fname, *args)
+        if res == 1 and getattr(funcs.get(fname), "restype", None) is ctypes.c_int:
+            check_status(slot, fname, 1, now())
+        return res
+
+    fmu._call = call
+
+
+def warning_summary(slots) -> tuple:
+    """(``{instance: {call: count}}``, one-line messages) of the fmi2Warning statuses seen."""
+    counts, lines = {}, []
+    for s in slots:
+        if s.fmi_warnings:
+            counts[s.name] = dict(s.fmi_warnings)
+            for func, n in s.fmi_warnings.items():
+                lines.append(f"{s.name} ({s.inst.model_name}): {func} returned fmi2Warning "
+                             f"{n} time{'s' if n != 1 else ''} (first at t = "
+                             f"{s.first_warning.get(func)!r}); see fmu_messages.log")
+    return counts, lines
+
+
 class _NonFinite(Exception):
     def __init__(self, slot, var, value, t):
         self.slot, self.var, self.value, self.t = slot, var, value, t
@@ -103,6 +162,8 @@ class Slot:
         self.healthy = True      # False once an FMI call failed: never free it
         self.instantiated = False
         self.log = deque(maxlen=20)
+        self.fmi_warnings = {}   # call -> number of fmi2Warning statuses (check_status)
+        self.first_warning = {}  # call -> time of the first
         # per kind: vr list (python) built during wiring; arrays after finalize()
         self._out = {"R": [], "I": [], "B": []}
         self._out_names = {"R": [], "I": [], "B": []}
