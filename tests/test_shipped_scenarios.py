@@ -32,7 +32,8 @@ def test_formation_defaults_meet_the_accuracy_targets(fmus, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["formation", "controller_comparison", "observer_comparison",
-                                  "formation_native_plant", "formation_monte_carlo"])
+                                  "formation_native_plant", "formation_native",
+                                  "formation_monte_carlo"])
 def test_shipped_scenario_runs_shortened(fmus, tmp_path, name):
     path = SCEN / f"{name}.toml"
     if not path.exists():
