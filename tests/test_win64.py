@@ -1,16 +1,20 @@
 """win64 binaries of the native FMUs (issue 16): cross-compiled with mingw-w64, checked, run.
 
-* ``pppauv-cosim build`` puts ``binaries/win64/NativeAuvPlant.dll`` beside the linux64 .so when
+* ``pppauv-cosim build`` puts ``binaries/win64/<Model>.dll`` beside the linux64 .so of every native
+  FMU (NativeAuvPlant, NativePPController, NativeFormationReference, NativeOceanDisturbance) when
   the mingw-w64 cross compiler is there (``--platforms``; default: every platform whose compiler
   is found), one modelDescription for both; the stamp records the platform set; rebuilds are
   byte-identical;
-* the DLL: PE32+ x86-64, the 34 FMI 2.0 co-simulation functions exported under their standard
+* each DLL: PE32+ x86-64, the 34 FMI 2.0 co-simulation functions exported under their standard
   names (the list is checked against fmpy's fmi2Functions.h), only Windows system DLLs imported
-  (no libgcc_s / libwinpthread), ``fmpy validate`` clean -- read with pefile and with objdump;
-  the checks catch broken DLLs;
-* under wine: tests/fmu_host/fmu_host.c cross-compiled with mingw loads the DLL, runs 100 s of the
-  plant with constant tau and prints the final state with %.17g; the same host compiled with gcc
-  runs the linux64 .so; they agree to 1e-9 relative (also for two connected instances).
+  (no libgcc_s / libwinpthread), ``fmpy validate`` and ``platforms.check_fmu`` clean -- read
+  with pefile and with objdump; the checks catch broken DLLs;
+* under wine: tests/fmu_host/fmu_host.c cross-compiled with mingw loads the DLLs and prints the
+  final state with %.17g; the same host compiled with gcc runs the linux64 .so files; they agree
+  to 1e-9 relative: 100 s of the plant alone with constant tau, two connected plants, and 100 s
+  of the all-native one-AUV closed loop (NativeAuvPlant + NativePPController +
+  NativeFormationReference + NativeOceanDisturbance, h = 0.01, the System of
+  tests/host_util.ONE_AUV; command line by tests/c_host.py).
 
 Skips (with the reason) without the cross compiler or without a working wine.
 """
@@ -38,6 +42,8 @@ HOST_SRC = ROOT / "tests" / "fmu_host" / "fmu_host.c"
 REL_TOL = 1e-9
 DLL = "binaries/win64/NativeAuvPlant.dll"
 SO = "binaries/linux64/NativeAuvPlant.so"
+NATIVE = ("NativeAuvPlant", "NativePPController", "NativeFormationReference",
+          "NativeOceanDisturbance")
 #: 100 s of the plant (h = 0.01) with constant tau; tau_X saturates at tau_X_max
 PLANT_RUN = ["-n", "10000", "-h", "0.01",
              "-s", "plant.tau_X=5", "-s", "plant.tau_Y=0.5", "-s", "plant.tau_Z=-1",
@@ -65,27 +71,51 @@ def dual():
 
 
 @pytest.fixture(scope="session")
+def duals():
+    """build/<Model>.fmu of every native FMU with the default platforms (linux64 and win64)."""
+    _mingw()
+    from pppauv_cosim.fmus.build import build_dir
+    out = {n: nb.build_native(n, build_dir() / f"{n}.fmu", log=None) for n in NATIVE}
+    for fmu in out.values():
+        assert P.fmu_platforms(fmu) == ["linux64", "win64"]
+    return out
+
+
+@pytest.fixture(scope="session")
 def dll(dual, tmp_path_factory):
     d = tmp_path_factory.mktemp("dll")
     with zipfile.ZipFile(dual) as z:
         return Path(z.extract(DLL, d))
 
 
+@pytest.fixture(scope="session")
+def dlls(duals, tmp_path_factory):
+    d = tmp_path_factory.mktemp("dlls")
+    out = {}
+    for n, fmu in duals.items():
+        with zipfile.ZipFile(fmu) as z:
+            out[n] = Path(z.extract(f"binaries/win64/{n}.dll", d))
+    return out
+
+
 # ------------------------------------------------------------------------------------ build
 
-def test_build_adds_the_win64_dll_beside_the_so(dual):
-    with zipfile.ZipFile(dual) as z:
+@pytest.mark.parametrize("name", NATIVE)
+def test_build_adds_the_win64_dll_beside_the_so(duals, name):
+    fmu = duals[name]
+    so, dll = f"binaries/linux64/{name}.so", f"binaries/win64/{name}.dll"
+    with zipfile.ZipFile(fmu) as z:
         names = z.namelist()
         stamp = json.loads(z.read(nb.STAMP))
         md = z.read("modelDescription.xml").decode()
-    assert {SO, DLL} <= set(names)
-    assert [n for n in names if n.startswith("binaries/")] == [SO, DLL]
-    assert names.count("modelDescription.xml") == 1 and "NativeAuvPlant" in md
+    assert {so, dll} <= set(names)
+    assert [n for n in names if n.startswith("binaries/")] == [so, dll]
+    assert names.count("modelDescription.xml") == 1 and f'modelIdentifier="{name}"' in md
     assert stamp["platforms"] == ["linux64", "win64"]
-    assert stamp["source_sha256"] == nb.native_source_hash()
+    assert stamp["source_sha256"] == nb.source_hash(name)
     assert "-static-libgcc" in stamp["toolchains"]["win64"]["flags"]
     assert "mingw" in stamp["toolchains"]["win64"]["compiler"].lower()
-    assert not nb.is_native_stale(dual) and nb.is_native_stale(dual, platforms="linux64")
+    assert not nb.is_stale(name, fmu) and nb.is_stale(name, fmu, platforms="linux64")
 
 
 def test_stamp_includes_the_platform_set_and_rebuilds_are_identical(tmp_path):
@@ -141,8 +171,10 @@ def test_the_fmi2_function_list_is_the_standard_header():
     assert cs == list(P.FMI2_CS_FUNCTIONS) and len(cs) == 34 and len(me) == 10
 
 
+@pytest.mark.parametrize("name", NATIVE)
 @pytest.mark.parametrize("reader", ["pefile", "objdump"])
-def test_dll_is_pe32plus_x64_exports_fmi2_imports_only_system_dlls(dll, reader):
+def test_dll_is_pe32plus_x64_exports_fmi2_imports_only_system_dlls(dlls, name, reader):
+    dll = dlls[name]
     if reader == "pefile":
         pytest.importorskip("pefile", reason="pefile is not installed (pip install pefile)")
     elif P._objdump() is None:
@@ -156,8 +188,10 @@ def test_dll_is_pe32plus_x64_exports_fmi2_imports_only_system_dlls(dll, reader):
           f"imports {', '.join(info.imports)}")
 
 
-def test_fmu_with_both_binaries_is_clean(dual):
+@pytest.mark.parametrize("name", NATIVE)
+def test_fmu_with_both_binaries_is_clean(duals, name):
     from fmpy.validation import validate_fmu
+    dual = duals[name]
     assert validate_fmu(str(dual)) == []
     assert P.check_fmu(dual) == []
     cli = Path(sys.executable).parent / "fmpy"           # the `fmpy validate` command too
@@ -355,3 +389,51 @@ def test_host_reports_fmi_errors_under_wine(hosts, wine, unpacked):
     args = ["-n", "10", "-s", "plant.theta0=2.0", f"plant={_winpath(unpacked)}"]
     win = wine(args)
     assert win.returncode == 1 and "theta0" in win.stderr, win.stderr
+
+
+def test_native_closed_loop_under_wine_matches_linux(duals, hosts, wine, tmp_path, capsys):
+    """Issue 16 item 3: 100 s of the one-AUV loop with every block native (NativeAuvPlant,
+    NativePPController, NativeFormationReference, NativeOceanDisturbance; h = 0.01, 10,000
+    steps) -- the win64 DLLs under wine against the linux64 .so files, final state of every
+    output of every instance to 1e-9 relative."""
+    import copy
+
+    import c_host
+    import host_util
+
+    from pppauv_cosim.execution.run import setup
+    sc = copy.deepcopy(host_util.ONE_AUV)
+    sc["fmus"] = {"plant": "builtin:NativeAuvPlant", "controller": "builtin:NativePPController",
+                  "reference": "builtin:NativeFormationReference",
+                  "disturbance": "builtin:NativeOceanDisturbance"}
+    sc["simulation"]["stop"] = 100.0
+    system = setup(sc)
+    assert sorted(i.fmu.path.stem for i in system.instances.values()) == sorted(NATIVE)
+    assert all(P.fmu_platforms(i.fmu.path) == ["linux64", "win64"]
+               for i in system.instances.values())
+    folders = c_host.unpack(system, tmp_path)
+    t0 = time.perf_counter()
+    lin = subprocess.run([str(hosts[0]), *c_host.host_args(system, folders)],
+                         capture_output=True, text=True, timeout=300)
+    t_lin = time.perf_counter() - t0
+    assert lin.returncode == 0, lin.stderr
+    t0 = time.perf_counter()
+    win = wine(c_host.host_args(system, folders, path=_winpath))
+    t_win = time.perf_counter() - t0
+    assert win.returncode == 0, win.stderr[-3000:]
+    assert "# platform = win64" in win.stdout and "# platform = linux64" in lin.stdout
+    assert win.stdout.count("34 of 34 FMI 2.0 functions found") == 4
+    assert "steps = 10000 of 10000, t = 100" in win.stdout
+    for n in ("NativeAuvPlant.dll", "NativePPController.dll", "NativeFormationReference.dll",
+              "NativeOceanDisturbance.dll"):
+        assert n in win.stdout
+    a, b = parse(lin.stdout), parse(win.stdout)
+    assert len(a) == 88                                 # every output of the four instances
+    # it converged onto the R = 60 m helix from (52, 10), radius 52.95 m
+    assert abs(math.hypot(a["auv.x"], a["auv.y"]) - 60.0) < 0.1 and abs(a["auv_ctrl.e_x"]) < 0.05
+    worst, name = _compare(a, b)
+    with capsys.disabled():
+        print(f"\n  wine, all-native one-AUV loop 100 s: run {t_win:.2f} s (step loop "
+              f"{c_host.loop_seconds(win.stdout):.3f} s), linux {t_lin:.2f} s (step loop "
+              f"{c_host.loop_seconds(lin.stdout):.3f} s); max relative difference {worst:.3g} "
+              f"({name}); identical {sum(a[k] == b[k] for k in a)}/{len(a)}")
