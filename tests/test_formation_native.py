@@ -5,9 +5,10 @@
 * a 60 s run (``pppauv-cosim run ... --stop 60``, with metrics and plots) gives the timeseries of
   the pythonfmu formation: the same header and rows, the reference and disturbance columns bit
   for bit, every Integer counter equal; not every Real bit for bit, because the native plant's
-  arithmetic is not the pythonfmu plant's in the last bit (1 ulp at t = 0.1 s; NativeAuvPlant is
-  specified to 1e-9, tests/test_native_plant.py -- the controller, reference and disturbance
-  twins are bit-identical when swapped alone). Measured on 2026-12-17 over 60 s: max
+  M^-1 (Gauss-Jordan in C) has 4 of 25 entries 1 ulp from pppmath's numpy.linalg.inv, so the
+  states differ in the last bit from the first step (NativeAuvPlant is specified to 1e-9,
+  tests/test_native_plant.py; the controller, reference and disturbance twins are bit-identical
+  when swapped alone). Measured on 2026-12-17 over 60 s: max
   |d| / max(|x|, 1) = 1.3e-15 on the plant outputs, 7.1e-13 on the controller outputs
   (leader_ctrl.eps_y, the high-gain loop amplifying the last-bit plant differences). Tolerances
   are those of the host tests (tests/test_hosts.py): 1e-12 for plant, reference and disturbance
