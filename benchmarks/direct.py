@@ -95,7 +95,9 @@ def _controller_step(v, t, h, zref):
     e, e_dot = tracking_errors(eta, z2, z1d, z2d)
     res = core.step(t, e, e_dot, zdd, z2)
     U = res.U
-    tau = v.nom.inverse(eta, nu, U, v.ncs, v.ncd)
+    inertia = core.cfg.inverse_model == "inertia"
+    tau = (v.nom.inverse_inertia(eta, nu, U) if inertia
+           else v.nom.inverse(eta, nu, U, v.ncs, v.ncd))
     sat = False
     lims = v.ctau_max
     for i in range(5):
@@ -104,7 +106,12 @@ def _controller_step(v, t, h, zref):
             tau[i], sat = lim, True
         elif tau[i] < -lim:
             tau[i], sat = -lim, True
-    U_applied = v.nom.applied_U(eta, nu, tau, v.ncs, v.ncd) if sat else U
+    if not sat:
+        U_applied = U
+    elif inertia:
+        U_applied = v.nom.applied_U_inertia(eta, nu, tau)
+    else:
+        U_applied = v.nom.applied_U(eta, nu, tau, v.ncs, v.ncd)
     core.advance(U_applied, h)
     return tau
 

@@ -66,6 +66,7 @@ def test_observer_single_step_oracle(fmus, observer, gamma, z_prev, z2, Ud_exp):
     ({"t_f": 0.0}, "t_f"),
     ({"law": "pid"}, "law"),
     ({"observer": "kalman"}, "observer"),
+    ({"inverse_model": "linear"}, "inverse_model"),
 ])
 def test_parameter_validation_names_the_parameter(fmus, params, word, capfd):
     from fmpy.fmi1 import FMICallException
@@ -116,3 +117,20 @@ def test_get_set_state_restores_controller(fmus):
     d = run(20, 0.3)
     c.free()
     assert a == b == d
+
+
+@pytest.mark.parametrize("model", ["full", "inertia"])
+def test_inverse_model_parameter(fmus, model):
+    """SPEC §12.2: with 'inertia' τ = M_nom J⁻¹(U − J̇ν) exactly; 'full' is the exact inverse."""
+    from fmu_src.pppmath.vehicle import Vehicle
+    c = Loaded(fmus["PPController"]).init(inverse_model=model)
+    eta, nu = [52.0, 10.0, 3.0, 0.1, 0.5], [0.3, 0.05, -0.02, 0.01, 0.02]
+    c.set(dict(zip(S, eta + nu)))
+    c.set({"x_d": 60.0, "psi_d": 1.5707963, "y_d_dot": 0.37})
+    c.fmu.doStep(0.0, 0.01)
+    tau = list(c.get("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N"))
+    U = list(c.get("U_x", "U_y", "U_z", "U_theta", "U_psi"))
+    c.free()
+    veh = Vehicle()
+    exp = veh.inverse_inertia(eta, nu, U) if model == "inertia" else veh.inverse(eta, nu, U)
+    assert tau == exp

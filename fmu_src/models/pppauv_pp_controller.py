@@ -4,7 +4,8 @@ At doStep(t, h) the controller samples its inputs at t (SPEC §7): z2 = J(η)ν,
 (ψ wrapped), the observer estimate Ûd, the envelope bookkeeping (auto ρ0, violation, re-arm), the
 law U, the exact feedback-linearization inverse τ(η, ν, U) with the nominal vehicle model, the
 saturation, and the observer update with the U that τ_sat really produces. τ is held over
-[t, t+h). Law and observer are selected by the String parameters ``law`` and ``observer``.
+[t, t+h). Law, observer and inverse are selected by the String parameters ``law``, ``observer``
+and ``inverse_model`` ('full' exact inverse, or 'inertia' = M_nom ν̇_des only, SPEC §12.2).
 """
 from __future__ import annotations
 
@@ -77,6 +78,9 @@ PARAM_DOC = {
     "floor_ks": ("1", "safety factor k_s of the rho_inf floor (SPEC §9 P2)"),
     "floor_policy": ("", "rho_inf below the P2 floor: error | warn | off"),
     "eso_zero_init": ("", "ESO starts from x_hat = 0 (SPEC literal) instead of the first measurement"),
+    "inverse_model": ("", "feedback-linearization inverse: full (exact inverse of the nominal model, "
+                      "SPEC §1) | inertia (tau = M_nom J^-1 (U - Jdot nu) only; Coriolis, damping, "
+                      "lift, restoring forces and current are left to the observer, SPEC §12.2)"),
 }
 _CMP_DOC = "comparison law gain (SPEC §6.2)"
 
@@ -161,6 +165,7 @@ class PPController(PppauvSlave):
                    "|theta| or |theta_d| >= theta_max is an error (SPEC §1)", "rad", vmin=0.0, vmax=1.5)
         self._core = None
         self._veh = None
+        self._inertia = False
         self._validated_h = None
 
     # ------------------------------------------------------------------
@@ -183,6 +188,7 @@ class PPController(PppauvSlave):
         if problems:
             raise ModelError("parameter validation failed (SPEC §9 P8): " + "; ".join(problems))
         self._core, self._veh = self._build()
+        self._inertia = self._core.cfg.inverse_model == "inertia"
         self._validated_h = None
         # initial outputs: the tracking error; tau, U, ... stay 0 until the first doStep, so every
         # host (Jacobi ones included) starts from the same, host-independent values
@@ -238,14 +244,19 @@ class PPController(PppauvSlave):
         cs, cd = (d["nom_current_speed"], d["nom_current_direction"]) if d["current_known"] \
             else (0.0, 0.0)
         veh = self._veh
-        tau = veh.inverse(eta, nu, U, cs, cd)
+        inertia = self._inertia
+        tau = veh.inverse_inertia(eta, nu, U) if inertia else veh.inverse(eta, nu, U, cs, cd)
         sat = False
         for i, lim in enumerate(_read_limits(d)):
             if tau[i] > lim:
                 tau[i], sat = lim, True
             elif tau[i] < -lim:
                 tau[i], sat = -lim, True
-        U_applied = veh.applied_U(eta, nu, tau, cs, cd) if sat else U
+        if sat:
+            U_applied = (veh.applied_U_inertia(eta, nu, tau) if inertia
+                         else veh.applied_U(eta, nu, tau, cs, cd))
+        else:
+            U_applied = U
         return tau, U, res, U_applied
 
     def _publish_outputs(self, tau, U, res):
@@ -264,5 +275,6 @@ class PPController(PppauvSlave):
         if st["core"] is not None:
             if self._core is None:
                 self._core, self._veh = self._build()
+                self._inertia = self._core.cfg.inverse_model == "inertia"
             self._core.set_state(st["core"])
         self._validated_h = st["validated_h"]

@@ -23,6 +23,7 @@ from .control_laws import (LAW_NAMES, PP_VARIANTS, AFTSMCGains, FTSMCGains, NTSM
 from .conversion import convert
 from .envelope import FLOOR_RTOL, EnvelopeChannel, rho_inf_floor, validate_parameters
 from .observers import OBSERVER_NAMES, make_observer
+from .vehicle import INVERSE_MODELS
 
 __all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors", "CHANNELS",
            "FMU_PARAMETER_NAMES", "config_from_fmu"]
@@ -63,6 +64,9 @@ class ControllerConfig:
         model of the observers);  floor_ks (k_s = 2);  floor_policy: 'error' | 'warn' | 'off'.
     Comparison laws (SPEC §6.2)
         aftsmc_*, ftsmc_*, ntsmc_* as in the SPEC table.
+    Inverse (SPEC §1, §12.2; used by the controller FMU and run_auv_loop, not by the core)
+        inverse_model: 'full' (exact inverse of the nominal model, default) | 'inertia'
+        (tau = M_nom J⁻¹(U − J̇ν) only; the rest of the dynamics is left to the observer).
     The law gains' defaults are those of control_laws' gain classes (one table).
     """
 
@@ -130,6 +134,8 @@ class ControllerConfig:
     ntsmc_p: int = NTSMCGains.p
     ntsmc_q: int = NTSMCGains.q
     ntsmc_lam: float = NTSMCGains.lam
+    # inverse (SPEC §12.2)
+    inverse_model: str = "full"
 
     @classmethod
     def from_dict(cls, d: dict) -> "ControllerConfig":
@@ -209,6 +215,9 @@ class ControllerCore:
             raise ValueError(f"pp_variant = {cfg.pp_variant!r} is not one of {PP_VARIANTS} (SPEC §6.1)")
         if cfg.observer not in OBSERVER_NAMES:
             raise ValueError(f"observer = {cfg.observer!r} is not one of {OBSERVER_NAMES} (SPEC §5.2)")
+        if cfg.inverse_model not in INVERSE_MODELS:
+            raise ValueError(f"inverse_model = {cfg.inverse_model!r} is not one of "
+                             f"{INVERSE_MODELS} (SPEC §12.2)")
         if cfg.floor_policy not in ("error", "warn", "off"):
             raise ValueError(f"floor_policy = {cfg.floor_policy!r} is not one of 'error', 'warn', 'off'")
         self.cfg = cfg

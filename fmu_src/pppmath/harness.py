@@ -181,12 +181,14 @@ def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, ma
     computes τ_k (SPEC §7 with the exact inverse and the observer fed U_applied); the plant then
     integrates [t_k, t_k+1) with RK4 sub-steps ≤ ``max_internal_step`` and the disturbance held at
     U_d(t_k). ``delay=0`` is Gauss–Seidel; ``delay=1`` applies τ_{k−1} (τ_{−1} = 0, the controller
-    FMU's initial output), which is what a Jacobi master does. Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
+    FMU's initial output), which is what a Jacobi master does. ``cfg.inverse_model`` selects the
+    controller's inverse (SPEC §12.2; the nominal model is the plant's, ``params``). Returns arrays t (N,), eta, nu, e, U, tau (N, 5) sampled at t_k
     (e, U, τ computed at t_k; eta, nu the state at t_k).
     """
     cfg = ControllerConfig() if cfg is None else cfg
     core = ControllerCore(cfg)
     veh = Vehicle(params)
+    inertia = cfg.inverse_model == "inertia"
     path = HelixPath() if path is None else path
     ab = slot_offset(R_f, beta_f, side) if side else (0.0, 0.0)
     dist = Disturbance("paper63") if disturbance is None else disturbance
@@ -204,7 +206,8 @@ def run_auv_loop(h: float = 0.01, T: float = 20.0, eta0=(60.0, 0.0, 0.0, 0.0, ma
         z1d, z2d, zdd = formation_reference(t, path, *ab)
         e, e_dot = tracking_errors(eta, z2, z1d, z2d)
         res = core.step(t, e, e_dot, zdd, z2)
-        tau = veh.inverse(eta, nu, res.U, ics, icd)
+        tau = (veh.inverse_inertia(eta, nu, res.U) if inertia
+               else veh.inverse(eta, nu, res.U, ics, icd))
         core.advance(res.U, h)
         out["eta"][k], out["nu"][k], out["e"][k], out["U"][k], out["tau"][k] = eta, nu, res.e, res.U, tau
         if delay:

@@ -36,10 +36,13 @@ from dataclasses import dataclass, field, fields, asdict
 
 __all__ = [
     "REMUS100", "VehicleParams", "Vehicle", "eta_dot", "jdot_nu", "jinv_apply", "j_apply",
-    "current_body", "nu_dot_desired", "THETA_MAX_DEFAULT",
+    "current_body", "nu_dot_desired", "THETA_MAX_DEFAULT", "INVERSE_MODELS",
 ]
 
 THETA_MAX_DEFAULT = 1.2  # rad, SPEC §1 singularity guard (J singular at |theta| = pi/2)
+#: controller inverse models (SPEC §12.2): 'full' = exact inverse of the nominal model (default),
+#: 'inertia' = tau = M_nom nu_dot_des only (everything else is left to the observer as U_d)
+INVERSE_MODELS = ("full", "inertia")
 
 # name -> (value, unit, description); the single table of vehicle defaults (REMUS 100, Prestero 2001)
 REMUS100 = {
@@ -328,6 +331,29 @@ class Vehicle:
         M = self.M
         return [M[i][0] * nd[0] + M[i][1] * nd[1] + M[i][2] * nd[2] + M[i][3] * nd[3]
                 + M[i][4] * nd[4] - F[i] for i in range(5)]
+
+    def inverse_inertia(self, eta, nu, U):
+        """Inertia-only inverse (SPEC §12.2, ``inverse_model = 'inertia'``):
+
+        tau = M nu_dot_des,  nu_dot_des = J^-1 (U - J_dot nu)   (rigid body + added mass only).
+
+        Coriolis, damping, lift, restoring forces and the current are not compensated: they are
+        part of the U_d that the observer estimates.  U in m/s2, rad/s2; returns tau (a new list).
+        """
+        nd = nu_dot_desired(eta, nu, U)
+        M = self.M
+        return [M[i][0] * nd[0] + M[i][1] * nd[1] + M[i][2] * nd[2] + M[i][3] * nd[3]
+                + M[i][4] * nd[4] for i in range(5)]
+
+    def applied_U_inertia(self, eta, nu, tau):
+        """U that tau produces in the inertia-only model: J M^-1 tau + J_dot nu (SPEC §12.2;
+        the observer input after saturation with ``inverse_model = 'inertia'``)."""
+        Mi = self.Minv
+        nd = [Mi[i][0] * tau[0] + Mi[i][1] * tau[1] + Mi[i][2] * tau[2] + Mi[i][3] * tau[3]
+              + Mi[i][4] * tau[4] for i in range(5)]
+        a = j_apply(eta, nd)
+        jd = jdot_nu(eta, nu)
+        return [a[i] + jd[i] for i in range(5)]
 
     def applied_U(self, eta, nu, tau, cur_speed=0.0, cur_dir=0.0):
         """U actually produced by tau (after saturation): J nu_dot + J_dot nu (SPEC §1, observer input)."""
