@@ -134,3 +134,26 @@ def test_inverse_model_parameter(fmus, model):
     veh = Vehicle()
     exp = veh.inverse_inertia(eta, nu, U) if model == "inertia" else veh.inverse(eta, nu, U)
     assert tau == exp
+
+
+def test_envelope_counts_per_channel(fmus):
+    """SPEC §12.3 outputs: a margin exit in x (w = 0.97), a strict violation in θ (w = 1.5);
+    both re-arm; totals: violations = strict only."""
+    from fmu_src.pppmath.performance import ImprovedPerformance
+    c = Loaded(fmus["PPController"]).init()
+    c.set(dict(zip(S, [0.03, 0, 0, 0, 0, 0, 0, 0, 0, 0])))
+    c.fmu.doStep(0.0, 0.01)                           # arms every channel, rho0 = 0.15
+    rho = ImprovedPerformance(0.15, 0.0224, 0.1, 80.0).eval
+    c.set({"x": 0.97 * rho(0.01)[0]})
+    c.fmu.doStep(0.01, 0.01)
+    c.set({"x": 0.0, "theta": 1.5 * rho(0.02)[0]})
+    c.fmu.doStep(0.02, 0.01)
+    names = [f"{k}_{ch}" for k in ("violations", "margin_exits", "rearms")
+             for ch in ("x", "y", "z", "theta", "psi")]
+    got = dict(zip(names, c.get(*names)))
+    tot = c.get("violations", "margin_exits", "rearms")
+    c.free()
+    assert [got[f"violations_{ch}"] for ch in "x y z theta psi".split()] == [0, 0, 0, 1, 0]
+    assert [got[f"margin_exits_{ch}"] for ch in "x y z theta psi".split()] == [1, 0, 0, 0, 0]
+    assert [got[f"rearms_{ch}"] for ch in "x y z theta psi".split()] == [1, 0, 0, 1, 0]
+    assert tot == [1, 1, 2]

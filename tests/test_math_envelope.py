@@ -116,18 +116,19 @@ def test_violation_rearm_P4():
     r = ch.rho_at(10.0)[0]
     # inside the margin band: nothing
     assert ch.update(10.0, 0.95 * r).events == ()
-    # just outside the band (0.96) but inside the domain: non-strict violation + re-arm
+    # just outside the band (0.96) but inside the domain: margin exit (not a violation) + re-arm
     smp = ch.update(10.0, 0.97 * r)
     (ev,) = smp.events
-    assert ev.kind == "violation" and not ev.strict and ev.rearmed and ev.channel == 2
+    assert ev.kind == "margin_exit" and not ev.strict and ev.rearmed and ev.channel == 2
     assert ev.t == 10.0 and ev.w == pytest.approx(0.97)
-    assert ch.violations == 1 and ch.rearms == 1 and ch.t0 == 10.0
+    assert ch.violations == 0 and ch.margin_exits == 1 and ch.rearms == 1 and ch.t0 == 10.0
     assert ch.rho0_eff == max(0.15, 0.97 * r / 0.5, 2 * 0.0224)
     assert smp.rho == pytest.approx(ch.rho0_eff) and abs(smp.w) <= 0.5 + 1e-12
     # strict violation with a sign change re-arms with the new sign case
     r2 = ch.rho_at(20.0)[0]
     smp = ch.update(20.0, -1.5 * r2)
-    assert smp.events[0].strict and not smp.pos and ch.rearms == 2
+    assert smp.events[0].strict and smp.events[0].kind == "violation" and not smp.pos
+    assert ch.rearms == 2 and ch.violations == 1 and ch.margin_exits == 1
     # re-arm disabled: violation recorded every step, clamp keeps |ε| ≤ 5
     nr = EnvelopeChannel(rho0=0.15, rho_inf=0.0224, rearm=False)
     nr.update(0.0, 0.05)
@@ -135,7 +136,36 @@ def test_violation_rearm_P4():
         smp = nr.update(1.0 + k, 2.0)
         assert smp.events[0].kind == "violation" and not smp.events[0].rearmed
         assert smp.e_c == pytest.approx(math.tanh(5.0) * smp.rho, rel=1e-12)
-    assert nr.violations == 3 and nr.rearms == 0
+    assert nr.violations == 3 and nr.rearms == 0 and nr.margin_exits == 0
+
+
+def test_strict_and_margin_counts_are_separate_SPEC_12_3():
+    """SPEC §12.3: strict violation w ∉ (lo, hi); margin exit w ∉ (lo + m·span, hi − m·span) while
+    inside; both re-arm; counted apart. δ = 1: (lo, hi) = (−1, 1), band (−0.96, 0.96)."""
+    for rearm in (True, False):
+        ch = EnvelopeChannel(rho0=1.0, rho_inf=0.01, delta=1.0, margin=0.02, rearm=rearm,
+                             w0=0.5, auto_rho0=False)
+        ch.update(0.0, 0.5)
+        cases = [(0.97, "margin_exit"), (-0.97, "margin_exit"), (1.2, "violation"),
+                 (-1.5, "violation"), (0.5, None)]
+        exp_v = exp_m = 0
+        for k, (w, kind) in enumerate(cases):
+            t = 100.0 + k            # beyond t_f: rho = rho_inf, unless just re-armed
+            rho = ch.rho_at(t)[0]
+            smp = ch.update(t, w * rho)
+            kinds = [ev.kind for ev in smp.events if ev.kind != "delta_fallback"
+                     and ev.kind != "infeasible"]
+            if kind is None:
+                assert kinds == []
+                continue
+            assert kinds == [kind], (w, smp.events)
+            exp_v += kind == "violation"
+            exp_m += kind == "margin_exit"
+            assert (ch.violations, ch.margin_exits) == (exp_v, exp_m)
+            assert ch.rearms == (exp_v + exp_m if rearm else 0)
+    # the state carries the new counter
+    st = ch.get_state()
+    assert len(st) == EnvelopeChannel.state_size == 8 and st[-1] == ch.margin_exits
 
 
 def test_exponential_envelope():

@@ -34,7 +34,8 @@ def scenario(tmp_path, followers=0, stop=10.0, extra=""):
         followers = {followers}
         [outputs]
         directory = "{tmp_path / 'runs'}"
-        signals = ["*_ctrl.e_*", "*_ctrl.rho_*", "*_ctrl.violations", "*_ctrl.rearms", "*.theta",
+        signals = ["*_ctrl.e_*", "*_ctrl.rho_*", "*_ctrl.violations*", "*_ctrl.margin_exits*",
+                   "*_ctrl.rearms*", "*.theta",
                    "*_ctrl.tau_*"]
         """ + textwrap.dedent(CURRENT) + textwrap.dedent(extra))
 
@@ -121,8 +122,12 @@ def test_rho_inf_below_the_floor_with_floor_policy_warn_runs_and_re_arms(tmp_pat
     assert all(ln.startswith("warning: ") for ln in err.splitlines() if ln.strip()), err
     assert "rho_inf[3] (theta) = 5e-05 violates" in err
     s = finite_rows(tmp_path / "r")
-    assert s["leader_ctrl.violations"][-1] >= 1 and s["leader_ctrl.rearms"][-1] >= 1
-    assert "kind='violation', channel=3" in (tmp_path / "r" / "fmu_messages.log").read_text()
+    # SPEC §12.3: the exit is a strict violation or a margin exit, counted apart, per channel
+    assert (s["leader_ctrl.violations_theta"][-1] + s["leader_ctrl.margin_exits_theta"][-1] >= 1
+            and s["leader_ctrl.rearms_theta"][-1] >= 1)
+    assert s["leader_ctrl.violations"][-1] == s["leader_ctrl.violations_theta"][-1]
+    log = (tmp_path / "r" / "fmu_messages.log").read_text()
+    assert "kind='violation', channel=3" in log or "kind='margin_exit', channel=3" in log
 
 
 # --- θ near θ_max -------------------------------------------------------------------------------

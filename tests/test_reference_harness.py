@@ -156,7 +156,7 @@ def test_paper_literal_A_infeasible():
 def test_paper_B_theta_leaves():
     """[B] auto ρ0, ρ∞ = 5e-5, δ = 0 (no re-arm): θ leaves the envelope at ≈ 47 s; non-finite."""
     r = run("B", rho_inf=[5e-5] * 5, delta=0.0, rearm=False, floor_policy="off", _run=dict(T=80.0))
-    first = next(ev for ev in r["events"] if ev.kind == "violation")
+    first = next(ev for ev in r["events"] if ev.kind in ("violation", "margin_exit"))
     assert first.channel == 3 and 38.0 <= first.t <= 49.0
     assert r["nonfinite_at"] is not None
 

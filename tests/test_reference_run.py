@@ -11,6 +11,8 @@ reproduce the unoptimized arithmetic bit for bit.
   ``math.sin`` & co. come from the C library) the run must be **bit-identical**;
 * elsewhere it must agree to 1e-9 relative (different libm rounding is allowed, nothing else).
 
+The columns of the recording are compared; a run may have more (outputs added later).
+
 The direct in-process loop of ``benchmarks/direct.py`` (the benchmark's floor, the same math
 without FMI) is checked against the same reference, so the floor stays the same algorithm.
 
@@ -60,7 +62,10 @@ def _read_reference() -> dict:
 
 
 def _compare(got: dict, ref: dict, bitwise: bool) -> None:
-    assert sorted(got) == sorted(ref), "the recorded signals changed"
+    # every recorded signal must still exist; signals added since the recording (e.g. the
+    # per-channel envelope counters of SPEC §12.3) are not compared: the common columns are
+    lost = sorted(set(ref) - set(got))
+    assert not lost, f"recorded signals missing from the run: {lost}"
     worst = (0.0, None)
     for name, r in ref.items():
         g = np.asarray(got[name], dtype=np.float64)

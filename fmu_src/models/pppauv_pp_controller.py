@@ -32,6 +32,9 @@ OUT_E = tuple(f"e_{c}" for c in CH)
 OUT_RHO = tuple(f"rho_{c}" for c in CH)
 OUT_EPS = tuple(f"eps_{c}" for c in CH)
 OUT_S = tuple(f"s_{c}" for c in CH)
+OUT_VIOL = tuple(f"violations_{c}" for c in CH)
+OUT_MEXIT = tuple(f"margin_exits_{c}" for c in CH)
+OUT_REARM = tuple(f"rearms_{c}" for c in CH)
 #: every Real output written by a step, in the order of _step's value list
 OUT_ALL = TAU + OUT_U + OUT_UD + OUT_E + OUT_RHO + OUT_EPS + OUT_S
 #: the Real inputs read by a step: eta, nu, z1d, z2d, z1d_ddot
@@ -129,8 +132,20 @@ class PPController(PppauvSlave):
             self._real(f"eps_{c}", "output", 0.0, f"transformed error eps_{c} (SPEC §4)", "1")
         for c in CH:
             self._real(f"s_{c}", "output", 0.0, f"sliding variable s_{c} (SPEC §6)", "1")
-        self._var("Integer", "violations", "output", 0, "envelope violations so far, all channels (SPEC §9 P4)")
+        self._var("Integer", "violations", "output", 0, "strict envelope violations so far (w outside "
+                  "(lo, hi)), all channels (SPEC §9 P4, §12.3; margin exits are counted apart)")
         self._var("Integer", "rearms", "output", 0, "envelope re-arms so far, all channels (SPEC §9 P4)")
+        self._var("Integer", "margin_exits", "output", 0, "envelope margin-band exits so far with w "
+                  "still inside (lo, hi), all channels (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"violations_{c}", "output", 0,
+                      f"strict envelope violations of channel {c} so far (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"margin_exits_{c}", "output", 0,
+                      f"margin-band exits of channel {c} so far, still inside (lo, hi) (SPEC §12.3)")
+        for c in CH:
+            self._var("Integer", f"rearms_{c}", "output", 0,
+                      f"envelope re-arms of channel {c} so far (SPEC §9 P4)")
         # every ControllerConfig field as a parameter
         defaults = ControllerConfig()
         for f in fields(ControllerConfig):
@@ -263,8 +278,14 @@ class PPController(PppauvSlave):
         d = self.__dict__
         d.update(zip(OUT_ALL, tau + U + res.Ud_hat + res.e + res.rho + res.eps + res.s))
         if res.events:   # the counters change only together with an event (SPEC §9 P4)
-            d["violations"] = self._core.violations
-            d["rearms"] = self._core.rearms
+            core = self._core
+            d["violations"] = core.violations
+            d["margin_exits"] = core.margin_exits
+            d["rearms"] = core.rearms
+            v, m, r = core.counts_per_channel()
+            d.update(zip(OUT_VIOL, v))
+            d.update(zip(OUT_MEXIT, m))
+            d.update(zip(OUT_REARM, r))
 
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):

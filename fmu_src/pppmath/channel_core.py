@@ -200,7 +200,8 @@ class StepResult:
 class ControllerCore:
     """Five scalar channels of observer + envelope + law (SPEC §7 steps 3–5, 7).
 
-    Counters ``violations`` and ``rearms`` are totals over channels (SPEC §9 P4).
+    Counters ``violations`` (strict exits), ``margin_exits`` and ``rearms`` are totals over the
+    channels (SPEC §9 P4, §12.3); ``*_per_channel`` give them per channel (x y z θ ψ).
     ``get_state()``/``set_state()`` restore the core exactly (observer + envelope states).
     ``events`` keeps the first MAX_EVENTS envelope events (the counters keep counting).
     """
@@ -297,13 +298,24 @@ class ControllerCore:
     # -- counters ----------------------------------------------------------------------------
     @property
     def violations(self) -> int:
-        """Total envelope violations over all channels (SPEC §9 P4)."""
+        """Total strict envelope violations (w ∉ (lo, hi)) over all channels (SPEC §12.3)."""
         return int(sum(env.violations for env in self.envelopes))
+
+    @property
+    def margin_exits(self) -> int:
+        """Total margin-band exits still inside (lo, hi) over all channels (SPEC §12.3)."""
+        return int(sum(env.margin_exits for env in self.envelopes))
 
     @property
     def rearms(self) -> int:
         """Total re-arms over all channels (SPEC §9 P4)."""
         return int(sum(env.rearms for env in self.envelopes))
+
+    def counts_per_channel(self) -> tuple[list[int], list[int], list[int]]:
+        """(violations, margin_exits, rearms), each a list of 5 ints (SPEC §12.3)."""
+        envs = self.envelopes
+        return ([int(env.violations) for env in envs], [int(env.margin_exits) for env in envs],
+                [int(env.rearms) for env in envs])
 
     # -- execution ---------------------------------------------------------------------------
     def step(self, t: float, e, e_dot, z1d_ddot, z2) -> StepResult:

@@ -3,7 +3,9 @@
 * :func:`phi_star` — Φ*(δ) of SPEC §9 finding 3 (bounded-equilibrium margin of the exact law).
 * :func:`observer_residual`, :func:`rho_inf_floor` — the ρ∞ floor of P2.
 * :class:`EnvelopeChannel` — per-channel auto ρ0 (P1), δ = 0 fallback (P3), violation check with
-  margin, event record and re-arm (P4), and the |ε| ≤ 5 last-resort clamp.
+  margin, event record and re-arm (P4), and the |ε| ≤ 5 last-resort clamp.  Counters (SPEC §12.3):
+  ``violations`` = strict exits (w ∉ (lo, hi)), ``margin_exits`` = exits from the margin band while
+  still inside (lo, hi), ``rearms``.
 * :func:`validate_parameters` — P8 checks, one message per problem.
 
 Units: e, ρ in m (x, y, z) or rad (θ, ψ); t in s; Ũd in unit/s².
@@ -147,9 +149,10 @@ def rho_inf_floor(h: float, Ud_dot_max, delta: float = 1.0, gains=None, k_s: flo
 class EnvelopeEvent(NamedTuple):
     """One envelope event (SPEC §9 P3, P4).
 
-    kind: 'violation' (w left the margin band; ``strict`` if it left the open domain itself),
+    kind: 'violation' (strict: w left the open domain (lo, hi) itself, SPEC §12.3),
+    'margin_exit' (w left the margin band but is still inside (lo, hi), SPEC §12.3),
     'delta_fallback' (P3), 'infeasible' (|e(t0)| ≥ ρ0 with auto ρ0 disabled, or still outside after
-    a re-arm).  ``rearmed`` tells whether the channel was re-armed; ``rho0`` is the (new) ρ0.
+    a re-arm).  ``strict`` is True for 'violation' and 'infeasible'.  ``rearmed`` tells whether the channel was re-armed; ``rho0`` is the (new) ρ0.
     """
 
     kind: str
@@ -184,11 +187,15 @@ class EnvelopeChannel:
     default 0.5), ``margin`` m (default 0.02), ``auto_rho0`` (P1), ``rearm`` (P4), ``channel`` index.
 
     ``update(t, e)`` arms the channel on the first call (t0 = t, pos = e ≥ 0, ρ0 by P1), evaluates
-    ρ(t − t0), checks the margin band ``(lo + m·span, hi − m·span)`` and, on a violation, records an
+    ρ(t − t0), checks the margin band ``(lo + m·span, hi − m·span)`` and, when w leaves it, records an
     event and (if enabled) re-arms.  With auto ρ0 disabled, |e(t0)| ≥ ρ0 is reported as 'infeasible'.
+
+    Counters (SPEC §12.3, floats in the state): ``violations`` -- strict exits w ∉ (lo, hi), the
+    'infeasible' arming included; ``margin_exits`` -- exits from the margin band with w still in
+    (lo, hi); ``rearms`` -- re-arms (either exit re-arms when ``rearm`` is on).
     """
 
-    _STATE = ("armed", "t0", "pos", "rho0_eff", "delta_eff", "violations", "rearms")
+    _STATE = ("armed", "t0", "pos", "rho0_eff", "delta_eff", "violations", "rearms", "margin_exits")
 
     def __init__(self, rho0: float = 0.15, rho_inf: float = 0.0224, sigma: float = 0.1,
                  t_f: float = 80.0, kind: str = "improved", delta: float = 1.0, w0: float = 0.5,
@@ -225,11 +232,12 @@ class EnvelopeChannel:
         self.delta_eff = self.delta_cfg
         self.violations = 0.0
         self.rearms = 0.0
+        self.margin_exits = 0.0
         self.perf = None
         self._band = None
 
     def get_state(self) -> list[float]:
-        """[armed, t0, pos, ρ0_eff, δ_eff, violations, rearms] (exact restore via set_state)."""
+        """[armed, t0, pos, ρ0_eff, δ_eff, violations, rearms, margin_exits] (exact restore)."""
         return [float(getattr(self, k)) for k in self._STATE]
 
     def set_state(self, state) -> None:
@@ -334,11 +342,16 @@ class EnvelopeChannel:
             lo, hi, lom, him = self.band()
             if not (lom < w < him):
                 strict = not (lo < w < hi)
-                self.violations += 1.0
+                if strict:
+                    self.violations += 1.0
+                    kind = "violation"
+                else:
+                    self.margin_exits += 1.0
+                    kind = "margin_exit"
                 if self.rearm_enabled:
                     self._arm(t, e, events)
                     self.rearms += 1.0
-                    events.append(EnvelopeEvent("violation", self.channel, float(t), w, strict, True,
+                    events.append(EnvelopeEvent(kind, self.channel, float(t), w, strict, True,
                                                 self.rho0_eff))
                     rho, rd, rdd = self.perf.eval(0.0)
                     w2 = e / rho
@@ -348,7 +361,7 @@ class EnvelopeChannel:
                                                     True, self.rho0_eff))
                     w = w2
                 else:
-                    events.append(EnvelopeEvent("violation", self.channel, float(t), w, strict, False,
+                    events.append(EnvelopeEvent(kind, self.channel, float(t), w, strict, False,
                                                 self.rho0_eff))
         gl, gh = self._w_clamp()
         wc = w

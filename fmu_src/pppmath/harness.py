@@ -61,7 +61,8 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
 
     Returns a dict of numpy arrays sampled at t_k = k h, k = 0..N (N = round(T/h)):
     t (N+1,), z1, z2, e, e_dot, U, Ud, Ud_hat, rho, eps, s (N+1, 5); and scalars/lists
-    violations, rearms, viol_per_channel, rearms_per_channel, events, core, and nonfinite_at (the
+    violations (strict), margin_exits, rearms, viol_per_channel, margin_exits_per_channel,
+    rearms_per_channel (SPEC §12.3), events, core, and nonfinite_at (the
     first t at which the plant state is not finite, else None; later samples are NaN).  U at the
     last sample is computed but not applied.
     """
@@ -113,10 +114,10 @@ def run_double_integrator(cfg: ControllerConfig | None = None, h: float = 0.01, 
             z1[i] = z1[i] + z2[i] * h + u * hh + i2[i]
             z2[i] = z2[i] + u * h + i1[i]
     out = dict(rec)
-    out.update(t=tk, Ud=UdA, violations=core.violations, rearms=core.rearms, nonfinite_at=nonfinite_at,
-               events=list(core.events), core=core,
-               viol_per_channel=[int(env.violations) for env in core.envelopes],
-               rearms_per_channel=[int(env.rearms) for env in core.envelopes])
+    vpc, mpc, rpc = core.counts_per_channel()
+    out.update(t=tk, Ud=UdA, violations=core.violations, margin_exits=core.margin_exits,
+               rearms=core.rearms, nonfinite_at=nonfinite_at, events=list(core.events), core=core,
+               viol_per_channel=vpc, margin_exits_per_channel=mpc, rearms_per_channel=rpc)
     return out
 
 

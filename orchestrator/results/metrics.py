@@ -18,10 +18,14 @@ Signals (``series`` is ``{'time': t, 'inst.var': values}``, the decimated record
   ``x … psi`` and ``x_d … psi_d`` (plant and reference outputs, with the connection's gain and
   offset; yaw wrapped to (−π, π]); both are sampled at the row time. Fallback: the controller's
   own ``e_*`` output, or the plant against the vehicle's reference block.
-* **controller outputs** (``e_* rho_* U_* Ud_hat_*``, ``violations``, ``rearms``): a controller
+* **controller outputs** (``e_* rho_* U_* Ud_hat_*``, the envelope counters): a controller
   with direct feedthrough samples its inputs at t and its outputs are read after
   ``doStep(t, h)``, so the row at time T holds the values of T − h·rate (docs/ARCHITECTURE.md).
   They are compared with signals of their own sample time.
+  Envelope counters (SPEC §12.3): ``violations`` (strict exits only), ``margin_exits`` and
+  ``rearms`` are the vehicle totals, on every channel row; ``channel_violations``,
+  ``channel_margin_exits``, ``channel_rearms`` the channel's own counts (controller outputs
+  ``violations_<c>`` ...; None for a controller without them).
 * **τ**: the signals feeding the plant's ``tau_*`` inputs.
 * **true disturbance**: the signals feeding the plant's ``dist_*`` inputs. They are the U_d the
   observer sees (η̈ = U + U_d) only when the controller's inverse knows the current (or there is
@@ -62,7 +66,8 @@ SUMMARY_TXT = "summary.txt"
 COLUMNS = (
     "vehicle", "channel", "unit", "tol", "settling_time", "iae", "max_abs_e",
     "max_abs_e_after_settling", "after_t", "max_abs_e_after", "max_abs_w", "rho_final",
-    "tau", "max_abs_tau", "max_abs_U", "violations", "rearms",
+    "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
+    "channel_violations", "channel_margin_exits", "channel_rearms",
     "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "ud_source",
     "error_source", "missing",
 )
@@ -329,10 +334,17 @@ def vehicle_info(system, vehicle, series=None, settings=None) -> dict:
         info[p] = v if not isinstance(v, bytes) else v.decode()
     known, why = true_disturbance_status(system, vehicle, settings)
     info["ud_known"], info["ud_source"] = known, why
-    for k in ("violations", "rearms"):
-        y = series.get(f"{ctrl}.{k}") if (series is not None and ctrl) else None
-        info[k] = int(round(float(np.asarray(y)[-1]))) if y is not None and len(y) else None
+    # vehicle totals (violations = strict exits only, SPEC §12.3) and, as channel_<counter>, the
+    # per-channel counts of the controller outputs <counter>_<channel> (None when absent)
+    for k in ("violations", "rearms", "margin_exits"):
+        info[k] = _last_int(series, ctrl, k)
+        info[f"channel_{k}"] = {c: _last_int(series, ctrl, f"{k}_{c}") for c in CHANNELS}
     return info
+
+
+def _last_int(series, ctrl, name):
+    y = series.get(f"{ctrl}.{name}") if (series is not None and ctrl) else None
+    return int(round(float(np.asarray(y)[-1]))) if y is not None and len(y) else None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -481,6 +493,10 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "max_abs_tau": max_abs(ch["tau"]) if ch["tau"] is not None else None,
                 "max_abs_U": max_abs(ch["U"]) if ch["U"] is not None else None,
                 "violations": info["violations"], "rearms": info["rearms"],
+                "margin_exits": info["margin_exits"],
+                "channel_violations": info["channel_violations"][c],
+                "channel_margin_exits": info["channel_margin_exits"][c],
+                "channel_rearms": info["channel_rearms"][c],
                 "residual_lo": band_after(tc, r, t_res)[0] if r is not None else None,
                 "residual_hi": band_after(tc, r, t_res)[1] if r is not None else None,
                 "residual_rms": rms_after(tc, r, t_res) if r is not None else None,
