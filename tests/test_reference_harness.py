@@ -102,30 +102,36 @@ def test_comparison_laws(law, ts, emax, umax):
 
 
 # ---------------------------------------------------------------- other [D] rows of SPEC §9
-def _formation(side, z0):
+#: SPEC §12.4: the [D] formation rows start with the follower moving at u(0) = 0.3 m/s along its
+#: initial heading, z2(0) = [0.3 cos ψ0, 0.3 sin ψ0, 0, 0, 0] (SPEC §9's table omits it)
+U0_FORMATION = 0.3
+
+
+def _formation(side, z0, u0=U0_FORMATION):
     a, b = slot_offset(5.0, math.pi / 4, side)
-    return run(f"F{side}", _run=dict(z1_0=z0, a=a, b=b))
+    z2 = [u0 * math.cos(z0[4]), u0 * math.sin(z0[4]), 0.0, 0.0, 0.0]
+    return run(f"F{side}u{u0}", _run=dict(z1_0=z0, z2_0=z2, a=a, b=b))
 
 
 def test_formation_F1():
     r = _formation(1, [58, -8, -.5, .2, 1.2])
-    assert_rows(settle(r), [8.36, 9.35, 6.91, 6.31, 6.08])
-    assert r["violations"] == 0
+    assert_rows(settle(r), [8.36, 9.35, 6.91, 6.31, 6.08], rel=0.01)
+    assert r["violations"] == 0 and r["rearms"] == 0
 
 
-def test_formation_F2_y_z_theta_psi():
+def test_formation_F2():
     r = _formation(-1, [64, 6, -1, .4, 2.5])
-    assert_rows(settle(r)[1:], [10.17, 7.71, 6.91, 7.79])
-    assert r["violations"] == 0
+    assert_rows(settle(r), [5.06, 10.17, 7.71, 6.91, 7.79], rel=0.01)
+    assert r["violations"] == 0 and r["rearms"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "SPEC §9 [D] F2 row gives t(|e_x|<0.01) = 5.06 s; this harness measures 6.37 s (e_x(0) = 0.4645 m "
-    "with x_d(0) = 63.5355 from the SPEC §2 slot geometry). The other four F2 channels and all F1 "
-    "channels agree within 2 %; 5.06 s would need e_x(0) ≈ 0.21 m (x0 ≈ 63.75)."))
 def test_formation_F2_x():
+    """The SPEC §9 row's x settling time (5.06 s) holds with §12.4's u(0) = 0.3 m/s; from rest
+    (z2(0) = 0) x settles later, 6.37 s (SPEC §12.4), so the initial velocity matters."""
     r = _formation(-1, [64, 6, -1, .4, 2.5])
-    assert_rows(settle(r)[:1], [5.06])
+    assert_rows(settle(r)[:1], [5.06], rel=0.01)
+    rest = _formation(-1, [64, 6, -1, .4, 2.5], u0=0.0)
+    assert_rows(settle(rest), [6.37, 10.14, 7.71, 6.91, 7.79], rel=0.01)
 
 
 def test_pp_D_h005():
