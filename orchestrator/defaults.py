@@ -31,6 +31,11 @@ _SHIPPED: dict[str, Any] = {
     "metrics.nominal_rtol": 1e-9,       # relative, nom_* against the plant's coefficient
     # comparison parameters shown first in the label of a comparison row
     "metrics.label_keys": ("law", "observer", "pp_variant", "compensate"),
+    # metrics computed at every macro step by an observer of the master (results.online_metrics),
+    # independent of simulation.output_interval; false: from the recorded samples only
+    "metrics.online": True,
+    # extra row sets over time windows [[t0, t1], ...] [s] (metrics_windows.csv)
+    "metrics.windows": None,
     # plots
     "plots.dpi": 100,
     "plots.max_vehicles": 12,           # per-vehicle figures for at most this many vehicles

@@ -461,6 +461,7 @@ class Master:
         st_to = self.step_timeout
         clock = time.perf_counter
         progress = [ob for ob in self.observers if type(ob).progress is not Observer.progress]
+        stepping = [ob.step for ob in self.observers if type(ob).step is not Observer.step]
         pstride = max(1, n // 500)
         next_rec = rec
         next_prog = pstride
@@ -477,6 +478,8 @@ class Master:
             step(m, t)
             m1 = m + 1
             self.steps_done = m1
+            for ob_step in stepping:
+                ob_step(t0 + m1 * h)
             if m1 == next_rec or m1 == n:
                 tn = t0 + m1 * h
                 self.time = tn

@@ -14,9 +14,13 @@ import sys
 
 class Observer:
     """Watches a run. ``start(master)``, ``sample(t, row)`` at every output sample,
-    ``progress(m)`` now and then, ``finish(status)``."""
+    ``step(t)`` after every macro step (t = the time reached; called only for observers that
+    override it), ``progress(m)`` now and then, ``finish(status)``."""
 
     def start(self, master):
+        pass
+
+    def step(self, t):
         pass
 
     def sample(self, t, row):

@@ -175,7 +175,12 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     n_rows = system.simulation.n_steps // system.simulation.record_every + 2
     rec = recording.TimeseriesRecorder(run_dir, system.signal_names, kinds, expected_rows=n_rows,
                                        fmt=sc.outputs["format"], flush_seconds=flush_seconds)
-    master = Master(system, recorder=rec, observers=list(observers), log=emit, message_sink=sink,
+    observers = list(observers)
+    if postprocess:
+        from ..results import online_metrics
+
+        online_metrics.attach(system, observers)
+    master = Master(system, recorder=rec, observers=observers, log=emit, message_sink=sink,
                     beat=beat)
     failure = None
     warnings = list(system.warnings)

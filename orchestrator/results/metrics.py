@@ -68,9 +68,17 @@ COLUMNS = (
     "max_abs_e_after_settling", "after_t", "max_abs_e_after", "max_abs_w", "rho_final",
     "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
     "channel_violations", "channel_margin_exits", "channel_rearms",
-    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "ud_source",
-    "error_source", "missing",
+    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "sup_Ud_dot", "sup_Ud",
+    "residual_band", "residual_pred", "residual_pred_ratio", "residual_model", "ud_source",
+    "error_source", "missing", "source",
 )
+#: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
+WINDOW_COLUMNS = ("window_start", "window_end", "vehicle", "channel", "settling_time", "iae",
+                  "max_abs_e", "max_abs_e_after_settling", "max_abs_w", "max_abs_U",
+                  "max_abs_tau", "residual_lo", "residual_hi", "residual_rms", "violations",
+                  "margin_exits", "rearms", "channel_violations", "channel_margin_exits",
+                  "channel_rearms")
+METRICS_WINDOWS_CSV = "metrics_windows.csv"
 
 # ----------------------------------------------------------------------------------------------
 # pure functions
@@ -501,6 +509,9 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "residual_hi": band_after(tc, r, t_res)[1] if r is not None else None,
                 "residual_rms": rms_after(tc, r, t_res) if r is not None else None,
                 "residual_after_t": t_res if r is not None else None,
+                "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None, "residual_pred": None,
+                "residual_pred_ratio": None, "residual_model": None,
+                "source": "recorded samples",
                 "ud_source": ch["ud_source"], "error_source": ch["err_src"],
                 "missing": _fmt_missing(ch["missing"]),
             })
@@ -689,8 +700,12 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     run_dir = Path(run_dir)
     settings = merged_settings(system, settings)
     rows = compute_metrics(series, system, settings)
+    windows = apply_online(rows, system)
+    apply_band_prediction(rows, system)
     comp = comparison_rows(rows, system, settings)
     write_csv(run_dir / METRICS_CSV, rows, COLUMNS)
+    if windows is not None:
+        write_csv(run_dir / METRICS_WINDOWS_CSV, windows, WINDOW_COLUMNS)
     if comp:
         write_csv(run_dir / COMPARISON_CSV, comp)
     resolved = {k: get_param("metrics", k, settings=settings)
@@ -698,9 +713,21 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
                           "residual_after", "residual_fraction")}
     vehicles = [vehicle_info(system, v, series, settings)
                 for v in getattr(system, "vehicles", []) or []]
+    resolved["windows"] = get_param("metrics", "windows", settings=settings)
+    resolved["source"] = rows[0]["source"] if rows else None
+    online = getattr(system, "online_metrics", None)
+    if online is not None and getattr(online, "ok", False):   # counters at the run's end
+        for info in vehicles:
+            for r in rows:
+                if r["vehicle"] == info["vehicle"]:
+                    for k in ("violations", "rearms", "margin_exits"):
+                        info[k] = r[k]
+                        info[f"channel_{k}"][r["channel"]] = r[f"channel_{k}"]
     doc = {"settings": resolved, "vehicles": vehicles, "rows": rows,
+           "windows": windows,
            "comparison": comp or None, "varied_parameters": varied_parameters(system),
            "files": {"metrics": METRICS_CSV, "comparison": COMPARISON_CSV if comp else None,
+                     "windows": METRICS_WINDOWS_CSV if windows is not None else None,
                      "summary": SUMMARY_TXT}}
     write_json_atomic(run_dir / METRICS_JSON, doc)
     text = summary_text(rows, comp, system, settings)
@@ -708,6 +735,55 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     if echo:
         print(text, end="")
     return text
+
+
+def apply_online(rows: list, system) -> list | None:
+    """Replace the sample-based values of ``rows`` by those of the run's
+    :class:`~pppauv_cosim.results.online_metrics.OnlineMetrics` (``system.online_metrics``,
+    computed at every macro step) where it has them; sets ``source`` to "online (every macro
+    step)" or "recorded samples". Returns the window rows (None without windows)."""
+    from .online_metrics import ONLINE_COLUMNS
+
+    ob = getattr(system, "online_metrics", None)
+    if ob is None or not getattr(ob, "ok", False) or getattr(ob, "finished", None) != "ok":
+        for r in rows:
+            r["source"] = "recorded samples"
+        return None
+    by = {(r["vehicle"], r["channel"]): r for r in ob.rows()}
+    for r in rows:
+        o = by.get((r["vehicle"], r["channel"]))
+        if o is None:
+            r["source"] = "recorded samples"
+            continue
+        for k in ONLINE_COLUMNS + ("max_abs_e_after", "after_t"):
+            if k in o and (o[k] is not None or k in ("residual_lo", "residual_hi",
+                                                     "residual_rms")):
+                if k.startswith("residual") and r.get("residual_lo") is None:
+                    continue        # the true Ud is not known: no band (ud_source says why)
+                r[k] = o[k]
+        if r.get("residual_lo") is None:
+            r["sup_Ud_dot"] = r["sup_Ud"] = None
+        r["source"] = "online (every macro step)"
+    return ob.window_rows() if ob.windows else None
+
+
+def apply_band_prediction(rows: list, system) -> None:
+    """Add the measured residual half-band ``residual_band`` = max(|lo|, |hi|) and the floor
+    model's prediction ``residual_pred`` (SPEC §12.1, :mod:`pppauv_cosim.setup.floor_model`,
+    evaluated with the measured sup|U̇d| of the window, ``sup_Ud_dot``), their ratio and the
+    model's name (observer, input treatment)."""
+    from ..setup import floor_model
+
+    for r in rows:
+        r.setdefault("sup_Ud_dot", None)
+        lo, hi = r.get("residual_lo"), r.get("residual_hi")
+        r["residual_band"] = (max(abs(lo), abs(hi)) if lo is not None and hi is not None
+                              and math.isfinite(lo) and math.isfinite(hi) else None)
+        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"],
+                                                 r.get("sup_Ud_dot"), r.get("sup_Ud"))
+        r["residual_pred"], r["residual_model"] = pred, model
+        r["residual_pred_ratio"] = (r["residual_band"] / pred if pred and r["residual_band"]
+                                    is not None else None)
 
 
 def load_metrics(run_dir) -> dict:

@@ -714,6 +714,12 @@ def _results_section(ctx, data, sec) -> dict:
             raise ctx.err(key, f"must be finite, got {v}")
         if isinstance(v, dict):
             raise ctx.err(key, f"expected a value, got a table {_show(v)}")
+        if key == "metrics.windows":
+            from ..results.online_metrics import check_windows
+
+            problem = check_windows(v)
+            if problem:
+                raise ctx.err(key, problem, "write e.g. windows = [[0.0, 30.0], [500.0, 560.0]]")
         out[k] = v
     return out
 

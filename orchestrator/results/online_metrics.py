@@ -1,0 +1,499 @@
+"""Metrics computed online at every macro step by an observer of the master (issue 12 item 4).
+
+The sample-based metrics of :mod:`pppauv_cosim.results.metrics` depend on the recording interval
+(``simulation.output_interval``): with 0.1 s PP-IFTSMC's max|U_x| in the §6.2 loop was 3.72, at
+0.01 s 5.19 (SPEC §9 [D]: 5.19); settling times and IAE moved too. :class:`OnlineMetrics` reads
+the signals after **every** macro step instead, so its numbers do not depend on
+``output_interval`` at all (the recording only decides what is written to timeseries.csv).
+
+What it reads per vehicle (the same signals as :func:`metrics.vehicle_signals`):
+
+* tracking error e = (signal feeding the controller's input c) − (signal feeding c_d), with the
+  connections' gain and offset, ψ wrapped to (−π, π]; time base: the row time t_k;
+* the controller's outputs ``U_c``, ``Ud_hat_c``, ``rho_c``, ``e_c`` (time base t_k − h·rate: a
+  controller with direct feedthrough samples at t_k, its outputs are read after doStep);
+* τ (the signal feeding the plant's ``tau_*``) and the true disturbance (the signal feeding
+  ``dist_*``); the residual Ud − Ûd pairs Ûd_k with U_d(t_k) by delaying the disturbance
+  record by the difference of the two lags in macro steps (exact, no interpolation);
+* the envelope counters ``violations``, ``margin_exits``, ``rearms`` (totals and per channel,
+  SPEC §12.3) at the end and at the edges of every window.
+
+Outputs already read by the master (connected outputs) are taken from its buffers; the others
+(the controller's diagnostics) with one ``fmi2GetReal`` per controller and macro step. Values
+are gathered into a block of ``chunk`` rows and reduced with numpy per block; the reductions are
+exact (max, min, trapezoidal sums carried across blocks), so the result does not depend on
+``chunk`` either.
+
+Windows: ``metrics.windows = [[t0, t1], ...]`` [s] adds a row set per window (every metric of
+the row restricted to t0 ≤ t ≤ t1; counts are the increments over the window), used e.g. to
+measure the response to a scenario event.
+
+Hook: :func:`attach` (called by execution.run.execute) adds the observer to a run; the metrics
+hook (``metrics.compute_and_write``) finds it as ``system.online_metrics``.
+
+May import: numpy, the standard library, execution.observers, results.metrics (pure functions).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..execution.observers import Observer
+
+CHANNELS = ("x", "y", "z", "theta", "psi")
+ANGLES = ("theta", "psi")
+TAU = dict(zip(CHANNELS, ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")))
+COUNTERS = ("violations", "margin_exits", "rearms")
+
+#: metric columns this observer computes (it replaces the sample-based values of these)
+ONLINE_COLUMNS = (
+    "settling_time", "iae", "max_abs_e", "max_abs_e_after_settling", "max_abs_e_after",
+    "max_abs_w", "rho_final", "max_abs_tau", "max_abs_U", "residual_lo", "residual_hi",
+    "residual_rms", "sup_Ud_dot", "sup_Ud", "violations", "rearms", "margin_exits", "channel_violations",
+    "channel_margin_exits", "channel_rearms",
+)
+
+
+def check_windows(value) -> str | None:
+    """None if ``value`` is a valid ``metrics.windows`` (a list of [t0, t1] pairs of finite
+    numbers with t0 < t1), else the problem as text (for a one-line scenario error)."""
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)):
+        return f"expected a list of [t0, t1] pairs in s, got {value!r}"
+    for i, w in enumerate(value):
+        if (not isinstance(w, (list, tuple)) or len(w) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)):
+            return f"window {i} = {w!r} is not a pair [t0, t1] of numbers (s)"
+        a, b = float(w[0]), float(w[1])
+        if not (math.isfinite(a) and math.isfinite(b)):
+            return f"window {i} = {w!r} is not finite"
+        if not a < b:
+            return f"window {i} = {w!r} needs t0 < t1"
+    return None
+
+
+class _Acc:
+    """Reductions of one time range [a, b] (row time t for e, τ; controller time for U, w, ρ,
+    residual) over C channels, fed block by block."""
+
+    def __init__(self, a, b, ncol, tol, res_from=-math.inf):
+        self.a, self.b = a, b
+        self.tol = tol                       # (C,)
+        self.res_from = res_from             # residual counted for controller time >= this
+        n = ncol
+        self.settle = [None] * n             # None: no sample yet; inf: last sample outside
+        self.runmax = np.full(n, np.nan)     # max|e| since the settle time
+        self.maxe = np.full(n, -np.inf)
+        self.iae = np.zeros(n)
+        self.last_t = None
+        self.last_abs = None
+        self.maxU = np.full(n, -np.inf)
+        self.maxtau = np.full(n, -np.inf)
+        self.maxw = np.full(n, -np.inf)
+        self.rho_last = np.full(n, np.nan)
+        self.rlo = np.full(n, np.inf)
+        self.rhi = np.full(n, -np.inf)
+        self.rss = np.zeros(n)
+        self.rn = np.zeros(n)
+        self.supd = np.full(n, -np.inf)
+        self.supud = np.full(n, -np.inf)
+
+    def feed(self, t, tc, E, U, TAUV, W, RHO, R, RDOT, UDS):
+        m = (t >= self.a) & (t <= self.b)
+        if np.any(m):
+            tt, ae = t[m], np.abs(E[m])
+            if self.last_t is not None:
+                tt2 = np.concatenate(([self.last_t], tt))
+                ae2 = np.vstack((self.last_abs, ae))
+            else:
+                tt2, ae2 = tt, ae
+            if tt2.size >= 2:
+                dt = np.diff(tt2)[:, None]
+                self.iae += np.sum(0.5 * (ae2[1:] + ae2[:-1]) * dt, axis=0)
+            self.last_t, self.last_abs = float(tt[-1]), ae[-1].copy()
+            with np.errstate(invalid="ignore"):
+                self.maxe = np.fmax(self.maxe, np.max(ae, axis=0))
+                inside = ae < self.tol          # NaN: outside
+            for j in range(ae.shape[1]):
+                bad = np.flatnonzero(~inside[:, j])
+                if bad.size:
+                    k = bad[-1]
+                    if k == tt.size - 1:
+                        self.settle[j], self.runmax[j] = math.inf, np.nan
+                    else:
+                        self.settle[j] = float(tt[k + 1])
+                        self.runmax[j] = float(np.max(ae[k + 1:, j]))
+                elif self.settle[j] is None or self.settle[j] == math.inf:
+                    self.settle[j] = float(tt[0])
+                    self.runmax[j] = float(np.max(ae[:, j]))
+                else:
+                    self.runmax[j] = max(self.runmax[j], float(np.max(ae[:, j])))
+            if TAUV is not None:
+                self.maxtau = np.fmax(self.maxtau, np.max(np.abs(TAUV[m]), axis=0))
+        mc = (tc >= self.a) & (tc <= self.b)
+        if np.any(mc):
+            self.maxU = np.fmax(self.maxU, np.max(np.abs(U[mc]), axis=0))
+            self.rho_last = RHO[mc][-1].copy()
+            self.maxw = np.fmax(self.maxw, np.fmax.reduce(np.abs(W[mc]), axis=0))
+            mr = mc & (tc >= self.res_from)
+            if R is not None and np.any(mr):
+                r = R[mr]
+                ok = np.isfinite(r)
+                self.rlo = np.fmin(self.rlo, np.min(np.where(ok, r, np.inf), axis=0))
+                self.rhi = np.fmax(self.rhi, np.max(np.where(ok, r, -np.inf), axis=0))
+                self.rss += np.sum(np.where(ok, r * r, 0.0), axis=0)
+                self.rn += np.sum(ok, axis=0)
+                self.supud = np.fmax(self.supud, np.max(np.where(ok, np.abs(UDS[mr]), -np.inf),
+                                                        axis=0))
+                d = RDOT[mr]
+                self.supd = np.fmax(self.supd, np.max(np.where(np.isfinite(d), np.abs(d), -np.inf),
+                                                      axis=0))
+
+    @staticmethod
+    def _f(x):
+        x = float(x)
+        return None if x in (math.inf, -math.inf) else x
+
+    def column(self, j):
+        st = self.settle[j]
+        settled = st is not None and math.isfinite(st)
+        rn = self.rn[j]
+        return {
+            "settling_time": math.nan if st is None else st,
+            "iae": float(self.iae[j]),
+            "max_abs_e": self._f(self.maxe[j]),
+            "max_abs_e_after_settling": float(self.runmax[j]) if settled else None,
+            "max_abs_U": self._f(self.maxU[j]),
+            "max_abs_tau": self._f(self.maxtau[j]),
+            "max_abs_w": self._f(self.maxw[j]),
+            "rho_final": None if math.isnan(self.rho_last[j]) else float(self.rho_last[j]),
+            "residual_lo": self._f(self.rlo[j]) if rn else None,
+            "residual_hi": self._f(self.rhi[j]) if rn else None,
+            "residual_rms": float(math.sqrt(self.rss[j] / rn)) if rn else None,
+            "sup_Ud_dot": self._f(self.supd[j]) if rn else None,
+            "sup_Ud": self._f(self.supud[j]) if rn else None,
+        }
+
+
+class OnlineMetrics(Observer):
+    """Master observer computing the metrics of :data:`ONLINE_COLUMNS` at every macro step.
+
+    ``system``: the checked System; ``settings``: full-key metrics settings (see
+    :mod:`pppauv_cosim.defaults`); ``chunk``: rows per numpy block. After the run,
+    :meth:`rows` gives one dict per vehicle and channel (None where a signal is missing) and
+    :meth:`window_rows` one per window, vehicle and channel."""
+
+    def __init__(self, system, settings=None, chunk: int = 4096):
+        from ..defaults import get_param
+        from .metrics import merged_settings, window_start
+
+        self.system = system
+        st = merged_settings(system, settings)
+        sim = system.simulation
+        self.h = float(sim.step)
+        self.t0 = float(sim.start)
+        self.t1 = self.t0 + sim.n_steps * self.h
+        self.tol_p = float(get_param("metrics", "tol_position", settings=st))
+        self.tol_a = float(get_param("metrics", "tol_angle", settings=st))
+        self.t_after = window_start(self.t0, self.t1, float(get_param("metrics", "after", settings=st)),
+                                    float(get_param("metrics", "after_fraction", settings=st)))
+        self.t_res = window_start(self.t0, self.t1,
+                                  float(get_param("metrics", "residual_after", settings=st)),
+                                  float(get_param("metrics", "residual_fraction", settings=st)))
+        self.windows = [tuple(map(float, w)) for w in (get_param("metrics", "windows", settings=st)
+                                                        or [])]
+        self.chunk = int(chunk)
+        self.ok = False
+        self.finished = None
+
+    # -- set-up -----------------------------------------------------------------------------
+    def start(self, master):
+        sysm = self.system
+        self.master = master
+        self.vehicles = [v for v in getattr(sysm, "vehicles", []) or []]
+        cols = []                # per signal column: (getter key, index, gain, offset)
+        self._reads = {}         # slot name -> (slot, [var names]) of outputs read by us
+        self._missing = {}
+
+        def col_of(inst, var, gain=1.0, offset=0.0):
+            """Column of output ``inst.var`` (a connected output from the master's buffer,
+            else read by us); None if the instance or variable does not exist."""
+            s = master.slots.get(inst)
+            if s is None or var not in s.inst.fmu.variables:
+                return None
+            if s.inst.fmu.variables[var].type != "Real":
+                return None
+            names = s._out_names["R"]
+            if var in names:
+                src = ("buf", inst)
+                idx = names.index(var)
+            else:
+                lst = self._reads.setdefault(inst, (s, []))[1]
+                if var not in lst:
+                    lst.append(var)
+                src, idx = ("own", inst), lst.index(var)
+            cols.append((src, idx, float(gain), float(offset)))
+            return len(cols) - 1
+
+        def fed(inst, var):
+            c = sysm.source_of(inst, var) if inst else None
+            if c is None:
+                return None, None
+            return col_of(c.src, c.src_var.name, c.gain, c.offset), c
+
+        self.vinfo = []
+        for v in self.vehicles:
+            ctrl, plant = v.controller, v.plant
+            lag_rows = int(getattr(sysm.instances.get(ctrl), "rate", 1) or 1) if ctrl else 1
+            vi = {"name": v.name, "ctrl": ctrl, "lag": lag_rows, "ch": {}}
+            for c in CHANNELS:
+                meas, _ = fed(ctrl, c)
+                des, _ = fed(ctrl, f"{c}_d")
+                d = {"meas": meas, "des": des,
+                     "U": col_of(ctrl, f"U_{c}") if ctrl else None,
+                     "Ud_hat": col_of(ctrl, f"Ud_hat_{c}") if ctrl else None,
+                     "rho": col_of(ctrl, f"rho_{c}") if ctrl else None,
+                     "e": col_of(ctrl, f"e_{c}") if ctrl else None}
+                d["tau"], _ = fed(plant, TAU[c])
+                d["Ud"], dc = fed(plant, f"dist_{c}")
+                # rows of delay between Ûd (controller lag) and the disturbance output's lag
+                dlag = 0
+                if dc is not None:
+                    nf = getattr(dc, "feedthrough", True)
+                    dlag = int(getattr(sysm.instances.get(dc.src), "rate", 1) or 1) if nf else 0
+                d["shift"] = max(0, lag_rows - dlag)
+                vi["ch"][c] = d
+            self.vinfo.append(vi)
+        self.cols = cols
+        # own getters: one fmi2GetReal per slot
+        self._own = {}
+        for name, (s, vars_) in self._reads.items():
+            vs = [s.inst.fmu.variables[n] for n in vars_]
+            calls, order = s.make_getter(vs)
+            fn, vr, n, buf, k = calls[0]
+            self._own[name] = (s, fn, vr, n, buf, np.frombuffer(buf, dtype=np.float64), order)
+        # gather plan: per source, (numpy view, column positions, source indexes)
+        plan = {}
+        for j, (src, idx, g, o) in enumerate(cols):
+            plan.setdefault(src, ([], []))
+            plan[src][0].append(j)
+            plan[src][1].append(idx)
+        self._plan = []
+        for (kind, inst), (js, idxs) in plan.items():
+            if kind == "buf":
+                view = np.frombuffer(master.slots[inst].out_bufs["R"], dtype=np.float64)
+            else:
+                s, fn, vr, n, buf, view, order = self._own[inst]
+                # make_getter reorders by kind only (all Real): identity
+            self._plan.append((view, np.asarray(js), np.asarray(idxs)))
+        self.gain = np.array([g for _, _, g, _ in cols])
+        self.offset = np.array([o for _, _, _, o in cols])
+        self._own_calls = [(s, fn, vr, n, buf) for s, fn, vr, n, buf, _, _ in self._own.values()]
+        self.block = np.empty((self.chunk, len(cols)))
+        self.tblock = np.empty(self.chunk)
+        self.nrow = 0
+        hmax = max((d["shift"] for vi in self.vinfo for d in vi["ch"].values()), default=0)
+        self._hist = np.full((hmax + 2, len(self.vinfo) * len(CHANNELS)), np.nan)
+        # accumulators: per range, one per vehicle with a column per channel
+        tol = np.array([(self.tol_a if c in ANGLES else self.tol_p) for c in CHANNELS])
+        nveh, C = len(self.vinfo), len(CHANNELS)
+        self.acc_all = [_Acc(-math.inf, math.inf, C, tol, res_from=self.t_res) for _ in range(nveh)]
+        self.acc_after = [_Acc(self.t_after, math.inf, C, tol) for _ in range(nveh)]
+        self.acc_win = [[_Acc(a, b, C, tol, res_from=a) for _ in range(nveh)]
+                        for a, b in self.windows]
+        self.counts_at = {}        # window edge time -> {ctrl: {counter: value}}
+        self._edges = sorted({x for w in self.windows for x in w})
+        self._next_edge = 0
+        self._read_row(self.t0)
+        self._counts_edge(self.t0, initial=True)
+        self.ok = True
+
+    # -- per step ---------------------------------------------------------------------------
+    def _read_row(self, t):
+        for s, fn, vr, n, buf in self._own_calls:
+            st = fn(s.comp, vr, n, buf)
+            if st > 1:
+                raise RuntimeError(f"online metrics: fmi2GetReal of {s.name} returned {st}")
+        i = self.nrow
+        row = self.block[i]
+        for view, js, idxs in self._plan:
+            row[js] = view[idxs]
+        self.tblock[i] = t
+        self.nrow = i + 1
+        if self.nrow == self.chunk:
+            self._flush()
+
+    def step(self, t):
+        self._read_row(t)
+        if self._next_edge < len(self._edges) and t >= self._edges[self._next_edge] - 0.5 * self.h:
+            self._counts_edge(t)
+
+    def _counts_edge(self, t, initial=False):
+        while (self._next_edge < len(self._edges)
+               and t >= self._edges[self._next_edge] - 0.5 * self.h):
+            self.counts_at[self._edges[self._next_edge]] = self._read_counts()
+            self._next_edge += 1
+        if initial:
+            self.counts_at["start"] = self._read_counts()
+
+    def _read_counts(self):
+        out = {}
+        for vi in self.vinfo:
+            ctrl = vi["ctrl"]
+            s = self.master.slots.get(ctrl) if ctrl else None
+            if s is None:
+                continue
+            vals = {}
+            names = [k for k in COUNTERS] + [f"{k}_{c}" for k in COUNTERS for c in CHANNELS]
+            for n in names:
+                var = s.inst.fmu.variables.get(n)
+                if var is None:
+                    vals[n] = None
+                    continue
+                try:
+                    if var.type == "Integer":
+                        vals[n] = int(s.fmu.getInteger([var.vr])[0])
+                    else:
+                        vals[n] = int(round(s.fmu.getReal([var.vr])[0]))
+                except Exception:
+                    vals[n] = None
+            out[ctrl] = vals
+        return out
+
+    def _flush(self):
+        n = self.nrow
+        if n == 0:
+            return
+        X = self.block[:n] * self.gain + self.offset
+        t = self.tblock[:n].copy()
+        self.nrow = 0
+        nv, C = len(self.vinfo), len(CHANNELS)
+        nan = np.full(n, np.nan)
+        shape = (n, nv * C)
+        E, U, TV, W, RHO, UD, UH, TC = (np.empty(shape) for _ in range(8))
+        shifts = np.zeros(nv * C, dtype=int)
+        for v, vi in enumerate(self.vinfo):
+            lag = vi["lag"] * self.h
+            for k, c in enumerate(CHANNELS):
+                j = v * C + k
+                d = vi["ch"][c]
+                col = lambda key: X[:, d[key]] if d[key] is not None else nan  # noqa: E731
+                if d["meas"] is not None and d["des"] is not None:
+                    e = col("meas") - col("des")
+                    if c == "psi":
+                        e = np.arctan2(np.sin(e), np.cos(e))
+                else:
+                    e = col("e")          # the controller's own error output (or missing)
+                E[:, j] = e
+                U[:, j] = col("U")
+                TV[:, j] = col("tau")
+                rho, ec = col("rho"), col("e")
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    W[:, j] = np.where(rho > 0, ec / np.where(rho > 0, rho, 1.0), np.nan)
+                RHO[:, j] = rho
+                UD[:, j] = col("Ud")
+                UH[:, j] = col("Ud_hat")
+                TC[:, j] = t - lag
+                shifts[j] = d["shift"]
+        # residual at the controller's sample time: Ud of row g - shift against Ud_hat of row g
+        H = self._hist.shape[0]
+        full = np.vstack((self._hist, UD))
+        rows = np.arange(n)[:, None] + H - shifts[None, :]
+        cols = np.arange(nv * C)[None, :]
+        ud_s = full[rows, cols]
+        ud_p = full[rows - 1, cols]
+        R = ud_s - UH
+        RD = (ud_s - ud_p) / self.h
+        self._hist = full[-H:].copy()
+        for accs in [self.acc_all, self.acc_after] + self.acc_win:
+            for v, acc in enumerate(accs):
+                sl = slice(v * C, (v + 1) * C)
+                acc.feed(t, TC[:, v * C], E[:, sl], U[:, sl], TV[:, sl], W[:, sl], RHO[:, sl],
+                         R[:, sl], RD[:, sl], ud_s[:, sl])
+
+    def finish(self, status):
+        self.finished = status
+        if self.ok:
+            try:
+                self._flush()
+                self.counts_end = self._read_counts() if status == "ok" else None
+            except Exception:
+                self.ok = False
+
+    # -- results ----------------------------------------------------------------------------
+    def _rows_of(self, accs, counts_from=None, counts_to=None):
+        out = []
+        for v, vi in enumerate(self.vinfo):
+            for k, c in enumerate(CHANNELS):
+                r = accs[v].column(k)
+                d = vi["ch"][c]
+                if d["meas"] is None and d["e"] is None:
+                    for key in ("settling_time", "iae", "max_abs_e", "max_abs_e_after_settling"):
+                        r[key] = None
+                for key, sig in (("max_abs_U", "U"), ("max_abs_tau", "tau"), ("rho_final", "rho"),
+                                 ("max_abs_w", "rho")):
+                    if d[sig] is None:
+                        r[key] = None
+                if d["Ud"] is None or d["Ud_hat"] is None:
+                    for key in ("residual_lo", "residual_hi", "residual_rms", "sup_Ud_dot",
+                                "sup_Ud"):
+                        r[key] = None
+                cnt_to = (counts_to or {}).get(vi["ctrl"], {})
+                cnt_from = (counts_from or {}).get(vi["ctrl"], {}) if counts_from else {}
+                for key in COUNTERS:
+                    r[key] = _diff(cnt_to.get(key), cnt_from.get(key) if counts_from else 0)
+                    r[f"channel_{key}"] = _diff(cnt_to.get(f"{key}_{c}"),
+                                                cnt_from.get(f"{key}_{c}") if counts_from else 0)
+                r["vehicle"], r["channel"] = vi["name"], c
+                out.append(r)
+        return out
+
+    def rows(self) -> list:
+        """Per vehicle and channel: the metrics of :data:`ONLINE_COLUMNS` over the run, plus
+        ``max_abs_e_after`` (t ≥ after_t)."""
+        rows = self._rows_of(self.acc_all, None, getattr(self, "counts_end", None))
+        after = self._rows_of(self.acc_after)
+        for r, a in zip(rows, after):
+            r["max_abs_e_after"] = a["max_abs_e"]
+            r["after_t"] = self.t_after
+            r["residual_after_t"] = self.t_res
+        return rows
+
+    def window_rows(self) -> list:
+        """Per window [t0, t1], vehicle and channel: the metrics over the window (settling time
+        = first time after which |e| < tol up to t1; counts = increments over the window)."""
+        out = []
+        end = getattr(self, "counts_end", None)
+        for (a, b), acc in zip(self.windows, self.acc_win):
+            cf = self.counts_at.get(a)
+            ct = self.counts_at.get(b, end)
+            for r in self._rows_of(acc, cf if cf is not None else {}, ct):
+                r = {"window_start": a, "window_end": b, **r}
+                out.append(r)
+        return out
+
+
+def _diff(a, b):
+    if a is None:
+        return None
+    if b is None:
+        return None
+    return int(a) - int(b)
+
+
+def attach(system, observers: list, settings=None) -> "OnlineMetrics | None":
+    """Add an :class:`OnlineMetrics` to ``observers`` (unless ``metrics.online = false``) and
+    make it known to the metrics hook as ``system.online_metrics``. Returns it (or None)."""
+    from ..defaults import get_param
+    from .metrics import merged_settings
+
+    st = merged_settings(system, settings)
+    if not get_param("metrics", "online", settings=st):
+        system.online_metrics = None
+        return None
+    ob = OnlineMetrics(system, st)
+    observers.append(ob)
+    system.online_metrics = ob
+    return ob
