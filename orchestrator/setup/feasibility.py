@@ -117,6 +117,59 @@ def _check_floor(system, inst, core):
         raise system.error(_key(inst, name), f"infeasible: {problem}", _SPEC_FIX)
     for w in core.validation_warnings:
         system.warn(f"{system.file}: {inst.key}: {w}")
+    _check_real_floor(system, inst, core.cfg, h)
+
+
+def _check_real_floor(system, inst, cfg, h):
+    """SPEC §12.1: the P2 floor for the residual the co-simulation really produces (U_d held
+    over the step unless the master passes input derivatives; the explicit FT-SMDO's chattering
+    band). Below k_s·|Ũd|/Φ* but at or above |Ũd|/Φ* the equilibrium exists without the safety
+    factor: a warning. Below |Ũd|/Φ* (no equilibrium against that residual): an error with
+    floor_policy 'error', a warning with 'warn'."""
+    from . import floor_model
+
+    if cfg.law != "pp_iftsmc" or cfg.floor_policy == "off":
+        return
+    plant = _connected(system, inst, "x", "AuvPlant")
+    pname = plant.name if plant is not None else None
+    fl, res, texts, ps = floor_model.floor(
+        cfg, h, lambda c: floor_model.input_treatment(system, pname, c))
+    rho = list(cfg.rho_inf)
+    short, low = [], []
+    for i, c in enumerate(CHANNELS):
+        if rho[i] >= fl[i] * (1.0 - 0.02):
+            continue
+        margin = rho[i] * ps / res[i] if res[i] > 0 else math.inf
+        (low if margin < 1.0 - 0.02 else short).append((i, c, margin))   # 2 %: rounded defaults
+    treat = floor_model.input_treatment(system, pname, "x")
+    what = (f"observer {cfg.observer!r}, U_d {treat} over the step h = {h:g} s"
+            if cfg.observer != "ftsmdo_explicit" else
+            f"observer 'ftsmdo_explicit' (chattering band 2*gamma_o = {2 * cfg.gamma_o:g})")
+
+    def lst(items):
+        i, c, m = items[0]
+        first = (f"rho_inf_{c} = {rho[i]:.4g} < floor {fl[i]:.4g} (predicted band +-{res[i]:.3g} "
+                 f"= {texts[i]}; rho_inf*Phi*/band = {m:.2f})")
+        rest = ", ".join(f"{c2} {rho[i2]:.4g} < {fl[i2]:.4g}" for i2, c2, _ in items[1:])
+        return first + (f"; also {rest}" if rest else "")
+
+    if low:
+        i0, c0, _ = low[0]
+        msg = (f"infeasible: {lst(low)} for the residual of {what}: below |Ud_tilde|/Phi* no "
+               f"equilibrium holds the error inside the envelope (SPEC §9 P2, §12.1)")
+        fix = (f"raise rho_inf_{c0} to >= {fl[i0]:.4g} (k_s = {cfg.floor_ks:g})"
+               + (", use observer = 'ftsmdo_implicit'" if cfg.observer == "ftsmdo_explicit" else
+                  ", use a smaller step")
+               + " or set floor_policy = 'warn' to run anyway (re-arms expected)")
+        if cfg.floor_policy == "error":
+            raise system.error(_key(inst, f"rho_inf_{c0}"), msg, fix)
+        system.warn(f"{system.file}: {_key(inst, f'rho_inf_{c0}')}: {msg}")
+    if short:
+        system.warn(
+            f"{system.file}: {inst.key}: the safety factor k_s = {cfg.floor_ks:g} of the rho_inf "
+            f"floor is used up for the residual of {what}: {lst(short)}; expect |e| near rho_inf "
+            "at the band's peaks (SPEC §12.1; raise rho_inf to the floor, or use FMUs with "
+            "input derivatives, README 'Deviations')")
 
 
 def _check_initial_state(system, inst, cfg, plant, ref, theta_max):

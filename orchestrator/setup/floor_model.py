@@ -15,7 +15,7 @@ ftsmdo_implicit, γ_o ≥ sup|Ud_i|   h_eff·sup|U̇d_i|                (SPEC §
 ftsmdo_implicit, γ_o < sup|Ud_i|   sup|U̇d_i|/a1 + h_eff·sup|U̇d_i|  (SPEC §5.1)
 ftsmdo_explicit                    2γ_o, its chattering band     (SPEC §5.2a, §12.1)
 eso                                (2/ω0 + h_eff)·sup|U̇d_i|       (ramp error of a double pole)
-smdo with low-pass τ > 0           (τ + h_eff)·sup|U̇d_i|; raw: 2γ_o
+smdo with low-pass τ > 0           (τ + h_eff)·sup|U̇d_i| + γ_o·h/τ (lag + ripple); raw: 2γ_o
 none                               sup|Ud_i|
 =================================  ====================================================
 
@@ -52,9 +52,11 @@ def _val(inst, name, default):
 
 
 def residual(observer: str, h: float, ud_dot: float, treatment: str = HELD, *, gamma_o=3.2,
-             a1=15.0, omega0=5.0, lpf_tau=0.0, ud_max=None) -> tuple[float, str]:
+             a1=15.0, omega0=5.0, lpf_tau=0.0, ud_max=None, slow=False) -> tuple[float, str]:
     """(|Ũd| [unit/s²], the model's formula as text) for one channel (table above).
-    ``h`` [s]; ``ud_dot`` = sup|U̇d| [unit/s³]; ``ud_max`` = sup|Ud| [unit/s²] or None."""
+    ``h`` [s]; ``ud_dot`` = sup|U̇d| [unit/s³]; ``ud_max`` = sup|Ud| [unit/s²] or None.
+    ``slow``: only the slowly varying part (what P2's floor is about; the filtered SMDO's
+    switching ripple γ_o·h/τ is left out -- the loop filters it)."""
     he = h if treatment == HELD else 0.5 * h
     hs = "h" if treatment == HELD else "h/2"
     if observer == "ftsmdo_implicit":
@@ -67,7 +69,10 @@ def residual(observer: str, h: float, ud_dot: float, treatment: str = HELD, *, g
         return (2.0 / omega0 + he) * ud_dot, f"(2/omega0 + {hs})*sup|dUd|"
     if observer == "smdo":
         if lpf_tau > 0.0:
-            return (lpf_tau + he) * ud_dot, f"(tau_lpf + {hs})*sup|dUd|"
+            if slow:
+                return (lpf_tau + he) * ud_dot, f"(tau_lpf + {hs})*sup|dUd| (slow part)"
+            return ((lpf_tau + he) * ud_dot + gamma_o * h / lpf_tau,
+                    f"(tau_lpf + {hs})*sup|dUd| + gamma_o*h/tau_lpf (filtered switching)")
         return 2.0 * gamma_o, "2*gamma_o (raw switching)"
     if observer == "none":
         return (ud_max if ud_max is not None else float("inf")), "sup|Ud| (no observer)"
@@ -100,8 +105,8 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None):
     return val, f"{p['observer']}, U_d {tr}: {text}"
 
 
-def floor(cfg, h: float, treatment_of) -> tuple[list, list, list]:
-    """(floor with k_s, residuals |Ũd_i|, model texts) per channel of a ControllerConfig ``cfg``
+def floor(cfg, h: float, treatment_of) -> tuple[list, list, list, float]:
+    """(floor with k_s, slowly varying residuals |Ũd_i|, model texts, Φ*) per channel of a ControllerConfig ``cfg``
     for step ``h`` [s]; ``treatment_of(channel)`` -> 'held' | 'ramp'. Uses the configured
     sup|U̇d| (``Ud_dot_max``) and sup|Ud| (``Ud_max``, may be None)."""
     g = {k: getattr(cfg, k) for k in ("alpha", "beta", "q", "p", "kappa1", "kappa2", "kappa3",
@@ -115,7 +120,8 @@ def floor(cfg, h: float, treatment_of) -> tuple[list, list, list]:
         r, t = residual(cfg.observer, h, float(udd[i]), treatment_of(c),
                         gamma_o=float(cfg.gamma_o), a1=float(cfg.a1),
                         omega0=float(getattr(cfg, "eso_omega0", 5.0)),
-                        lpf_tau=float(getattr(cfg, "smdo_lpf_tau", 0.0)), ud_max=udm[i])
+                        lpf_tau=float(getattr(cfg, "smdo_lpf_tau", 0.0)), ud_max=udm[i],
+                        slow=True)
         res.append(r)
         texts.append(t)
     return [cfg.floor_ks * r / ps for r in res], res, texts, ps
