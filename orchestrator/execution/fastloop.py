@@ -54,8 +54,11 @@ class _Compiled(_alg.Algorithm):
         super().bind(master)
         self._fallback = None
         slots = list(master._ordered)
+        from . import derivatives
+
+        # input derivatives (execution.derivatives) wrap do_step: use the generic algorithm
         ok = all(s.rate == 1 for s in slots) and all(
-            all(hasattr(s, a) for a in _NEEDED) for s in slots)
+            all(hasattr(s, a) for a in _NEEDED) for s in slots) and not derivatives.active(master)
         if not ok:
             self._fallback = self.generic()
             self._fallback.bind(master)

@@ -35,6 +35,7 @@ from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
 from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
+from . import derivatives
 from .observers import Observer
 from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, extracted_dir
 
@@ -372,6 +373,7 @@ class Master:
             self._instantiate()
             self._build_recording()
             self._initialize()
+            derivatives.install(self)
             for ob in self.observers:
                 ob.start(self)
             self._phase = ("reading outputs after initialization", None)

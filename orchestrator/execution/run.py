@@ -19,6 +19,7 @@ from .result import RunResult, failure_fields
 
 from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
 from .master import Master, _Interrupt, _PythonWarningsToLog
+from . import derivatives
 from .observers import ProgressBar
 from .slots import _KIND_OF
 
@@ -91,6 +92,7 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
         "record_every": system.simulation.record_every,
         "order": list(system.order),
         "cycle_breaks": list(system.cycle_breaks),
+        "input_derivatives": derivatives.describe(system),
         "vehicles": [v.as_dict() for v in system.vehicles],
         "signals": system.signal_names,
         "fmus": {k: {"spec": f.spec, "path": str(f.path), "sha256": f.sha256,

@@ -65,6 +65,9 @@ SIMULATION = {
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
     "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
                                          "of an instance) [s], 0 = none"),
+    "input_derivatives": Field("str", "auto", "first-order FMI input derivatives where the source "
+                               "declares maxOutputDerivativeOrder >= 1 and the target "
+                               "canInterpolateInputs", ("auto", "off")),
 }
 INSTANCE = {
     "fmu": Field("str", None, "name of an entry of [fmus] (required)"),
@@ -197,6 +200,7 @@ class SimulationSpec:
     n_steps: int = 0
     step_timeout: float = 0.0
     record_every: int = 1
+    input_derivatives: str = "auto"
 
 
 @dataclass
@@ -770,7 +774,8 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
-                       step_timeout=sim["step_timeout"])
+                       step_timeout=sim["step_timeout"],
+                       input_derivatives=sim["input_derivatives"])
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 

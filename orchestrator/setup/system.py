@@ -160,6 +160,13 @@ class System:
     signals: list               # Signal
     warnings: list
     cycle_breaks: list = field(default_factory=list)   # "a.y -> b.u" links cut to break loops
+    #: connections with first-order input derivatives (see derivative_connections)
+    derivative_connections: list = field(default_factory=list)
+
+    @property
+    def derivative_links(self) -> set:
+        """(target instance, input name) of the inputs that get derivatives."""
+        return {(c.dst, c.dst_var.name) for c in self.derivative_connections}
 
     @property
     def file(self) -> str:
@@ -764,9 +771,40 @@ def build_system(scenario: Scenario, log=None) -> System:
 
     system = System(scenario=scenario, simulation=sim, fmus=fmus, instances=instances,
                     connections=connections, order=order, vehicles=vehicles, signals=signals,
-                    warnings=warnings, cycle_breaks=breaks)
+                    warnings=warnings, cycle_breaks=breaks,
+                    derivative_connections=derivative_connections(connections, instances, sim))
     _run_feasibility(system)
     return system
+
+
+def fmu_capability(fmu, name: str, default=None):
+    """A CoSimulation capability flag of an FMU's modelDescription (e.g.
+    ``maxOutputDerivativeOrder``, ``canInterpolateInputs``), ``default`` if unknown."""
+    md = getattr(fmu, "model_description", None)
+    cs = getattr(md, "coSimulation", None) if md is not None else None
+    return getattr(cs, name, default) if cs is not None else default
+
+
+def derivative_connections(connections, instances, sim) -> list:
+    """The Real connections on which the master passes first-order input derivatives (issue 12
+    item 2): the source FMU declares ``maxOutputDerivativeOrder >= 1`` and the target FMU
+    ``canInterpolateInputs = true``; none when ``simulation.input_derivatives = "off"``."""
+    if getattr(sim, "input_derivatives", "auto") == "off":
+        return []
+    out = []
+    for c in connections:
+        if c.src_var.type != "Real" or c.dst_var.type != "Real":
+            continue
+        src, dst = instances.get(c.src), instances.get(c.dst)
+        if src is None or dst is None:
+            continue
+        try:
+            order = int(fmu_capability(src.fmu, "maxOutputDerivativeOrder", 0) or 0)
+        except (TypeError, ValueError):
+            order = 0
+        if order >= 1 and bool(fmu_capability(dst.fmu, "canInterpolateInputs", False)):
+            out.append(c)
+    return out
 
 
 def _article(word: str) -> str:
