@@ -654,7 +654,7 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
     lines = [f"metrics per channel [x y z theta psi]: t_settle = time to stay within "
              f"{tol_p:g} m / {tol_a:g} rad; max|e| over t >= {r0['after_t']:.6g} s"]
     label = {c["vehicle"]: c["label"] for c in comparison or []}
-    header = ["vehicle", "t_settle [s]", "max|e| after", "max|U|", "viol", "rearm"]
+    header = ["vehicle", "t_settle [s]", "max|e| after", "max|U|", "viol", "exits", "rearm"]
     body = []
     for name, ch in by_v.items():
         rs = [ch[c] for c in CHANNELS if c in ch]
@@ -662,8 +662,20 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
                      " ".join(f"{_n(r['settling_time'], 4):>5}" for r in rs),
                      " ".join(f"{_n(r['max_abs_e_after'], 2):>7}" for r in rs),
                      " ".join(f"{_n(r['max_abs_U'], 3):>4}" for r in rs),
-                     _n(rs[0]["violations"]), _n(rs[0]["rearms"])])
+                     _n(rs[0]["violations"]), _n(rs[0].get("margin_exits")),
+                     _n(rs[0]["rearms"])])
     lines += _table(header, body)
+    lines[0] += (" (exact at every macro step)" if r0.get("source", "").startswith("online")
+                 else " (from the recorded samples)")
+    # SPEC §12.3: strict violations, margin exits and re-arms per channel, when any occurred
+    for name, ch in by_v.items():
+        rs = [ch[c] for c in CHANNELS if c in ch]
+        if any((r.get(f"channel_{k}") or 0) for r in rs for k in ("violations", "margin_exits",
+                                                                   "rearms")):
+            lines.append(f"  {name}: per channel [x y z theta psi]: violations (strict) "
+                         + " ".join(_n(r.get("channel_violations")) for r in rs)
+                         + "; margin exits " + " ".join(_n(r.get("channel_margin_exits")) for r in rs)
+                         + "; re-arms " + " ".join(_n(r.get("channel_rearms")) for r in rs))
     band = [(n, [ch[c] for c in CHANNELS if c in ch]) for n, ch in by_v.items()]
     known = [(n, rs) for n, rs in band if rs[0]["residual_lo"] is not None]
     if known:
@@ -672,6 +684,13 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
         body = [[n, " ".join(f"{'[' + _n(r['residual_lo'], 2) + ', ' + _n(r['residual_hi'], 2) + ']':>20}"
                              for r in rs), rs[0]["ud_source"]] for n, rs in known]
         lines += ["  " + x for x in _table(["vehicle", "band", "true Ud"], body)]
+        pred = [(n, rs) for n, rs in known if rs[0].get("residual_pred") is not None]
+        if pred:
+            lines.append("  predicted half-band (floor model, SPEC §12.1) and measured/predicted:")
+            for n, rs in pred:
+                lines.append(f"  {n:<12} " + " ".join(
+                    f"{_n(r.get('residual_pred'), 2):>8} ({_n(r.get('residual_pred_ratio'), 3)})"
+                    for r in rs) + f"  [{rs[0].get('residual_model')}]")
     for n, rs in band:
         if rs[0]["residual_lo"] is None:
             lines.append(f"  {n}: no residual band ({rs[0]['ud_source']})")
