@@ -61,6 +61,9 @@ def _parser():
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--no-postprocess", action="store_true",
                      help="skip metrics and plots after the run")
+    run.add_argument("--animate", action="store_true",
+                     help="also write the formation as an animation (formation.gif; "
+                          "--set plots.animation_format=\"mp4\" for MP4 with ffmpeg)")
     run.add_argument("--in-process", action="store_true",
                      help="run the FMUs in this process instead of a supervised worker process "
                           "(no protection against a crashing or hanging FMU)")
@@ -102,6 +105,8 @@ def _overrides(args):
     ov = list(args.overrides)
     if args.stop is not None:
         ov.append(f"simulation.stop={args.stop!r}")
+    if getattr(args, "animate", False):
+        ov.append("plots.animate=true")
     return ov
 
 

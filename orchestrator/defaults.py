@@ -41,6 +41,9 @@ _SHIPPED: dict[str, Any] = {
     "plots.max_vehicles": 12,           # per-vehicle figures for at most this many vehicles
     "plots.max_points": 6000,           # points per line (min/max-preserving decimation above)
     "plots.tail_after": None,           # None = same window as metrics.after
+    "plots.zoom": 30.0,                 # s: the zoom on the transient in errors_<vehicle>.png
+    "plots.animate": False,             # formation.gif (CLI --animate)
+    "plots.animation_format": "gif",    # gif (Pillow) or mp4 (ffmpeg on PATH)
 }
 
 defaults: dict[str, Any] = copy.deepcopy(_SHIPPED)

@@ -97,6 +97,7 @@ class _Ctx:
         self.settings = M.merged_settings(system, settings)
         self.dpi = get_param("plots", "dpi", settings=self.settings)
         self.max_points = int(get_param("plots", "max_points", settings=self.settings))
+        self.zoom = float(get_param("plots", "zoom", settings=self.settings))
         t = np.asarray(series.get("time", ()), dtype=float)
         self.t = t
         after = get_param("plots", "tail_after", settings=self.settings)
@@ -178,42 +179,48 @@ def plot_trajectories(ctx: _Ctx, vehicles, path: Path) -> Path | None:
 
 
 def plot_errors(ctx: _Ctx, v, path: Path) -> Path | None:
-    """Tracking error per channel inside ±ρ (the controller's envelope), whole run and tail."""
+    """Per channel: |e| against ρ on a log axis over the whole run, a zoom on the first
+    ``plots.zoom`` s and the "after" window; strict violations and re-arms marked; ρ only for a
+    law with a prescribed envelope (:func:`pppauv_cosim.results.figures.envelope_figure`)."""
+    from .figures import envelope_figure
+
     sig = ctx.sig(v)
     chs = sig["channels"]
     if all(chs[c]["e"] is None for c in M.CHANNELS):
         log.warning("plots: %s has no tracking error signals; %s skipped", v.name, path.name)
         return None
-    fig, axes = _figure(5, 2)
-    for i, c in enumerate(M.CHANNELS):
-        ch = chs[c]
-        for j, ax in enumerate(axes[i]):
-            e, et = ch["e"], ch["e_t"]
-            if e is None:
-                ax.text(0.5, 0.5, "no signal", transform=ax.transAxes, ha="center")
-                continue
-            t0 = ctx.t_after if j == 1 else -np.inf
-            te, ye = _tail(et, e, t0)
-            ctx.line(ax, te, ye, color="C0", lw=1.0, label="e")
-            if ch["rho"] is not None:
-                tr, r = _tail(sig["tc"], ch["rho"], t0)
-                m = r > 0
-                ctx.line(ax, tr[m], r[m], color="C3", lw=0.9, ls="--", label="±ρ")
-                ctx.line(ax, tr[m], -r[m], color="C3", lw=0.9, ls="--")
-                if j == 1 and np.any(m) and ye.size:
-                    lim = 1.15 * max(float(np.max(r[m])), float(np.max(np.abs(ye))))
-                    if lim > 0 and math.isfinite(lim):
-                        ax.set_ylim(-lim, lim)
-            ax.grid(True, alpha=0.3)
-            if j == 0:
-                ax.set_ylabel("e " + CH_LABEL[c])
-        if i == 0:
-            axes[0, 0].set_title(f"{v.name}: tracking errors and envelope")
-            axes[0, 1].set_title(f"t ≥ {ctx.t_after:.6g} s")
-            axes[0, 0].legend(loc="upper right", fontsize="small")
-    axes[-1, 0].set_xlabel("t [s]")
-    axes[-1, 1].set_xlabel("t [s]")
+    fig, axes = envelope_figure(ctx.series, sig, v, zoom=ctx.zoom, t_after=ctx.t_after,
+                                max_points=ctx.max_points)
     return _save(fig, path, ctx.dpi)
+
+
+def plot_formation(ctx: _Ctx, vehicles, kind: str, path: Path) -> Path | None:
+    """Formation figures (:mod:`pppauv_cosim.results.figures`): ``kind`` 'frame' (followers in
+    the leader's frame against their slots), 'distances', 'top' (shape at several instants)."""
+    from . import figures as F
+
+    leader, followers = F.formation_roles(ctx.system)
+    if leader is None:
+        return None
+    sigs = {v.name: ctx.sig(v) for v in vehicles}
+    if kind == "frame":
+        fig, _ = F.formation_frame_figure(ctx.t, sigs, leader, followers, ctx.max_points)
+    elif kind == "distances":
+        fig, _ = F.distances_figure(ctx.t, sigs, [leader] + followers, ctx.max_points)
+    else:
+        fig, _ = F.formation_top_figure(ctx.t, sigs, [leader] + followers)
+    return _save(fig, path, ctx.dpi)
+
+
+def plot_animation(ctx: _Ctx, vehicles, path: Path) -> Path | None:
+    """The formation as an animation (``plots.animate``; GIF with Pillow, MP4 with ffmpeg)."""
+    from . import figures as F
+
+    leader, followers = F.formation_roles(ctx.system)
+    order = [leader] + followers if leader is not None else list(vehicles)
+    sigs = {v.name: ctx.sig(v) for v in order}
+    p = F.animate_formation(ctx.t, sigs, order, path)
+    return Path(p) if p else None
 
 
 def plot_control(ctx: _Ctx, v, path: Path) -> Path | None:
@@ -295,8 +302,15 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
                 m = ae > 0
                 ctx.line(axes[i, 1], ch["e_t"][m], ae[m], color=col, lw=0.8)
             if with_res and ch["residual"] is not None:
+                # |Ud − Ûd| on a log axis, the widest band first (drawn underneath): a ±0.005
+                # band stays visible next to a ±0.4 one
                 tr, rr = _tail(s["tc"], ch["residual"], ctx.t_res)
-                ctx.line(axes[i, 2], tr, rr, color=col, lw=0.7, alpha=0.85)
+                ar = np.abs(rr)
+                mr = ar > 0
+                width = float(np.max(ar)) if ar.size else 0.0
+                tt, yy = decimate(tr[mr], ar[mr], ctx.max_points)
+                axes[i, 2].plot(tt, yy, color=col, lw=0.7, alpha=0.9,
+                                zorder=3 + 1.0 / (1.0 + width))
     for i, c in enumerate(M.CHANNELS):
         axes[i, 0].set_ylabel("e " + CH_LABEL[c])
         axes[i, 1].set_yscale("log")
@@ -308,7 +322,10 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
     axes[0, 0].set_title("tracking error e")
     axes[0, 1].set_title("|e| (log; dotted: settling tolerance)")
     if with_res:
-        axes[0, 2].set_title(f"observer residual Ud − Ûd, t ≥ {ctx.t_res:.6g} s")
+        axes[0, 2].set_title(f"observer residual |Ud − Ûd| (log), t ≥ {ctx.t_res:.6g} s")
+        for i in range(5):
+            if axes[i, 2].lines:
+                axes[i, 2].set_yscale("log")
     axes[0, 0].legend(loc="upper right", fontsize="small")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -355,6 +372,14 @@ def make_plots(run_dir, series, system, settings=None) -> list:
                   for v in vehicles if v.controller}
         cmp_v = [v for v in vehicles if v.controller]
         jobs.append(("comparison.png", plot_comparison, (cmp_v, labels)))
+    from .figures import formation_roles
+
+    if vehicles and formation_roles(system)[0] is not None:
+        for kind in ("frame", "distances", "top"):
+            jobs.append((f"formation_{kind}.png", plot_formation, (vehicles, kind)))
+    if vehicles and get_param("plots", "animate", settings=ctx.settings):
+        fmt = str(get_param("plots", "animation_format", settings=ctx.settings))
+        jobs.append((f"formation.{fmt}", plot_animation, (vehicles,)))
     for name, fn, args in jobs:
         try:
             p = fn(ctx, *args, ctx.run_dir / name)
