@@ -69,7 +69,8 @@ COLUMNS = (
     "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
     "channel_violations", "channel_margin_exits", "channel_rearms",
     "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "sup_Ud_dot", "sup_Ud",
-    "residual_band", "residual_pred", "residual_pred_ratio", "residual_model", "ud_source",
+    "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "residual_pred",
+    "residual_pred_ratio", "residual_model", "ud_source",
     "error_source", "missing", "source",
 )
 #: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
@@ -509,7 +510,9 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "residual_hi": band_after(tc, r, t_res)[1] if r is not None else None,
                 "residual_rms": rms_after(tc, r, t_res) if r is not None else None,
                 "residual_after_t": t_res if r is not None else None,
-                "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None, "residual_pred": None,
+                "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None,
+                "residual_band_after": None, "sup_Ud_dot_after": None, "sup_Ud_after": None,
+                "residual_pred": None,
                 "residual_pred_ratio": None, "residual_model": None,
                 "source": "recorded samples",
                 "ud_source": ch["ud_source"], "error_source": ch["err_src"],
@@ -686,7 +689,8 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
         lines += ["  " + x for x in _table(["vehicle", "band", "true Ud"], body)]
         pred = [(n, rs) for n, rs in known if rs[0].get("residual_pred") is not None]
         if pred:
-            lines.append("  predicted half-band (floor model, SPEC §12.1) and measured/predicted:")
+            lines.append("  predicted half-band (floor model, SPEC §12.1) and (measured/predicted, "
+                         f"t >= {r0['after_t']:.6g} s):")
             for n, rs in pred:
                 lines.append(f"  {n:<12} " + " ".join(
                     f"{_n(r.get('residual_pred'), 2):>8} ({_n(r.get('residual_pred_ratio'), 3)})"
@@ -781,16 +785,22 @@ def apply_online(rows: list, system) -> list | None:
                     continue        # the true Ud is not known: no band (ud_source says why)
                 r[k] = o[k]
         if r.get("residual_lo") is None:
-            r["sup_Ud_dot"] = r["sup_Ud"] = None
+            for k in ("sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
+                      "sup_Ud_after"):
+                r[k] = None
         r["source"] = "online (every macro step)"
     return ob.window_rows() if ob.windows else None
 
 
 def apply_band_prediction(rows: list, system) -> None:
-    """Add the measured residual half-band ``residual_band`` = max(|lo|, |hi|) and the floor
-    model's prediction ``residual_pred`` (SPEC §12.1, :mod:`pppauv_cosim.setup.floor_model`,
-    evaluated with the measured sup|U̇d| of the window, ``sup_Ud_dot``), their ratio and the
-    model's name (observer, input treatment)."""
+    """Add the measured residual half-band ``residual_band`` = max(|lo|, |hi|) (t ≥
+    residual_after_t) and the floor model's prediction ``residual_pred`` (SPEC §12.1,
+    :mod:`pppauv_cosim.setup.floor_model`) for the steady state: evaluated with sup|U̇d|, sup|Ud|
+    measured over the "after" window (t ≥ after_t; online metrics) and compared with the band
+    of that window, ``residual_pred_ratio`` = residual_band_after / residual_pred (a law still in
+    its transient after residual_after_t -- NTSMC settles in 90-150 s -- adds the τ-held start-up
+    residual to ``residual_band``, README 'Deviations'). Without online metrics: the t ≥
+    residual_after_t values."""
     from ..setup import floor_model
 
     for r in rows:
@@ -798,11 +808,13 @@ def apply_band_prediction(rows: list, system) -> None:
         lo, hi = r.get("residual_lo"), r.get("residual_hi")
         r["residual_band"] = (max(abs(lo), abs(hi)) if lo is not None and hi is not None
                               and math.isfinite(lo) and math.isfinite(hi) else None)
-        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"],
-                                                 r.get("sup_Ud_dot"), r.get("sup_Ud"))
+        steady = r.get("residual_band_after") is not None and r.get("sup_Ud_dot_after")
+        udd = r.get("sup_Ud_dot_after") if steady else r.get("sup_Ud_dot")
+        udm = r.get("sup_Ud_after") if steady else r.get("sup_Ud")
+        band = r.get("residual_band_after") if steady else r["residual_band"]
+        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm)
         r["residual_pred"], r["residual_model"] = pred, model
-        r["residual_pred_ratio"] = (r["residual_band"] / pred if pred and r["residual_band"]
-                                    is not None else None)
+        r["residual_pred_ratio"] = (band / pred if pred and band is not None else None)
 
 
 def load_metrics(run_dir) -> dict:

@@ -50,7 +50,8 @@ COUNTERS = ("violations", "margin_exits", "rearms")
 ONLINE_COLUMNS = (
     "settling_time", "iae", "max_abs_e", "max_abs_e_after_settling", "max_abs_e_after",
     "max_abs_w", "rho_final", "max_abs_tau", "max_abs_U", "residual_lo", "residual_hi",
-    "residual_rms", "sup_Ud_dot", "sup_Ud", "violations", "rearms", "margin_exits", "channel_violations",
+    "residual_rms", "sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
+    "sup_Ud_after", "violations", "rearms", "margin_exits", "channel_violations",
     "channel_margin_exits", "channel_rearms",
 )
 
@@ -438,7 +439,8 @@ class OnlineMetrics(Observer):
                         r[key] = None
                 if d["Ud"] is None or d["Ud_hat"] is None:
                     for key in ("residual_lo", "residual_hi", "residual_rms", "sup_Ud_dot",
-                                "sup_Ud"):
+                                "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
+                                "sup_Ud_after"):
                         r[key] = None
                 cnt_to = (counts_to or {}).get(vi["ctrl"], {})
                 cnt_from = (counts_from or {}).get(vi["ctrl"], {}) if counts_from else {}
@@ -457,6 +459,10 @@ class OnlineMetrics(Observer):
         after = self._rows_of(self.acc_after)
         for r, a in zip(rows, after):
             r["max_abs_e_after"] = a["max_abs_e"]
+            lo, hi = a["residual_lo"], a["residual_hi"]
+            r["residual_band_after"] = (max(abs(lo), abs(hi)) if lo is not None and hi is not None
+                                        else None)
+            r["sup_Ud_dot_after"], r["sup_Ud_after"] = a["sup_Ud_dot"], a["sup_Ud"]
             r["after_t"] = self.t_after
             r["residual_after_t"] = self.t_res
         return rows
