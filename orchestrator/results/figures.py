@@ -50,6 +50,15 @@ def _dec(t, y, n):
     return decimate(t, y, n)
 
 
+def _log_axis(ax):
+    """Log y axis with decade ticks only (minor log ticks cost most of a figure's drawing time)."""
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10.0, numticks=6))
+    ax.yaxis.set_minor_locator(NullLocator())
+
+
 def has_envelope(info) -> bool:
     """Whether the vehicle's law has a prescribed-performance envelope (ρ means something)."""
     law = info.get("law")
@@ -76,7 +85,7 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
     """(fig, axes[5, 3]) of one vehicle: log |e| vs ρ, zoom, after window (module docstring)."""
     chs, tc, info = sig["channels"], sig["tc"], sig["info"]
     pp = has_envelope(info)
-    fig, axes = _fig(5, 3, 15.0, sharex=False)
+    fig, axes = _fig(5, 3, 15.0, sharex="col")
     for i, c in enumerate(M.CHANNELS):
         ch = chs[c]
         e, et = ch["e"], ch["e_t"]
@@ -92,7 +101,7 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
         if rho is not None:
             mr = rho > 0
             axl.plot(*_dec(tc[mr], rho[mr], max_points), color="C3", lw=1.0, ls="--", label="ρ")
-        axl.set_yscale("log")
+        _log_axis(axl)
         zm = et <= et[0] + zoom
         axz.plot(et[zm], e[zm], color="C0", lw=1.0, label="e")
         if rho is not None:
@@ -119,7 +128,7 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
                             gid=f"event_{kind}")
         axl.set_ylabel(CH_LABEL[c])
         for ax in axes[i]:
-            ax.grid(True, alpha=0.3, which="both" if ax is axl else "major")
+            ax.grid(True, alpha=0.3)
     law = info.get("law") or "?"
     axes[0, 0].set_title(f"{v.name} ({law}): |e| and ρ (log)" if pp else
                          f"{v.name} ({law}, no prescribed envelope): |e| (log)")
@@ -226,9 +235,9 @@ def distances_figure(t, sigs, vehicles, max_points=6000):
                 axes[1, 0].plot(*_dec(t[m], err[m], max_points), color=col, lw=0.9, label=lab)
     axes[0, 0].set_ylabel("distance [m]")
     axes[1, 0].set_ylabel("|distance − desired| [m]")
-    axes[1, 0].set_yscale("log")
+    _log_axis(axes[1, 0])
     for ax in axes[:, 0]:
-        ax.grid(True, alpha=0.3, which="both")
+        ax.grid(True, alpha=0.3)
     axes[0, 0].set_title("inter-vehicle distances: actual (solid), desired (dashed)")
     axes[0, 0].legend(loc="upper right", fontsize="small", ncol=3)
     axes[-1, 0].set_xlabel("t [s]")

@@ -323,9 +323,11 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
     axes[0, 1].set_title("|e| (log; dotted: settling tolerance)")
     if with_res:
         axes[0, 2].set_title(f"observer residual |Ud − Ûd| (log), t ≥ {ctx.t_res:.6g} s")
+        from .figures import _log_axis
+
         for i in range(5):
             if axes[i, 2].lines:
-                axes[i, 2].set_yscale("log")
+                _log_axis(axes[i, 2])
     axes[0, 0].legend(loc="upper right", fontsize="small")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
