@@ -32,7 +32,7 @@ def _labels(ax):
 
 def test_main_job_writes_the_new_figures(formation):
     names = {p.name for p in formation.run_dir.iterdir()}
-    assert {"formation_frame.png", "formation_distances.png", "formation_top.png",
+    assert {"formation_frame.png", "formation_distances.png", "formation_top.png",  # noqa: E501
             "formation.gif", "errors_leader.png"} <= names
     from PIL import Image
 
@@ -50,6 +50,7 @@ def test_envelope_log_axis_zoom_and_rho(formation):
         assert "±ρ" in _labels(axes[i, 1])
         tz = axes[i, 1].lines[0].get_xdata()
         assert tz.max() <= 10.0 + 1e-9          # the zoom on the transient
+        assert any(ln.get_gid() == "after_window" for ln in axes[i, 0].lines)
     # a law without prescribed performance: no ρ drawn
     sig2 = copy.copy(sig)
     sig2["info"] = dict(sig["info"], law="ftsmc")
@@ -77,7 +78,7 @@ def test_violations_and_rearms_are_marked(formation):
     assert gids.count("event_violations") == 1 and gids.count("event_rearms") == 1
     re = next(ln for ln in axes[0, 0].lines if ln.get_gid() == "event_rearms")
     assert list(re.get_xdata()) == pytest.approx([sig["tc"][50], sig["tc"][120]])
-    assert not any(ln.get_gid() for ln in axes[1, 0].lines)       # nothing on channel y
+    assert not any(str(ln.get_gid()).startswith("event") for ln in axes[1, 0].lines)  # y: none
 
 
 def test_followers_in_the_leader_frame_against_their_slots(formation):
@@ -121,6 +122,19 @@ def test_top_view_shapes(formation):
     desired = [ln for ln in ax.lines if ln.get_gid() == "desired_shape"]
     assert len(shapes) == len(F.snapshot_times(t, 5)) == len(desired)
     assert all(len(ln.get_xdata()) == 4 for ln in shapes)          # a closed triangle
+
+
+def test_two_plotting_processes_write_the_same_figures(formation, tmp_path):
+    from pppauv_cosim.results import plots as P
+
+    out = {}
+    for n in (1, 2):
+        d = tmp_path / f"p{n}"
+        d.mkdir()
+        paths = P.make_plots(d, formation.series, formation.system, {"plots.processes": n})
+        out[n] = [p.name for p in paths]
+        assert all(p.stat().st_size > 1000 for p in paths)
+    assert out[1] == out[2] and "formation_top.png" in out[1]
 
 
 def test_not_a_formation():

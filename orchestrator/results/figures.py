@@ -2,8 +2,9 @@
 matplotlib Figures (Agg, no pyplot state) and saved by :mod:`pppauv_cosim.results.plots`:
 
 * :func:`envelope_figure` -- per channel |e| against ρ on a log axis over the whole run
-  (transient and steady state in one view), a linear zoom on the first ``plots.zoom`` s (30) with
-  ±ρ, and the "after" window; strict violations (red ×) and re-arms (orange |) marked; no ρ drawn
+  (transient and steady state in one view; dotted: the start of the metrics' "after" window) and
+  a linear zoom on the first ``plots.zoom`` s (30) with ±ρ; strict violations (red ×) and
+  re-arms (orange |) marked; no ρ drawn
   for a law without prescribed performance (AFTSMC, FTSMC, NTSMC act on raw errors, SPEC §6.2);
 * :func:`formation_frame_figure` -- each follower's position in the leader's frame (forward,
   starboard, down) against its slot;
@@ -82,14 +83,16 @@ def event_times(series, ctrl, channel, tc):
 
 
 def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000):
-    """(fig, axes[5, 3]) of one vehicle: log |e| vs ρ, zoom, after window (module docstring)."""
+    """(fig, axes[5, 2]) of one vehicle: log |e| vs ρ over the run (the steady state is the
+    right end of it) and the zoom on the transient (module docstring). ``t_after``: a dotted
+    line where the "after" window of the metrics starts."""
     chs, tc, info = sig["channels"], sig["tc"], sig["info"]
     pp = has_envelope(info)
-    fig, axes = _fig(5, 3, 15.0, sharex="col")
+    fig, axes = _fig(5, 2, 12.0, sharex="col")
     for i, c in enumerate(M.CHANNELS):
         ch = chs[c]
         e, et = ch["e"], ch["e_t"]
-        axl, axz, axa = axes[i]
+        axl, axz = axes[i]
         if e is None:
             for ax in axes[i]:
                 ax.text(0.5, 0.5, "no signal", transform=ax.transAxes, ha="center")
@@ -108,13 +111,8 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
             zr = (tc <= et[0] + zoom) & (rho > 0)
             axz.plot(tc[zr], rho[zr], color="C3", lw=0.9, ls="--", label="±ρ")
             axz.plot(tc[zr], -rho[zr], color="C3", lw=0.9, ls="--")
-        if t_after is not None:
-            ma = et >= t_after
-            axa.plot(*_dec(et[ma], e[ma], max_points), color="C0", lw=0.9)
-            if rho is not None:
-                ra = (tc >= t_after) & (rho > 0)
-                axa.plot(*_dec(tc[ra], rho[ra], max_points), color="C3", lw=0.9, ls="--")
-                axa.plot(*_dec(tc[ra], -rho[ra], max_points), color="C3", lw=0.9, ls="--")
+        if t_after is not None and t_after < et[-1]:
+            axl.axvline(t_after, color="0.5", lw=0.8, ls=":", gid="after_window")
         ev = event_times(series, v.controller, c, tc)
         for ax in (axl, axz):
             for k, (kind, mk, col) in enumerate((("violations", "x", "red"),
@@ -133,7 +131,6 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
     axes[0, 0].set_title(f"{v.name} ({law}): |e| and ρ (log)" if pp else
                          f"{v.name} ({law}, no prescribed envelope): |e| (log)")
     axes[0, 1].set_title(f"first {zoom:g} s" + (": e and ±ρ" if pp else ": e"))
-    axes[0, 2].set_title(f"t ≥ {t_after:.6g} s" if t_after is not None else "")
     axes[0, 0].legend(loc="upper right", fontsize="small")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
