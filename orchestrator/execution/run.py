@@ -178,10 +178,15 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     rec = recording.TimeseriesRecorder(run_dir, system.signal_names, kinds, expected_rows=n_rows,
                                        fmt=sc.outputs["format"], flush_seconds=flush_seconds)
     observers = list(observers)
-    if postprocess:
-        from ..results import online_metrics
+    if postprocess:          # metrics at every macro step; a problem here never fails the run
+        try:
+            from ..results import online_metrics
 
-        online_metrics.attach(system, observers)
+            online_metrics.attach(system, observers)
+        except Exception as exc:
+            system.online_metrics = None
+            emit(f"warning: online metrics unavailable ({type(exc).__name__}: {exc}); metrics "
+                 "come from the recorded samples")
     master = Master(system, recorder=rec, observers=observers, log=emit, message_sink=sink,
                     beat=beat)
     failure = None

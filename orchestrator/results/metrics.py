@@ -585,6 +585,7 @@ def comparison_rows(rows: list, system, settings=None) -> list:
         row["after_t"] = first["after_t"]
         row["residual_after_t"] = first["residual_after_t"]
         row["violations"] = first["violations"]
+        row["margin_exits"] = first.get("margin_exits")
         row["rearms"] = first["rearms"]
         row["ud_source"] = first["ud_source"]
         out.append(row)
@@ -739,6 +740,7 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     resolved["windows"] = get_param("metrics", "windows", settings=settings)
     resolved["source"] = rows[0]["source"] if rows else None
     online = getattr(system, "online_metrics", None)
+    resolved["online_error"] = getattr(online, "error", None)
     if online is not None and getattr(online, "ok", False):   # counters at the run's end
         for info in vehicles:
             for r in rows:

@@ -207,10 +207,20 @@ class OnlineMetrics(Observer):
                                                         or [])]
         self.chunk = int(chunk)
         self.ok = False
+        self.error = None
         self.finished = None
 
     # -- set-up -----------------------------------------------------------------------------
     def start(self, master):
+        """Resolve the signals; a problem disables the observer (the metrics then come from
+        the recorded samples), it never fails the run."""
+        try:
+            self._start(master)
+        except Exception as exc:
+            self.ok = False
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    def _start(self, master):
         sysm = self.system
         self.master = master
         self.vehicles = [v for v in getattr(sysm, "vehicles", []) or []]
@@ -327,9 +337,16 @@ class OnlineMetrics(Observer):
             self._flush()
 
     def step(self, t):
-        self._read_row(t)
-        if self._next_edge < len(self._edges) and t >= self._edges[self._next_edge] - 0.5 * self.h:
-            self._counts_edge(t)
+        if not self.ok:
+            return
+        try:
+            self._read_row(t)
+            if (self._next_edge < len(self._edges)
+                    and t >= self._edges[self._next_edge] - 0.5 * self.h):
+                self._counts_edge(t)
+        except Exception as exc:
+            self.ok = False
+            self.error = f"{type(exc).__name__}: {exc}"
 
     def _counts_edge(self, t, initial=False):
         while (self._next_edge < len(self._edges)
