@@ -120,3 +120,22 @@ def test_bad_windows_is_a_scenario_error():
     with pytest.raises(ScenarioError) as ei:
         run_scenario(SCEN, overrides=["metrics.windows=[[5.0, 1.0]]"])
     assert "metrics.windows" in str(ei.value) and "t0 < t1" in str(ei.value)
+
+
+def test_a_failing_observer_never_fails_the_run(tmp_path, monkeypatch):
+    from pppauv_cosim.results import online_metrics as OM
+
+    def boom(self, master):
+        raise RuntimeError("synthetic")
+
+    monkeypatch.setattr(OM.OnlineMetrics, "_start", boom)
+    res, doc = _one_auv(tmp_path, 0.1)
+    assert doc["settings"]["source"] == "recorded samples"
+    assert "synthetic" in doc["settings"]["online_error"]
+    assert doc["rows"][0]["max_abs_U"] is not None
+
+
+def test_online_off_uses_the_samples(tmp_path):
+    res, doc = _one_auv(tmp_path, 0.1, ["metrics.online=false"])
+    assert doc["settings"]["source"] == "recorded samples"
+    assert res.system.online_metrics is None
