@@ -24,7 +24,8 @@ model for metrics.json (with the sup|U̇d| measured over the residual window, so
 can be compared with the measured band); :func:`floor` gives the floor of an instance for the
 setup check (with the configured ``Ud_dot_max``).
 
-May import: fmu_src.pppmath, the standard library.
+Top-level (like defaults and errors): the setup check (setup.feasibility) and the metrics
+(results.metrics) both use it. May import: fmu_src.pppmath, the standard library.
 """
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ import pytest
 from pppauv_cosim.api import setup
 from pppauv_cosim.errors import ScenarioError
 from pppauv_cosim.fmu_src.pppmath.channel_core import ControllerConfig, ControllerCore
-from pppauv_cosim.setup import floor_model as F
+from pppauv_cosim import floor_model as F
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATION = ROOT / "scenarios" / "formation.toml"

@@ -6,5 +6,11 @@
   (``metrics.csv``/``.json``);
 * :mod:`.plots` -- the figures (no computation that metrics does not already do).
 
-May import: errors, defaults; numpy, matplotlib. Never setup internals, execution or campaigns.
+* :mod:`.online_metrics` -- the metrics at every macro step (an observer of the master, duck-typed
+  to the execution.observers interface);
+* :mod:`.figures` -- the figures of a prescribed-performance paper (envelope on a log axis,
+  formation frame, distances, shapes, animation), saved by :mod:`.plots`.
+
+May import: errors, defaults, floor_model; numpy, matplotlib. Never setup internals, execution or
+campaigns.
 """

@@ -45,9 +45,30 @@ def _fig(rows, cols, width, height_per_row=1.9, sharex="col"):
     return fig, axes
 
 
-def _dec(t, y, n):
-    from .plots import decimate
+def decimate(t, y, max_points: int):
+    """(t, y) with at most about ``max_points`` points: per bucket the samples at the minimum and
+    the maximum are kept (in time order), so peaks and envelopes survive. NaNs are kept as they
+    are only if the whole bucket is NaN."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = t.size
+    if max_points is None or n <= max_points or max_points < 4:
+        return t, y
+    nb = max_points // 2
+    b = int(math.ceil(n / nb))
+    m = (n // b) * b
+    yy = y[:m].reshape(-1, b)
+    with np.errstate(invalid="ignore"):
+        filled_lo = np.where(np.isnan(yy), np.inf, yy)
+        filled_hi = np.where(np.isnan(yy), -np.inf, yy)
+    base = np.arange(yy.shape[0]) * b
+    i_lo = base + np.argmin(filled_lo, axis=1)
+    i_hi = base + np.argmax(filled_hi, axis=1)
+    idx = np.unique(np.concatenate([i_lo, i_hi, np.arange(m, n), [0, n - 1]]))
+    return t[idx], y[idx]
 
+
+def _dec(t, y, n):
     return decimate(t, y, n)
 
 

@@ -767,8 +767,6 @@ def apply_online(rows: list, system) -> list | None:
     :class:`~pppauv_cosim.results.online_metrics.OnlineMetrics` (``system.online_metrics``,
     computed at every macro step) where it has them; sets ``source`` to "online (every macro
     step)" or "recorded samples". Returns the window rows (None without windows)."""
-    from .online_metrics import ONLINE_COLUMNS
-
     ob = getattr(system, "online_metrics", None)
     if ob is None or not getattr(ob, "ok", False) or getattr(ob, "finished", None) != "ok":
         for r in rows:
@@ -780,7 +778,7 @@ def apply_online(rows: list, system) -> list | None:
         if o is None:
             r["source"] = "recorded samples"
             continue
-        for k in ONLINE_COLUMNS + ("max_abs_e_after", "after_t"):
+        for k in tuple(ob.columns) + ("max_abs_e_after", "after_t"):
             if k in o and (o[k] is not None or k in ("residual_lo", "residual_hi",
                                                      "residual_rms")):
                 if k.startswith("residual") and r.get("residual_lo") is None:
@@ -797,13 +795,13 @@ def apply_online(rows: list, system) -> list | None:
 def apply_band_prediction(rows: list, system) -> None:
     """Add the measured residual half-band ``residual_band`` = max(|lo|, |hi|) (t ≥
     residual_after_t) and the floor model's prediction ``residual_pred`` (SPEC §12.1,
-    :mod:`pppauv_cosim.setup.floor_model`) for the steady state: evaluated with sup|U̇d|, sup|Ud|
+    :mod:`pppauv_cosim.floor_model`) for the steady state: evaluated with sup|U̇d|, sup|Ud|
     measured over the "after" window (t ≥ after_t; online metrics) and compared with the band
     of that window, ``residual_pred_ratio`` = residual_band_after / residual_pred (a law still in
     its transient after residual_after_t -- NTSMC settles in 90-150 s -- adds the τ-held start-up
     residual to ``residual_band``, README 'Deviations'). Without online metrics: the t ≥
     residual_after_t values."""
-    from ..setup import floor_model
+    from .. import floor_model
 
     for r in rows:
         r.setdefault("sup_Ud_dot", None)

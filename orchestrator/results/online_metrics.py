@@ -31,15 +31,14 @@ measure the response to a scenario event.
 Hook: :func:`attach` (called by execution.run.execute) adds the observer to a run; the metrics
 hook (``metrics.compute_and_write``) finds it as ``system.online_metrics``.
 
-May import: numpy, the standard library, execution.observers, results.metrics (pure functions).
+May import: numpy, the standard library, results.metrics (pure functions). The observer
+interface of execution.observers is followed by duck typing (results never imports execution).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-
-from ..execution.observers import Observer
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
 ANGLES = ("theta", "psi")
@@ -178,7 +177,7 @@ class _Acc:
         }
 
 
-class OnlineMetrics(Observer):
+class OnlineMetrics:
     """Master observer computing the metrics of :data:`ONLINE_COLUMNS` at every macro step.
 
     ``system``: the checked System; ``settings``: full-key metrics settings (see
@@ -209,6 +208,7 @@ class OnlineMetrics(Observer):
         self.ok = False
         self.error = None
         self.finished = None
+        self.columns = ONLINE_COLUMNS
 
     # -- set-up -----------------------------------------------------------------------------
     def start(self, master):
@@ -320,6 +320,12 @@ class OnlineMetrics(Observer):
         self._read_row(self.t0)
         self._counts_edge(self.t0, initial=True)
         self.ok = True
+
+    def sample(self, t, row):      # the recorder's samples are not needed
+        pass
+
+    def progress(self, m):
+        pass
 
     # -- per step ---------------------------------------------------------------------------
     def _read_row(self, t):

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import metrics as M
 from ..defaults import get_param
+from .figures import decimate  # noqa: F401  (min/max-preserving decimation, used by every figure)
 
 log = logging.getLogger(__name__)
 
@@ -37,29 +38,6 @@ ACC_UNIT = {"x": "m/s²", "y": "m/s²", "z": "m/s²", "theta": "rad/s²", "psi":
 
 # ----------------------------------------------------------------------------------------------
 # helpers
-
-
-def decimate(t, y, max_points: int):
-    """(t, y) with at most about ``max_points`` points: per bucket the samples at the minimum and
-    the maximum are kept (in time order), so peaks and envelopes survive. NaNs are kept as they
-    are only if the whole bucket is NaN."""
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    n = t.size
-    if max_points is None or n <= max_points or max_points < 4:
-        return t, y
-    nb = max_points // 2
-    b = int(math.ceil(n / nb))
-    m = (n // b) * b
-    yy = y[:m].reshape(-1, b)
-    with np.errstate(invalid="ignore"):
-        filled_lo = np.where(np.isnan(yy), np.inf, yy)
-        filled_hi = np.where(np.isnan(yy), -np.inf, yy)
-    base = np.arange(yy.shape[0]) * b
-    i_lo = base + np.argmin(filled_lo, axis=1)
-    i_hi = base + np.argmax(filled_hi, axis=1)
-    idx = np.unique(np.concatenate([i_lo, i_hi, np.arange(m, n), [0, n - 1]]))
-    return t[idx], y[idx]
 
 
 def _stride(n: int, max_points) -> int:

@@ -126,7 +126,7 @@ def _check_real_floor(system, inst, cfg, h):
     band). Below k_s·|Ũd|/Φ* but at or above |Ũd|/Φ* the equilibrium exists without the safety
     factor: a warning. Below |Ũd|/Φ* (no equilibrium against that residual): an error with
     floor_policy 'error', a warning with 'warn'."""
-    from . import floor_model
+    from .. import floor_model
 
     if cfg.law != "pp_iftsmc" or cfg.floor_policy == "off":
         return
