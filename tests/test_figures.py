@@ -142,3 +142,39 @@ def test_not_a_formation():
         vehicles = []
 
     assert F.formation_roles(S()) == (None, [])
+
+
+def test_comparison_residuals_on_a_log_axis_narrow_on_top(monkeypatch, tmp_path):
+    from pppauv_cosim.results import plots as P
+    from test_metrics import make_fake
+
+    series, system = make_fake()
+    series = dict(series)
+    key = f"{system.vehicles[1].controller}.Ud_hat_x"      # b: a 100x wider residual band
+    base = np.asarray(series[key], dtype=float)
+    series[key] = base + 100 * (np.max(np.abs(base)) + 1e-3) * np.sin(series["time"])
+    figs = []
+    monkeypatch.setattr(P, "_save", lambda fig, path, dpi: figs.append((path.name, fig)) or path)
+    P.make_plots(tmp_path, series, system, {"dpi": 50})
+    fig = dict(figs)["comparison.png"]
+    ax = fig.axes[2]                       # row x, column 3: the residual
+    assert ax.get_yscale() == "log" and len(ax.lines) == 2
+    widths = [float(np.max(ln.get_ydata())) for ln in ax.lines]
+    z = [ln.get_zorder() for ln in ax.lines]
+    assert z[int(np.argmin(widths))] > z[int(np.argmax(widths))]
+
+
+def test_summary_lists_per_channel_counts():
+    from pppauv_cosim.results import metrics as M
+    from test_metrics import make_fake
+
+    series, system = make_fake()
+    rows = M.compute_metrics(series, system)
+    for r in rows:
+        r.update(violations=1, margin_exits=2, rearms=3, channel_violations=0,
+                 channel_margin_exits=0, channel_rearms=0)
+    rows[0].update(channel_violations=1, channel_margin_exits=2, channel_rearms=3)
+    text = M.summary_text(rows, [], system)
+    assert "viol  exits  rearm" in text
+    line = next(x for x in text.splitlines() if "per channel [x y z theta psi]: violations" in x)
+    assert "violations (strict) 1 0 0 0 0; margin exits 2 0 0 0 0; re-arms 3 0 0 0 0" in line
