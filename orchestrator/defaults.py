@@ -44,7 +44,6 @@ _SHIPPED: dict[str, Any] = {
     "plots.zoom": 30.0,                 # s: the zoom on the transient in errors_<vehicle>.png
     "plots.animate": False,             # formation.gif (CLI --animate)
     "plots.animation_format": "gif",    # gif (Pillow) or mp4 (ffmpeg on PATH)
-    "plots.processes": 1,               # 2: every other figure in a forked process (os.fork)
 }
 
 defaults: dict[str, Any] = copy.deepcopy(_SHIPPED)

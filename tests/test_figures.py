@@ -124,19 +124,6 @@ def test_top_view_shapes(formation):
     assert all(len(ln.get_xdata()) == 4 for ln in shapes)          # a closed triangle
 
 
-def test_two_plotting_processes_write_the_same_figures(formation, tmp_path):
-    from pppauv_cosim.results import plots as P
-
-    out = {}
-    for n in (1, 2):
-        d = tmp_path / f"p{n}"
-        d.mkdir()
-        paths = P.make_plots(d, formation.series, formation.system, {"plots.processes": n})
-        out[n] = [p.name for p in paths]
-        assert all(p.stat().st_size > 1000 for p in paths)
-    assert out[1] == out[2] and "formation_top.png" in out[1]
-
-
 def test_not_a_formation():
     class S:
         vehicles = []

@@ -360,8 +360,7 @@ def make_plots(run_dir, series, system, settings=None) -> list:
     if vehicles and get_param("plots", "animate", settings=ctx.settings):
         fmt = str(get_param("plots", "animation_format", settings=ctx.settings))
         jobs.append((f"formation.{fmt}", plot_animation, (vehicles,)))
-    n_proc = int(get_param("plots", "processes", settings=ctx.settings))
-    return written + _run_jobs(ctx, jobs, n_proc)
+    return written + [p for p in (_run_one(ctx, *j) for j in jobs) if p is not None]
 
 
 def _run_one(ctx, name, fn, args):
@@ -370,47 +369,3 @@ def _run_one(ctx, name, fn, args):
     except Exception as exc:
         log.warning("plots: %s failed (%s: %s)", name, type(exc).__name__, exc)
         return None
-
-
-def _run_jobs(ctx, jobs, n_proc=2) -> list:
-    """Run the figure jobs; with ``n_proc`` = 2 (``plots.processes``) and os.fork, every other
-    job in a forked child (the figures are independent files; the Agg canvas needs no display),
-    which halves the wall time when a second core is free. Any problem with the child: its jobs
-    run here. Returns the paths written, in job order."""
-    import os
-
-    if n_proc < 2 or len(jobs) < 4 or not hasattr(os, "fork"):
-        return [p for p in (_run_one(ctx, *j) for j in jobs) if p is not None]
-    mine, theirs = jobs[0::2], jobs[1::2]
-    try:
-        r, w = os.pipe()
-        pid = os.fork()
-    except OSError:
-        return [p for p in (_run_one(ctx, *j) for j in jobs) if p is not None]
-    if pid == 0:                                  # child: its jobs, the names back, no cleanup
-        code = 0
-        try:
-            os.close(r)
-            done = [_run_one(ctx, *j) for j in theirs]
-            os.write(w, "\n".join(str(p) if p else "" for p in done).encode())
-        except BaseException:
-            code = 1
-        finally:
-            os._exit(code)
-    os.close(w)
-    out_mine = [_run_one(ctx, *j) for j in mine]
-    with os.fdopen(r, "rb") as fh:
-        data = fh.read().decode()
-    _, status = os.waitpid(pid, 0)
-    got = data.split("\n") if data else []
-    if status != 0 or len(got) != len(theirs):
-        log.warning("plots: the second plotting process failed; its figures are drawn here")
-        out_theirs = [_run_one(ctx, *j) for j in theirs]
-    else:
-        out_theirs = [Path(x) if x else None for x in got]
-    out = []
-    for k in range(len(jobs)):
-        p = out_mine[k // 2] if k % 2 == 0 else out_theirs[k // 2]
-        if p is not None:
-            out.append(Path(p))
-    return out
