@@ -54,9 +54,13 @@ class _Compiled(_alg.Algorithm):
         super().bind(master)
         self._fallback = None
         slots = list(master._ordered)
+        from . import derivatives
+
+        # input derivatives (execution.derivatives) wrap do_step: use the generic algorithm
         ok = all(s.rate == 1 for s in slots) and all(
             all(hasattr(s, a) for a in _NEEDED) for s in slots) and \
-            getattr(master, "events", None) is None     # scenario events: the generic loop
+            getattr(master, "events", None) is None and \
+            not derivatives.active(master)      # scenario events, input derivatives: the generic loop
         if not ok:
             self._fallback = self.generic()
             self._fallback.bind(master)

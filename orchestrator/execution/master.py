@@ -35,6 +35,7 @@ from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
 from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
+from . import derivatives
 from .observers import Observer
 from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status, extracted_dir, watch_fmpy_calls
 
@@ -382,6 +383,7 @@ class Master:
             self._instantiate()
             self._build_recording()
             self._initialize()
+            derivatives.install(self)
             for ob in self.observers:
                 ob.start(self)
             self._phase = ("reading outputs after initialization", None)
@@ -471,6 +473,7 @@ class Master:
         st_to = self.step_timeout
         clock = time.perf_counter
         progress = [ob for ob in self.observers if type(ob).progress is not Observer.progress]
+        stepping = [ob.step for ob in self.observers if type(ob).step is not Observer.step]
         pstride = max(1, n // 500)
         next_rec = rec
         next_prog = pstride
@@ -494,6 +497,8 @@ class Master:
             step(m, t)
             m1 = m + 1
             self.steps_done = m1
+            for ob_step in stepping:
+                ob_step(t0 + m1 * h)
             if m1 == next_rec or m1 == n:
                 tn = t0 + m1 * h
                 self.time = tn

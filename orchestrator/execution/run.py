@@ -19,6 +19,7 @@ from .result import RunResult, failure_fields
 
 from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
 from .master import Master, _Interrupt, _PythonWarningsToLog
+from . import derivatives
 from .observers import ProgressBar, TextProgress
 from .slots import _KIND_OF
 
@@ -91,6 +92,7 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
         "record_every": system.simulation.record_every,
         "order": list(system.order),
         "cycle_breaks": list(system.cycle_breaks),
+        "input_derivatives": derivatives.describe(system),
         "vehicles": [v.as_dict() for v in system.vehicles],
         "signals": system.signal_names,
         "fmus": {k: {"spec": f.spec, "path": str(f.path), "sha256": f.sha256,
@@ -236,7 +238,17 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     n_rows = system.simulation.n_steps // system.simulation.record_every + 2
     rec = recording.TimeseriesRecorder(run_dir, system.signal_names, kinds, expected_rows=n_rows,
                                        fmt=sc.outputs["format"], flush_seconds=flush_seconds)
-    master = Master(system, recorder=rec, observers=list(observers), log=emit, message_sink=sink,
+    observers = list(observers)
+    if postprocess:          # metrics at every macro step; a problem here never fails the run
+        try:
+            from ..results import online_metrics
+
+            online_metrics.attach(system, observers)
+        except Exception as exc:
+            system.online_metrics = None
+            emit(f"warning: online metrics unavailable ({type(exc).__name__}: {exc}); metrics "
+                 "come from the recorded samples")
+    master = Master(system, recorder=rec, observers=observers, log=emit, message_sink=sink,
                     beat=beat)
     failure = None
     write_error = None

@@ -68,9 +68,18 @@ COLUMNS = (
     "max_abs_e_after_settling", "after_t", "max_abs_e_after", "max_abs_w", "rho_final",
     "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
     "channel_violations", "channel_margin_exits", "channel_rearms",
-    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "ud_source",
-    "error_source", "missing",
+    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "sup_Ud_dot", "sup_Ud",
+    "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "residual_pred",
+    "residual_pred_ratio", "residual_model", "ud_source",
+    "error_source", "missing", "source",
 )
+#: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
+WINDOW_COLUMNS = ("window_start", "window_end", "vehicle", "channel", "settling_time", "iae",
+                  "max_abs_e", "max_abs_e_after_settling", "max_abs_w", "max_abs_U",
+                  "max_abs_tau", "residual_lo", "residual_hi", "residual_rms", "violations",
+                  "margin_exits", "rearms", "channel_violations", "channel_margin_exits",
+                  "channel_rearms")
+METRICS_WINDOWS_CSV = "metrics_windows.csv"
 
 # ----------------------------------------------------------------------------------------------
 # pure functions
@@ -501,6 +510,11 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "residual_hi": band_after(tc, r, t_res)[1] if r is not None else None,
                 "residual_rms": rms_after(tc, r, t_res) if r is not None else None,
                 "residual_after_t": t_res if r is not None else None,
+                "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None,
+                "residual_band_after": None, "sup_Ud_dot_after": None, "sup_Ud_after": None,
+                "residual_pred": None,
+                "residual_pred_ratio": None, "residual_model": None,
+                "source": "recorded samples",
                 "ud_source": ch["ud_source"], "error_source": ch["err_src"],
                 "missing": _fmt_missing(ch["missing"]),
             })
@@ -571,6 +585,7 @@ def comparison_rows(rows: list, system, settings=None) -> list:
         row["after_t"] = first["after_t"]
         row["residual_after_t"] = first["residual_after_t"]
         row["violations"] = first["violations"]
+        row["margin_exits"] = first.get("margin_exits")
         row["rearms"] = first["rearms"]
         row["ud_source"] = first["ud_source"]
         out.append(row)
@@ -643,7 +658,7 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
     lines = [f"metrics per channel [x y z theta psi]: t_settle = time to stay within "
              f"{tol_p:g} m / {tol_a:g} rad; max|e| over t >= {r0['after_t']:.6g} s"]
     label = {c["vehicle"]: c["label"] for c in comparison or []}
-    header = ["vehicle", "t_settle [s]", "max|e| after", "max|U|", "viol", "rearm"]
+    header = ["vehicle", "t_settle [s]", "max|e| after", "max|U|", "viol", "exits", "rearm"]
     body = []
     for name, ch in by_v.items():
         rs = [ch[c] for c in CHANNELS if c in ch]
@@ -651,8 +666,20 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
                      " ".join(f"{_n(r['settling_time'], 4):>5}" for r in rs),
                      " ".join(f"{_n(r['max_abs_e_after'], 2):>7}" for r in rs),
                      " ".join(f"{_n(r['max_abs_U'], 3):>4}" for r in rs),
-                     _n(rs[0]["violations"]), _n(rs[0]["rearms"])])
+                     _n(rs[0]["violations"]), _n(rs[0].get("margin_exits")),
+                     _n(rs[0]["rearms"])])
     lines += _table(header, body)
+    lines[0] += (" (exact at every macro step)" if r0.get("source", "").startswith("online")
+                 else " (from the recorded samples)")
+    # SPEC §12.3: strict violations, margin exits and re-arms per channel, when any occurred
+    for name, ch in by_v.items():
+        rs = [ch[c] for c in CHANNELS if c in ch]
+        if any((r.get(f"channel_{k}") or 0) for r in rs for k in ("violations", "margin_exits",
+                                                                   "rearms")):
+            lines.append(f"  {name}: per channel [x y z theta psi]: violations (strict) "
+                         + " ".join(_n(r.get("channel_violations")) for r in rs)
+                         + "; margin exits " + " ".join(_n(r.get("channel_margin_exits")) for r in rs)
+                         + "; re-arms " + " ".join(_n(r.get("channel_rearms")) for r in rs))
     band = [(n, [ch[c] for c in CHANNELS if c in ch]) for n, ch in by_v.items()]
     known = [(n, rs) for n, rs in band if rs[0]["residual_lo"] is not None]
     if known:
@@ -661,6 +688,14 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
         body = [[n, " ".join(f"{'[' + _n(r['residual_lo'], 2) + ', ' + _n(r['residual_hi'], 2) + ']':>20}"
                              for r in rs), rs[0]["ud_source"]] for n, rs in known]
         lines += ["  " + x for x in _table(["vehicle", "band", "true Ud"], body)]
+        pred = [(n, rs) for n, rs in known if rs[0].get("residual_pred") is not None]
+        if pred:
+            lines.append("  predicted half-band (floor model, SPEC §12.1) and (measured/predicted, "
+                         f"t >= {r0['after_t']:.6g} s):")
+            for n, rs in pred:
+                lines.append(f"  {n:<12} " + " ".join(
+                    f"{_n(r.get('residual_pred'), 2):>8} ({_n(r.get('residual_pred_ratio'), 3)})"
+                    for r in rs) + f"  [{rs[0].get('residual_model')}]")
     for n, rs in band:
         if rs[0]["residual_lo"] is None:
             lines.append(f"  {n}: no residual band ({rs[0]['ud_source']})")
@@ -689,8 +724,12 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     run_dir = Path(run_dir)
     settings = merged_settings(system, settings)
     rows = compute_metrics(series, system, settings)
+    windows = apply_online(rows, system)
+    apply_band_prediction(rows, system)
     comp = comparison_rows(rows, system, settings)
     write_csv(run_dir / METRICS_CSV, rows, COLUMNS)
+    if windows is not None:
+        write_csv(run_dir / METRICS_WINDOWS_CSV, windows, WINDOW_COLUMNS)
     if comp:
         write_csv(run_dir / COMPARISON_CSV, comp)
     resolved = {k: get_param("metrics", k, settings=settings)
@@ -698,9 +737,22 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
                           "residual_after", "residual_fraction")}
     vehicles = [vehicle_info(system, v, series, settings)
                 for v in getattr(system, "vehicles", []) or []]
+    resolved["windows"] = get_param("metrics", "windows", settings=settings)
+    resolved["source"] = rows[0]["source"] if rows else None
+    online = getattr(system, "online_metrics", None)
+    resolved["online_error"] = getattr(online, "error", None)
+    if online is not None and getattr(online, "ok", False):   # counters at the run's end
+        for info in vehicles:
+            for r in rows:
+                if r["vehicle"] == info["vehicle"]:
+                    for k in ("violations", "rearms", "margin_exits"):
+                        info[k] = r[k]
+                        info[f"channel_{k}"][r["channel"]] = r[f"channel_{k}"]
     doc = {"settings": resolved, "vehicles": vehicles, "rows": rows,
+           "windows": windows,
            "comparison": comp or None, "varied_parameters": varied_parameters(system),
            "files": {"metrics": METRICS_CSV, "comparison": COMPARISON_CSV if comp else None,
+                     "windows": METRICS_WINDOWS_CSV if windows is not None else None,
                      "summary": SUMMARY_TXT}}
     write_json_atomic(run_dir / METRICS_JSON, doc)
     text = summary_text(rows, comp, system, settings)
@@ -708,6 +760,61 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     if echo:
         print(text, end="")
     return text
+
+
+def apply_online(rows: list, system) -> list | None:
+    """Replace the sample-based values of ``rows`` by those of the run's
+    :class:`~pppauv_cosim.results.online_metrics.OnlineMetrics` (``system.online_metrics``,
+    computed at every macro step) where it has them; sets ``source`` to "online (every macro
+    step)" or "recorded samples". Returns the window rows (None without windows)."""
+    ob = getattr(system, "online_metrics", None)
+    if ob is None or not getattr(ob, "ok", False) or getattr(ob, "finished", None) != "ok":
+        for r in rows:
+            r["source"] = "recorded samples"
+        return None
+    by = {(r["vehicle"], r["channel"]): r for r in ob.rows()}
+    for r in rows:
+        o = by.get((r["vehicle"], r["channel"]))
+        if o is None:
+            r["source"] = "recorded samples"
+            continue
+        for k in tuple(ob.columns) + ("max_abs_e_after", "after_t"):
+            if k in o and (o[k] is not None or k in ("residual_lo", "residual_hi",
+                                                     "residual_rms")):
+                if k.startswith("residual") and r.get("residual_lo") is None:
+                    continue        # the true Ud is not known: no band (ud_source says why)
+                r[k] = o[k]
+        if r.get("residual_lo") is None:
+            for k in ("sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
+                      "sup_Ud_after"):
+                r[k] = None
+        r["source"] = "online (every macro step)"
+    return ob.window_rows() if ob.windows else None
+
+
+def apply_band_prediction(rows: list, system) -> None:
+    """Add the measured residual half-band ``residual_band`` = max(|lo|, |hi|) (t ≥
+    residual_after_t) and the floor model's prediction ``residual_pred`` (SPEC §12.1,
+    :mod:`pppauv_cosim.floor_model`) for the steady state: evaluated with sup|U̇d|, sup|Ud|
+    measured over the "after" window (t ≥ after_t; online metrics) and compared with the band
+    of that window, ``residual_pred_ratio`` = residual_band_after / residual_pred (a law still in
+    its transient after residual_after_t -- NTSMC settles in 90-150 s -- adds the τ-held start-up
+    residual to ``residual_band``, README 'Deviations'). Without online metrics: the t ≥
+    residual_after_t values."""
+    from .. import floor_model
+
+    for r in rows:
+        r.setdefault("sup_Ud_dot", None)
+        lo, hi = r.get("residual_lo"), r.get("residual_hi")
+        r["residual_band"] = (max(abs(lo), abs(hi)) if lo is not None and hi is not None
+                              and math.isfinite(lo) and math.isfinite(hi) else None)
+        steady = r.get("residual_band_after") is not None and r.get("sup_Ud_dot_after")
+        udd = r.get("sup_Ud_dot_after") if steady else r.get("sup_Ud_dot")
+        udm = r.get("sup_Ud_after") if steady else r.get("sup_Ud")
+        band = r.get("residual_band_after") if steady else r["residual_band"]
+        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm)
+        r["residual_pred"], r["residual_model"] = pred, model
+        r["residual_pred_ratio"] = (band / pred if pred and band is not None else None)
 
 
 def load_metrics(run_dir) -> dict:

@@ -28,6 +28,7 @@ import numpy as np
 from . import metrics as M
 from .event_marks import mark_events
 from ..defaults import get_param
+from .figures import decimate  # noqa: F401  (min/max-preserving decimation, used by every figure)
 
 log = logging.getLogger(__name__)
 
@@ -38,29 +39,6 @@ ACC_UNIT = {"x": "m/s²", "y": "m/s²", "z": "m/s²", "theta": "rad/s²", "psi":
 
 # ----------------------------------------------------------------------------------------------
 # helpers
-
-
-def decimate(t, y, max_points: int):
-    """(t, y) with at most about ``max_points`` points: per bucket the samples at the minimum and
-    the maximum are kept (in time order), so peaks and envelopes survive. NaNs are kept as they
-    are only if the whole bucket is NaN."""
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    n = t.size
-    if max_points is None or n <= max_points or max_points < 4:
-        return t, y
-    nb = max_points // 2
-    b = int(math.ceil(n / nb))
-    m = (n // b) * b
-    yy = y[:m].reshape(-1, b)
-    with np.errstate(invalid="ignore"):
-        filled_lo = np.where(np.isnan(yy), np.inf, yy)
-        filled_hi = np.where(np.isnan(yy), -np.inf, yy)
-    base = np.arange(yy.shape[0]) * b
-    i_lo = base + np.argmin(filled_lo, axis=1)
-    i_hi = base + np.argmax(filled_hi, axis=1)
-    idx = np.unique(np.concatenate([i_lo, i_hi, np.arange(m, n), [0, n - 1]]))
-    return t[idx], y[idx]
 
 
 def _stride(n: int, max_points) -> int:
@@ -98,6 +76,7 @@ class _Ctx:
         self.settings = M.merged_settings(system, settings)
         self.dpi = get_param("plots", "dpi", settings=self.settings)
         self.max_points = int(get_param("plots", "max_points", settings=self.settings))
+        self.zoom = float(get_param("plots", "zoom", settings=self.settings))
         t = np.asarray(series.get("time", ()), dtype=float)
         self.t = t
         after = get_param("plots", "tail_after", settings=self.settings)
@@ -179,43 +158,49 @@ def plot_trajectories(ctx: _Ctx, vehicles, path: Path) -> Path | None:
 
 
 def plot_errors(ctx: _Ctx, v, path: Path) -> Path | None:
-    """Tracking error per channel inside ±ρ (the controller's envelope), whole run and tail."""
+    """Per channel: |e| against ρ on a log axis over the whole run and a zoom on the first
+    ``plots.zoom`` s; strict violations and re-arms marked; ρ only for a
+    law with a prescribed envelope (:func:`pppauv_cosim.results.figures.envelope_figure`)."""
+    from .figures import envelope_figure
+
     sig = ctx.sig(v)
     chs = sig["channels"]
     if all(chs[c]["e"] is None for c in M.CHANNELS):
         log.warning("plots: %s has no tracking error signals; %s skipped", v.name, path.name)
         return None
-    fig, axes = _figure(5, 2)
-    for i, c in enumerate(M.CHANNELS):
-        ch = chs[c]
-        for j, ax in enumerate(axes[i]):
-            e, et = ch["e"], ch["e_t"]
-            if e is None:
-                ax.text(0.5, 0.5, "no signal", transform=ax.transAxes, ha="center")
-                continue
-            t0 = ctx.t_after if j == 1 else -np.inf
-            te, ye = _tail(et, e, t0)
-            ctx.line(ax, te, ye, color="C0", lw=1.0, label="e")
-            if ch["rho"] is not None:
-                tr, r = _tail(sig["tc"], ch["rho"], t0)
-                m = r > 0
-                ctx.line(ax, tr[m], r[m], color="C3", lw=0.9, ls="--", label="±ρ")
-                ctx.line(ax, tr[m], -r[m], color="C3", lw=0.9, ls="--")
-                if j == 1 and np.any(m) and ye.size:
-                    lim = 1.15 * max(float(np.max(r[m])), float(np.max(np.abs(ye))))
-                    if lim > 0 and math.isfinite(lim):
-                        ax.set_ylim(-lim, lim)
-            ax.grid(True, alpha=0.3)
-            if j == 0:
-                ax.set_ylabel("e " + CH_LABEL[c])
-        if i == 0:
-            axes[0, 0].set_title(f"{v.name}: tracking errors and envelope")
-            axes[0, 1].set_title(f"t ≥ {ctx.t_after:.6g} s")
-            axes[0, 0].legend(loc="upper right", fontsize="small")
-    axes[-1, 0].set_xlabel("t [s]")
-    axes[-1, 1].set_xlabel("t [s]")
+    fig, axes = envelope_figure(ctx.series, sig, v, zoom=ctx.zoom, t_after=ctx.t_after,
+                                max_points=ctx.max_points)
     mark_events(axes, ctx.run_dir / "events.csv")   # scenario events (issue 15)
     return _save(fig, path, ctx.dpi)
+
+
+def plot_formation(ctx: _Ctx, vehicles, kind: str, path: Path) -> Path | None:
+    """Formation figures (:mod:`pppauv_cosim.results.figures`): ``kind`` 'frame' (followers in
+    the leader's frame against their slots), 'distances', 'top' (shape at several instants)."""
+    from . import figures as F
+
+    leader, followers = F.formation_roles(ctx.system)
+    if leader is None:
+        return None
+    sigs = {v.name: ctx.sig(v) for v in vehicles}
+    if kind == "frame":
+        fig, _ = F.formation_frame_figure(ctx.t, sigs, leader, followers, ctx.max_points)
+    elif kind == "distances":
+        fig, _ = F.distances_figure(ctx.t, sigs, [leader] + followers, ctx.max_points)
+    else:
+        fig, _ = F.formation_top_figure(ctx.t, sigs, [leader] + followers)
+    return _save(fig, path, ctx.dpi)
+
+
+def plot_animation(ctx: _Ctx, vehicles, path: Path) -> Path | None:
+    """The formation as an animation (``plots.animate``; GIF with Pillow, MP4 with ffmpeg)."""
+    from . import figures as F
+
+    leader, followers = F.formation_roles(ctx.system)
+    order = [leader] + followers if leader is not None else list(vehicles)
+    sigs = {v.name: ctx.sig(v) for v in order}
+    p = F.animate_formation(ctx.t, sigs, order, path)
+    return Path(p) if p else None
 
 
 def plot_control(ctx: _Ctx, v, path: Path) -> Path | None:
@@ -299,8 +284,15 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
                 m = ae > 0
                 ctx.line(axes[i, 1], ch["e_t"][m], ae[m], color=col, lw=0.8)
             if with_res and ch["residual"] is not None:
+                # |Ud − Ûd| on a log axis, the widest band first (drawn underneath): a ±0.005
+                # band stays visible next to a ±0.4 one
                 tr, rr = _tail(s["tc"], ch["residual"], ctx.t_res)
-                ctx.line(axes[i, 2], tr, rr, color=col, lw=0.7, alpha=0.85)
+                ar = np.abs(rr)
+                mr = ar > 0
+                width = float(np.max(ar)) if ar.size else 0.0
+                tt, yy = decimate(tr[mr], ar[mr], ctx.max_points)
+                axes[i, 2].plot(tt, yy, color=col, lw=0.7, alpha=0.9,
+                                zorder=3 + 1.0 / (1.0 + width))
     for i, c in enumerate(M.CHANNELS):
         axes[i, 0].set_ylabel("e " + CH_LABEL[c])
         axes[i, 1].set_yscale("log")
@@ -312,7 +304,12 @@ def plot_comparison(ctx: _Ctx, vehicles, labels: dict, path: Path) -> Path | Non
     axes[0, 0].set_title("tracking error e")
     axes[0, 1].set_title("|e| (log; dotted: settling tolerance)")
     if with_res:
-        axes[0, 2].set_title(f"observer residual Ud − Ûd, t ≥ {ctx.t_res:.6g} s")
+        axes[0, 2].set_title(f"observer residual |Ud − Ûd| (log), t ≥ {ctx.t_res:.6g} s")
+        from .figures import _log_axis
+
+        for i in range(5):
+            if axes[i, 2].lines:
+                _log_axis(axes[i, 2])
     axes[0, 0].legend(loc="upper right", fontsize="small")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
@@ -360,11 +357,20 @@ def make_plots(run_dir, series, system, settings=None) -> list:
                   for v in vehicles if v.controller}
         cmp_v = [v for v in vehicles if v.controller]
         jobs.append(("comparison.png", plot_comparison, (cmp_v, labels)))
-    for name, fn, args in jobs:
-        try:
-            p = fn(ctx, *args, ctx.run_dir / name)
-            if p is not None:
-                written.append(p)
-        except Exception as exc:
-            log.warning("plots: %s failed (%s: %s)", name, type(exc).__name__, exc)
-    return written
+    from .figures import formation_roles
+
+    if vehicles and formation_roles(system)[0] is not None:
+        for kind in ("frame", "distances", "top"):
+            jobs.append((f"formation_{kind}.png", plot_formation, (vehicles, kind)))
+    if vehicles and get_param("plots", "animate", settings=ctx.settings):
+        fmt = str(get_param("plots", "animation_format", settings=ctx.settings))
+        jobs.append((f"formation.{fmt}", plot_animation, (vehicles,)))
+    return written + [p for p in (_run_one(ctx, *j) for j in jobs) if p is not None]
+
+
+def _run_one(ctx, name, fn, args):
+    try:
+        return fn(ctx, *args, ctx.run_dir / name)
+    except Exception as exc:
+        log.warning("plots: %s failed (%s: %s)", name, type(exc).__name__, exc)
+        return None

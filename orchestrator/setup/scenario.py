@@ -76,6 +76,9 @@ SIMULATION = {
                                          "of an instance) [s], 0 = none"),
     "real_time": Field("number", 0.0, "pace the run: simulated time advances at real_time x "
                                       "wall-clock time (0 = as fast as possible)"),
+    "input_derivatives": Field("str", "auto", "first-order FMI input derivatives where the source "
+                               "declares maxOutputDerivativeOrder >= 1 and the target "
+                               "canInterpolateInputs", ("auto", "off")),
 }
 INSTANCE = {
     "fmu": Field("str", None, "name of an entry of [fmus] (required)"),
@@ -174,6 +177,7 @@ class SimulationSpec:
     step_timeout: float = 0.0
     record_every: int = 1
     real_time: float = 0.0          # pacing factor, 0 = none (execution.pacing)
+    input_derivatives: str = "auto"
 
 
 @dataclass
@@ -763,6 +767,12 @@ def _results_section(ctx, data, sec) -> dict:
             raise ctx.err(key, f"must be finite, got {v}")
         if isinstance(v, dict):
             raise ctx.err(key, f"expected a value, got a table {_show(v)}")
+        if key == "metrics.windows":
+            from ..results.online_metrics import check_windows
+
+            problem = check_windows(v)
+            if problem:
+                raise ctx.err(key, problem, "write e.g. windows = [[0.0, 30.0], [500.0, 560.0]]")
         out[k] = v
     return out
 
@@ -813,7 +823,8 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
-                       step_timeout=sim["step_timeout"], real_time=sim["real_time"])
+                       step_timeout=sim["step_timeout"], real_time=sim["real_time"],
+                       input_derivatives=sim["input_derivatives"])
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 
