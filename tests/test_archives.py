@@ -167,7 +167,7 @@ def test_a_foreign_architecture_is_named_at_setup(fixture_fmus, work):
 
 
 def test_binary_problem_knows_mach_o_and_pe():
-    from pppauv_cosim.setup.system import _binary_problem
+    from pppauv_cosim.setup.fmu_files import _binary_problem
 
     pe = bytearray(256)
     pe[:2] = b"MZ"
