@@ -453,6 +453,9 @@ class Master:
                           kind="interrupted", how={"signal": signame})
 
     def _loop(self, interrupt, timeout, wall0):
+        from . import cloop    # the compiled loop (simulation.master), when it supports the system
+        if cloop.take_over(self, interrupt, timeout, wall0):
+            return
         step = self.algorithm.step
         self.algorithm.bind(self)
         t0, h, n = self.t0, self.h, self.n_steps

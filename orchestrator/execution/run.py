@@ -212,7 +212,8 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                       "realtime_factor": (sim_t / wall) if wall > 0 else None,
                       "timeseries": recording.CSV_NAME,
                       "timeseries_sha256": recording.file_sha256(rec.final),
-                      "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+                      "execution": meta.get("execution", "in-process"), "pid": os.getpid(),
+                      "master": getattr(master, "loop_kind", None)}
             if status["execution"] == "worker":    # this is the worker; pid = the supervisor
                 status.update(pid=os.getppid(), worker_pid=os.getpid())
             if failure is not None and getattr(failure, "traceback", None):

@@ -206,6 +206,18 @@ class TimeseriesRecorder:
     def write(self, t: float, values) -> None:
         """Append one row (``values`` in column order)."""
         self._fh.write(f"{t!r},{','.join(map(repr, values))}\n" if values else f"{t!r}\n")
+        self._keep(t, values)
+        self._flushed()
+
+    def write_block(self, text: str, block) -> None:
+        """Append rows given as their CSV text (what :meth:`write` writes for them, e.g. made by
+        the compiled loop, execution/cloop.c) and as a 2-D array (time, values) per row."""
+        self._fh.write(text)
+        for r in block:
+            self._keep(float(r[0]), r[1:])
+        self._flushed()
+
+    def _keep(self, t, values) -> None:
         if self.rows % self._mstride == 0:
             if self._mrows == self._cap:
                 self._thin()
@@ -216,6 +228,8 @@ class TimeseriesRecorder:
                 self._mrows += 1
         self.rows += 1
         self.last_time = t
+
+    def _flushed(self) -> None:
         if not self._flush_seconds:
             self._fh.flush()
             return

@@ -59,6 +59,9 @@ SIMULATION = {
     "stop": Field("number", 1500.0, "stop time [s]"),
     "step": Field("number", 0.01, "macro (communication) step h [s]"),
     "algorithm": Field("str", "gauss-seidel", "master algorithm", ("gauss-seidel", "jacobi")),
+    "master": Field("str", "auto", "the loop that runs the algorithm: 'compiled' (C, "
+                               "execution/cloop.c), 'python' (the reference) or 'auto' (compiled "
+                               "when it supports the system)", ("auto", "python", "compiled")),
     "output_interval": Field("number", None, "recording interval [s] (default max(0.1, step))"),
     "seed": Field("int", 1, "seed of numpy.random.default_rng for drawn initial states"),
     "order": Field("str_list", None, "explicit Gauss-Seidel order (all instance names)"),
@@ -197,6 +200,7 @@ class SimulationSpec:
     n_steps: int = 0
     step_timeout: float = 0.0
     record_every: int = 1
+    master: str = "auto"
 
 
 @dataclass
@@ -231,7 +235,8 @@ class Scenario:
             "simulation": {"start": sim.start, "stop": sim.stop, "step": sim.step,
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
                            "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
-                           "step_timeout": sim.step_timeout, "n_steps": sim.n_steps},
+                           "step_timeout": sim.step_timeout, "n_steps": sim.n_steps,
+                           "master": sim.master},
             "fmus": dict(self.fmus),
             "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
                               "start": dict(i.start)} for n, i in self.instances.items()},
@@ -811,7 +816,7 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
-                       step_timeout=sim["step_timeout"])
+                       step_timeout=sim["step_timeout"], master=sim["master"])
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 

@@ -1,0 +1,417 @@
+/* The compiled master loop (issue 10 item 5): K macro steps of the Gauss-Seidel or Jacobi
+ * schedule of pppauv_cosim.execution.algorithms, entirely in C, through the fmi2 function
+ * pointers of each instance (loaded by fmpy), on the master's own ctypes buffers.
+ *
+ * It makes exactly the FMI calls of the Python reference (algorithms.GaussSeidel / Jacobi and
+ * Master._loop / Master._sample), in the same order, with the same arguments, and applies the
+ * connections' gain and offset with the same floating-point operations (x * gain + offset,
+ * compiled with -ffp-contract=off: no fused multiply-add), so the results are bit-identical.
+ * What it also does like the Python master:
+ *   - the heartbeat (HB_STEP, HB_TIME, HB_INST, HB_ROWS written into the same double array, a
+ *     shared mmap in a worker process) and the stop-request word HB_STOP checked at the start of
+ *     every macro step;
+ *   - the non-finite checks of connected Real outputs after each instance's step and of recorded
+ *     Real values at each sample;
+ *   - per-step wall time against simulation.step_timeout (in-process check after the step);
+ *   - recording at the output interval: the row in signal order into a numeric buffer and, when
+ *     a formatter is given (CPython's PyOS_double_to_string, the function behind repr(float)),
+ *     as the CSV line the Python recorder writes (repr of every value) into a text buffer.
+ * On an FMI error (status > fmi2Warning), a non-finite value, a stop request or a slow step it
+ * returns to Python with what happened (instance, call, status, time, step); Python raises the
+ * master's own failure exceptions, so status.json is written by the unchanged code.
+ *
+ * Python side: pppauv_cosim.execution.cloop (the ctypes structures mirror the ones below). */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <string.h>
+#ifdef _WIN32
+#include <windows.h>
+#else
+#include <time.h>
+#endif
+
+#if defined(_WIN32)
+#define CL_EXPORT __declspec(dllexport)
+#else
+#define CL_EXPORT __attribute__((visibility("default")))
+#endif
+
+typedef int (*values_fn)(void *c, const unsigned int *vr, size_t n, void *v);
+typedef int (*dostep_fn)(void *c, double t, double h, int no_set_prior);
+typedef char *(*format_fn)(double x, char code, int precision, int flags, int *type);
+typedef void (*free_fn)(void *p);
+typedef int (*gil_ensure_fn)(void);
+typedef void (*gil_release_fn)(int state);
+
+/* one fmi2Set* or fmi2Get* call: function, value references, count, buffer, kind 0 R, 1 I, 2 B */
+typedef struct {
+    values_fn fn;
+    void *comp;
+    const unsigned int *vr;
+    size_t n;
+    void *buf;
+    int kind;
+    int slot;
+} cl_io;
+
+/* one link segment: dst[0:n] = src[0:n] (elem 8 = double, 4 = int), or x * gain + offset */
+typedef struct {
+    void *dst;
+    const void *src;
+    size_t n;
+    int elem;
+    const double *gain;      /* NULL: a plain copy */
+    const double *offset;
+} cl_link;
+
+typedef struct {
+    void *comp;
+    dostep_fn do_step;
+    long long rate;
+    double h;                /* the slot's step h * rate (the Python float) */
+    double index;            /* heartbeat HB_INST value */
+    int in0, in1;            /* sets: io[in0:in1] */
+    int out0, out1;          /* gets: io[out0:out1] */
+    const double *rbuf;      /* connected Real outputs (finite check), or NULL */
+    int rn;
+    int sn0, sn1;            /* snapshot links (Gauss-Seidel, read at the step's start) */
+    int ft0, ft1;            /* feedthrough links (Gauss-Seidel, read before the slot steps) */
+    int al0, al1;            /* every link (Jacobi) */
+} cl_slot;
+
+typedef struct {
+    int nslots;
+    cl_slot *slots;
+    cl_io *io;
+    cl_link *links;
+    int jacobi;
+    double t0, h;
+    long long n_steps, rec_every;
+    volatile double *beat;
+    int hb_step, hb_time, hb_inst, hb_rows, hb_stop;
+    double step_timeout;     /* s, 0 = none */
+    /* recording */
+    int nrec;
+    cl_io *rec;              /* the recording's get calls, concatenated in this order */
+    int nconcat;
+    double *concat;          /* scratch: the values of rec in call order */
+    int nsig;
+    const int *perm;         /* signal j -> position in concat */
+    const int *sig_kind;     /* signal j -> 0 R, else integer */
+    double *rows;            /* rows_cap x (nsig + 1): time, signals */
+    int rows_cap;
+    char *text;              /* CSV text of the rows (if fmt) */
+    size_t text_cap;
+    format_fn fmt;
+    free_fn pyfree;
+    gil_ensure_fn gil_ensure;
+    gil_release_fn gil_release;
+    double rows_total;       /* rows recorded so far (HB_ROWS) */
+} cl_ctx;
+
+enum { CL_OK = 0, CL_STOP = 1, CL_FMI = 2, CL_NONFINITE = 3, CL_NONFINITE_REC = 4,
+       CL_STEP_TIMEOUT = 5, CL_TEXT_FULL = 6 };
+enum { CALL_SET = 0, CALL_DOSTEP = 1, CALL_GET = 2, CALL_GET_REC = 3 };
+
+typedef struct {
+    int code;
+    int slot;                /* index in ctx->slots (or -1) */
+    int call;                /* CALL_* */
+    int kind;                /* io kind of a failed get */
+    int status;              /* FMI status */
+    int var;                 /* rbuf index (CL_NONFINITE) or concat position (CL_NONFINITE_REC) */
+    double t;                /* time of the failure as the Python master names it */
+    double value;            /* the non-finite value */
+    double took;             /* CL_STEP_TIMEOUT: wall seconds of the step */
+    long long m;             /* macro step being executed (or the step that failed) */
+    long long m_done;        /* macro steps completed */
+    int rows;                /* rows in ctx->rows / ctx->text from this call */
+    int pad;
+    size_t text_len;
+} cl_result;
+
+static double now_s(void)
+{
+#ifdef _WIN32
+    LARGE_INTEGER f, c;
+    QueryPerformanceFrequency(&f);
+    QueryPerformanceCounter(&c);
+    return (double)c.QuadPart / (double)f.QuadPart;
+#else
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+#endif
+}
+
+static void copy_links(const cl_link *L, int a, int b)
+{
+    for (int i = a; i < b; i++) {
+        const cl_link *k = &L[i];
+        if (k->gain == NULL) {
+            memcpy(k->dst, k->src, k->n * (size_t)k->elem);
+        } else {
+            double *d = (double *)k->dst;
+            const double *s = (const double *)k->src;
+            for (size_t j = 0; j < k->n; j++)
+                d[j] = s[j] * k->gain[j] + k->offset[j];
+        }
+    }
+}
+
+static int set_inputs(cl_ctx *C, int si, double t, cl_result *r)
+{
+    const cl_slot *s = &C->slots[si];
+    for (int i = s->in0; i < s->in1; i++) {
+        const cl_io *io = &C->io[i];
+        int st = io->fn(io->comp, io->vr, io->n, io->buf);
+        if (st > 1) {
+            r->code = CL_FMI; r->slot = si; r->call = CALL_SET; r->kind = io->kind;
+            r->status = st; r->t = t;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int read_outputs(cl_ctx *C, int si, double t, cl_result *r)
+{
+    const cl_slot *s = &C->slots[si];
+    for (int i = s->out0; i < s->out1; i++) {
+        const cl_io *io = &C->io[i];
+        int st = io->fn(io->comp, io->vr, io->n, io->buf);
+        if (st > 1) {
+            r->code = CL_FMI; r->slot = si; r->call = CALL_GET; r->kind = io->kind;
+            r->status = st; r->t = t;
+            return 1;
+        }
+    }
+    if (s->rbuf != NULL) {
+        for (int i = 0; i < s->rn; i++) {
+            double v = s->rbuf[i];
+            if (!isfinite(v)) {
+                r->code = CL_NONFINITE; r->slot = si; r->var = i; r->value = v; r->t = t;
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+static int do_step(cl_ctx *C, int si, double t, double hs, cl_result *r)
+{
+    const cl_slot *s = &C->slots[si];
+    int st = s->do_step(s->comp, t, hs, 1);
+    if (st > 1) {
+        r->code = CL_FMI; r->slot = si; r->call = CALL_DOSTEP; r->status = st; r->t = t;
+        return 1;
+    }
+    return 0;
+}
+
+static inline double slot_h(const cl_slot *s, long long m, long long n, double h)
+{
+    return (m + s->rate <= n) ? s->h : (double)(n - m) * h;
+}
+
+/* one macro step m at t (algorithms.GaussSeidel.step / Jacobi.step) */
+static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
+{
+    const long long n = C->n_steps;
+    const double h = C->h;
+    volatile double *beat = C->beat;
+    const int ns = C->nslots;
+    if (!C->jacobi) {
+        for (int i = 0; i < ns; i++) {
+            const cl_slot *s = &C->slots[i];
+            if (m % s->rate == 0)
+                copy_links(C->links, s->sn0, s->sn1);
+        }
+        for (int i = 0; i < ns; i++) {
+            const cl_slot *s = &C->slots[i];
+            if (m % s->rate != 0)
+                continue;
+            copy_links(C->links, s->ft0, s->ft1);
+            beat[C->hb_inst] = s->index;
+            if (set_inputs(C, i, t, r))
+                return 1;
+            double hs = slot_h(s, m, n, h);
+            if (do_step(C, i, t, hs, r))
+                return 1;
+            if (read_outputs(C, i, t + hs, r))
+                return 1;
+        }
+        return 0;
+    }
+    for (int i = 0; i < ns; i++) {
+        const cl_slot *s = &C->slots[i];
+        if (m % s->rate != 0)
+            continue;
+        beat[C->hb_inst] = s->index;
+        copy_links(C->links, s->al0, s->al1);
+        if (set_inputs(C, i, t, r))
+            return 1;
+    }
+    for (int i = 0; i < ns; i++) {
+        const cl_slot *s = &C->slots[i];
+        if (m % s->rate != 0)
+            continue;
+        double hs = slot_h(s, m, n, h);
+        beat[C->hb_inst] = s->index;
+        if (do_step(C, i, t, hs, r))
+            return 1;
+    }
+    for (int i = 0; i < ns; i++) {
+        const cl_slot *s = &C->slots[i];
+        if (m % s->rate != 0)
+            continue;
+        double hs = slot_h(s, m, n, h);
+        beat[C->hb_inst] = s->index;
+        if (read_outputs(C, i, t + hs, r))
+            return 1;
+    }
+    return 0;
+}
+
+/* append repr(x) (CPython's float repr) or the integer to the text buffer */
+static int put_value(cl_ctx *C, char **p, char *end, double x, int integer)
+{
+    if (integer) {
+        int k = snprintf(*p, (size_t)(end - *p), "%d", (int)x);
+        if (k < 0 || k >= end - *p)
+            return 1;
+        *p += k;
+        return 0;
+    }
+    char *s = C->fmt(x, 'r', 0, 2 /* Py_DTSF_ADD_DOT_0 */, NULL);
+    if (s == NULL)
+        return 1;
+    size_t k = strlen(s);
+    int full = (ptrdiff_t)k >= end - *p;
+    if (!full) {
+        memcpy(*p, s, k);
+        *p += k;
+    }
+    C->pyfree(s);
+    return full;
+}
+
+/* Master._sample(tn): the recording's gets, the finite check, the row */
+static int sample(cl_ctx *C, double tn, cl_result *r)
+{
+    volatile double *beat = C->beat;
+    int pos = 0;
+    for (int i = 0; i < C->nrec; i++) {
+        const cl_io *io = &C->rec[i];
+        beat[C->hb_inst] = C->slots[io->slot].index;
+        int st = io->fn(io->comp, io->vr, io->n, io->buf);
+        if (st > 1) {
+            r->code = CL_FMI; r->slot = io->slot; r->call = CALL_GET_REC; r->kind = io->kind;
+            r->status = st; r->t = tn;
+            return 1;
+        }
+        if (io->kind == 0) {
+            memcpy(C->concat + pos, io->buf, io->n * sizeof(double));
+        } else {
+            const int *b = (const int *)io->buf;
+            for (size_t j = 0; j < io->n; j++)
+                C->concat[pos + (int)j] = (double)b[j];
+        }
+        pos += (int)io->n;
+    }
+    pos = 0;
+    for (int i = 0; i < C->nrec; i++) {
+        const cl_io *io = &C->rec[i];
+        if (io->kind == 0) {
+            for (size_t j = 0; j < io->n; j++) {
+                double v = C->concat[pos + (int)j];
+                if (!isfinite(v)) {
+                    r->code = CL_NONFINITE_REC; r->slot = io->slot; r->var = pos + (int)j;
+                    r->value = v; r->t = tn;
+                    return 1;
+                }
+            }
+        }
+        pos += (int)io->n;
+    }
+    double *row = C->rows + (size_t)r->rows * (size_t)(C->nsig + 1);
+    row[0] = tn;
+    for (int j = 0; j < C->nsig; j++)
+        row[j + 1] = C->concat[C->perm[j]];
+    if (C->fmt != NULL) {
+        char *p = C->text + r->text_len, *end = C->text + C->text_cap;
+        int gil = C->gil_ensure();
+        int full = put_value(C, &p, end, tn, 0);
+        for (int j = 0; j < C->nsig && !full; j++) {
+            if (p >= end) { full = 1; break; }
+            *p++ = ',';
+            full = put_value(C, &p, end, row[j + 1], C->sig_kind[j]);
+        }
+        C->gil_release(gil);
+        if (full || p >= end) {
+            r->code = CL_TEXT_FULL; r->t = tn;   /* cannot happen: Python sizes the buffer */
+            return 1;
+        }
+        *p++ = '\n';
+        r->text_len = (size_t)(p - C->text);
+    }
+    r->rows += 1;
+    C->rows_total += 1.0;
+    beat[C->hb_rows] = C->rows_total;
+    return 0;
+}
+
+/* Run macro steps m_begin .. m_max-1 (Master._loop), returning early after rows_max rows, on a
+ * stop request or a failure. r->m_done: steps completed. Returns r->code. */
+CL_EXPORT int cl_run(cl_ctx *C, long long m_begin, long long m_max, int rows_max, cl_result *r)
+{
+    memset(r, 0, sizeof *r);
+    r->slot = -1;
+    const long long n = C->n_steps, rec = C->rec_every;
+    const double t0 = C->t0, h = C->h, st_to = C->step_timeout;
+    volatile double *beat = C->beat;
+    if (rows_max > C->rows_cap)
+        rows_max = C->rows_cap;
+    r->m_done = m_begin;
+    for (long long m = m_begin; m < m_max; m++) {
+        double t = t0 + (double)m * h;
+        r->m = m;
+        if (beat[C->hb_stop] != 0.0) {
+            r->code = CL_STOP; r->t = t;
+            return r->code;
+        }
+        beat[C->hb_step] = (double)m;
+        beat[C->hb_time] = t;
+        double c0 = st_to > 0.0 ? now_s() : 0.0;
+        if (macro_step(C, m, t, r))
+            return r->code;
+        long long m1 = m + 1;
+        r->m_done = m1;
+        if (m1 % rec == 0 || m1 == n) {
+            if (sample(C, t0 + (double)m1 * h, r))
+                return r->code;
+        }
+        if (st_to > 0.0) {
+            double took = now_s() - c0;
+            if (took > st_to) {
+                r->code = CL_STEP_TIMEOUT; r->t = t; r->took = took;
+                return r->code;
+            }
+        }
+        if (r->rows >= rows_max)
+            break;
+    }
+    return CL_OK;
+}
+
+/* the sizes of the structures, checked by the Python binding against its ctypes mirrors */
+CL_EXPORT void cl_sizes(size_t *out)
+{
+    out[0] = sizeof(cl_io);
+    out[1] = sizeof(cl_link);
+    out[2] = sizeof(cl_slot);
+    out[3] = sizeof(cl_ctx);
+    out[4] = sizeof(cl_result);
+}

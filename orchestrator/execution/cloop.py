@@ -1,0 +1,476 @@
+"""Execution: the compiled master loop (issue 10 item 5) -- ``cloop.c`` through ctypes.
+
+:func:`take_over` is the hook of :meth:`pppauv_cosim.execution.master.Master._loop`: when the
+system is supported (below) and ``simulation.master`` is ``"auto"`` (default) or ``"compiled"``,
+it runs the whole fixed-step loop in C and returns True; else False and the Python loop (the
+reference) runs. The C loop makes the FMI calls of :class:`~.algorithms.GaussSeidel` /
+:class:`~.algorithms.Jacobi` and :meth:`Master._sample` in the same order on the master's own
+ctypes buffers, with the same floating-point operations on the connections (``x * gain +
+offset``, no fused multiply-add), so timeseries.csv is byte-identical to the Python master's
+(tests/test_cloop.py). Failures come back to Python as the master's own exceptions
+(:class:`~.slots._StepFail`, :class:`~.slots._NonFinite`, :class:`~pppauv_cosim.errors.RunFailure`
+for a stop request or a slow step), so ``status.json`` names block, call and time as before; the
+heartbeat (HB_STEP, HB_TIME, HB_INST, HB_ROWS) is written by the C code into the same array (the
+worker's shared mmap), so the supervisor's step_timeout and crash reports work unchanged.
+
+Recording: the C code puts each row into a numeric buffer and, with CPython's
+``PyOS_double_to_string`` (the function behind ``repr(float)``; called with the GIL taken), its
+CSV line into a text buffer; Python drains both after each call into the recorder
+(:meth:`~pppauv_cosim.results.recording.TimeseriesRecorder.write_block`). A worker process
+(``flush_seconds = 0``: every row handed to the OS at once) gets one call per output row; in
+process up to :data:`ROWS_PER_CALL` rows per call. Another recorder gets ``write(t, row)`` per row.
+
+Supported: every FMI function of the loop and the recording a ctypes function pointer (fmpy's
+FMU2Slave), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``, Gauss–Seidel and
+Jacobi, observers with ``sample``/``progress``. Not supported, so the Python loop runs: a
+replaced or wrapped algorithm (e.g. fastloop's, or instrumented function pointers), FMI input
+derivatives (issue 12), scenario events and real-time pacing (issue 15), observers called after
+every macro step, no C compiler (a one-line note, then the Python loop).
+
+The library is compiled on first use with the C compiler of :mod:`pppauv_cosim.fmus.platforms`
+(the flags of the native FMUs: ``-ffp-contract=off``) into ``build_dir()/cloop/`` named by the
+SHA-256 of cloop.c and the flags, and reused while that hash holds.
+
+May import: execution.{algorithms,heartbeat,slots,observers}, errors, fmus.platforms, fmus.sources.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import time
+from pathlib import Path
+
+from ..errors import RunFailure
+from . import algorithms as _alg
+from .heartbeat import HB_INST, HB_ROWS, HB_STEP, HB_STOP, HB_TIME
+from .observers import Observer
+from .slots import _NonFinite, _StepFail
+
+SOURCE = Path(__file__).with_name("cloop.c")
+CHOICES = ("auto", "python", "compiled")
+#: rows per C call in process (a worker process: 1, so every row reaches the OS at once)
+ROWS_PER_CALL = 64
+#: macro steps per C call at most (Python signal handlers and timeouts run between calls)
+STEPS_PER_CALL = 4096
+#: the text buffer per row: ``repr`` of a double is at most 24 characters, an int 11
+_CHARS_PER_VALUE = 26
+
+_c_int, _c_double, _c_void_p, _c_size_t, _c_ll = (ctypes.c_int, ctypes.c_double, ctypes.c_void_p,
+                                                  ctypes.c_size_t, ctypes.c_longlong)
+
+
+class _IO(ctypes.Structure):
+    _fields_ = [("fn", _c_void_p), ("comp", _c_void_p), ("vr", _c_void_p), ("n", _c_size_t),
+                ("buf", _c_void_p), ("kind", _c_int), ("slot", _c_int)]
+
+
+class _Link(ctypes.Structure):
+    _fields_ = [("dst", _c_void_p), ("src", _c_void_p), ("n", _c_size_t), ("elem", _c_int),
+                ("gain", _c_void_p), ("offset", _c_void_p)]
+
+
+class _Slot(ctypes.Structure):
+    _fields_ = [("comp", _c_void_p), ("do_step", _c_void_p), ("rate", _c_ll), ("h", _c_double),
+                ("index", _c_double), ("in0", _c_int), ("in1", _c_int), ("out0", _c_int),
+                ("out1", _c_int), ("rbuf", _c_void_p), ("rn", _c_int), ("sn0", _c_int),
+                ("sn1", _c_int), ("ft0", _c_int), ("ft1", _c_int), ("al0", _c_int),
+                ("al1", _c_int)]
+
+
+class _Ctx(ctypes.Structure):
+    _fields_ = [("nslots", _c_int), ("slots", _c_void_p), ("io", _c_void_p), ("links", _c_void_p),
+                ("jacobi", _c_int), ("t0", _c_double), ("h", _c_double), ("n_steps", _c_ll),
+                ("rec_every", _c_ll), ("beat", _c_void_p), ("hb_step", _c_int),
+                ("hb_time", _c_int), ("hb_inst", _c_int), ("hb_rows", _c_int),
+                ("hb_stop", _c_int), ("step_timeout", _c_double), ("nrec", _c_int),
+                ("rec", _c_void_p), ("nconcat", _c_int), ("concat", _c_void_p),
+                ("nsig", _c_int), ("perm", _c_void_p), ("sig_kind", _c_void_p),
+                ("rows", _c_void_p), ("rows_cap", _c_int), ("text", _c_void_p),
+                ("text_cap", _c_size_t), ("fmt", _c_void_p), ("pyfree", _c_void_p),
+                ("gil_ensure", _c_void_p), ("gil_release", _c_void_p),
+                ("rows_total", _c_double)]
+
+
+class _Result(ctypes.Structure):
+    _fields_ = [("code", _c_int), ("slot", _c_int), ("call", _c_int), ("kind", _c_int),
+                ("status", _c_int), ("var", _c_int), ("t", _c_double), ("value", _c_double),
+                ("took", _c_double), ("m", _c_ll), ("m_done", _c_ll), ("rows", _c_int),
+                ("pad", _c_int), ("text_len", _c_size_t)]
+
+
+CL_OK, CL_STOP, CL_FMI, CL_NONFINITE, CL_NONFINITE_REC, CL_STEP_TIMEOUT, CL_TEXT_FULL = range(7)
+_KIND = {"R": 0, "I": 1, "B": 2}
+_GET_OF_KIND = {0: "fmi2GetReal", 1: "fmi2GetInteger", 2: "fmi2GetBoolean"}
+
+_LIB: dict = {}          # "lib" -> ctypes.CDLL, or "error" -> why not
+
+
+class Unavailable(RuntimeError):
+    """The C loop cannot be built here (one-line reason)."""
+
+
+def _build_folder() -> Path:
+    from ..fmus.sources import build_dir
+
+    return build_dir() / "cloop"
+
+
+def library():
+    """The compiled loop (ctypes.CDLL), built on first use; raises :class:`Unavailable`."""
+    if "lib" in _LIB:
+        return _LIB["lib"]
+    if "error" in _LIB:
+        raise Unavailable(_LIB["error"])
+    try:
+        lib = _load()
+    except Unavailable as exc:
+        _LIB["error"] = str(exc)
+        raise
+    _LIB["lib"] = lib
+    return lib
+
+
+def _load():
+    from ..fmus import platforms as P
+
+    try:
+        plat = P.host_platform()
+        cc = P.find_compiler(plat)
+    except P.PlatformError as exc:
+        raise Unavailable(str(exc)) from None
+    if cc is None:
+        raise Unavailable("no C compiler found (gcc; $PPPAUV_CC)")
+    p = P.get(plat)
+    src = SOURCE.read_bytes()
+    key = hashlib.sha256(src + repr((p.flags, P.COMMON_CFLAGS, p.libs, plat)).encode()).hexdigest()
+    suffix = ".dll" if plat == "win64" else ".dylib" if plat == "darwin64" else ".so"
+    out = _build_folder() / f"cloop-{key[:16]}{suffix}"
+    if not out.is_file():
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp{suffix}")
+        try:
+            P.compile_shared([SOURCE], tmp, plat, cc=cc)
+            os.replace(tmp, out)
+        except (P.PlatformError, OSError) as exc:
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+            raise Unavailable(f"compiling {SOURCE.name} failed: "
+                              f"{' '.join(str(exc).split())[:300]}") from None
+    try:
+        lib = ctypes.CDLL(str(out))
+    except OSError as exc:
+        raise Unavailable(f"cannot load {out}: {exc}") from None
+    sizes = (ctypes.c_size_t * 5)()
+    lib.cl_sizes(sizes)
+    mine = [ctypes.sizeof(c) for c in (_IO, _Link, _Slot, _Ctx, _Result)]
+    if list(sizes) != mine:
+        raise Unavailable(f"structure sizes differ between cloop.c {list(sizes)} and cloop.py {mine}")
+    lib.cl_run.argtypes = [ctypes.POINTER(_Ctx), _c_ll, _c_ll, _c_int, ctypes.POINTER(_Result)]
+    lib.cl_run.restype = _c_int
+    return lib
+
+
+# ----------------------------------------------------------------------------------------------
+# support
+
+
+def _addr(fn):
+    """The C address of a ctypes function pointer, else None (a Python callable)."""
+    if isinstance(fn, ctypes._CFuncPtr):
+        return ctypes.cast(fn, _c_void_p).value
+    return None
+
+
+def unsupported(master) -> str | None:
+    """Why the C loop cannot run this master's loop (None: it can)."""
+    alg = master.algorithm
+    if type(alg) not in (_alg.GaussSeidel, _alg.Jacobi):
+        return f"algorithm {type(alg).__name__} is not the default Gauss-Seidel/Jacobi"
+    if getattr(alg.step, "__func__", None) is not type(alg).step:
+        return "the algorithm's step is wrapped"
+    if getattr(master, "_derivative_plan", None):
+        return "FMI input derivatives are in use"
+    if getattr(master, "events", None) is not None:
+        return "scenario events are in use"
+    if getattr(master, "pacer", None) is not None:
+        return "real-time pacing is in use"
+    base_step = getattr(Observer, "step", None)
+    for ob in master.observers:
+        if getattr(type(ob), "step", None) is not base_step:
+            return f"observer {type(ob).__name__} is called after every macro step"
+    for s in master._ordered:
+        if getattr(s, "manip", None) is not None:
+            return f"instance {s.name} has an input manipulator"
+        if _addr(s.do_step) is None:
+            return f"instance {s.name}: fmi2DoStep is not a C function pointer"
+        for io in list(s.ins) + list(s.outs):
+            if _addr(io[0]) is None:
+                return f"instance {s.name}: an FMI get/set is not a C function pointer"
+        for link in s.all_links:
+            if link[6] is not None and link[0]._type_ is not ctypes.c_double:
+                return f"instance {s.name}: a gain on a non-Real link"
+    for call in master._rec_calls:
+        if _addr(call[1]) is None:
+            return "a recording getter is not a C function pointer"
+    rec = master.recorder
+    if rec is not None and not callable(getattr(rec, "write", None)):
+        return "the recorder has no write(t, row)"
+    return None
+
+
+# ----------------------------------------------------------------------------------------------
+# the loop
+
+
+class CompiledLoop:
+    """The C loop bound to one master (its slots, buffers, heartbeat and recorder)."""
+
+    def __init__(self, master, lib):
+        self.master = master
+        self.lib = lib
+        self._keep = []
+        m = master
+        slots = m._ordered
+        index = {id(s): i for i, s in enumerate(slots)}
+        ios, links, cslots = [], [], []
+
+        def link_of(link):
+            dbuf, c, d, sbuf, a, b, g, o = link
+            elem = ctypes.sizeof(dbuf._type_)
+            L = _Link(dst=ctypes.addressof(dbuf) + c * elem, src=ctypes.addressof(sbuf) + a * elem,
+                      n=d - c, elem=elem, gain=None, offset=None)
+            if g is not None:
+                ga = (ctypes.c_double * len(g))(*[float(x) for x in g])
+                oa = (ctypes.c_double * len(o))(*[float(x) for x in o])
+                self._keep += [ga, oa]
+                L.gain, L.offset = ctypes.addressof(ga), ctypes.addressof(oa)
+            return L
+
+        def add_links(lst):
+            a = len(links)
+            links.extend(link_of(x) for x in lst)
+            return a, len(links)
+
+        for i, s in enumerate(slots):
+            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            in0 = len(ios)
+            for fn, vr, n, buf in s.ins:
+                ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                               buf=ctypes.addressof(buf), kind=0, slot=i))
+            in1 = out0 = len(ios)
+            for fn, vr, n, buf, k in s.outs:
+                ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                               buf=ctypes.addressof(buf), kind=_KIND[k], slot=i))
+            out1 = len(ios)
+            sn = add_links(s.snap_links)
+            ft = add_links(s.links)
+            al = add_links(s.all_links)
+            rb = s.rbuf
+            cslots.append(_Slot(comp=comp, do_step=_addr(s.do_step), rate=s.rate, h=s.h,
+                                index=float(s.index), in0=in0, in1=in1, out0=out0, out1=out1,
+                                rbuf=ctypes.addressof(rb) if rb is not None else None,
+                                rn=len(rb) if rb is not None else 0, sn0=sn[0], sn1=sn[1],
+                                ft0=ft[0], ft1=ft[1], al0=al[0], al1=al[1]))
+        recs = []
+        self.rec_slots = []
+        for s, fn, vr, n, buf, k in m._rec_calls:
+            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            recs.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                            buf=ctypes.addressof(buf), kind=_KIND[k], slot=index[id(s)]))
+            self.rec_slots.append(s)
+        nconcat = sum(r.n for r in recs)
+        sigs = m.system.signals
+        nsig = len(sigs)
+        # signal j -> concat position (Master._build_recording's permutation)
+        perm = [0] * nsig
+        for pos, j in enumerate(m._rec_order):
+            perm[j] = pos
+        kinds = []
+        for s, fn, vr, n, buf, k in m._rec_calls:
+            kinds.extend([_KIND[k]] * n)
+        sig_kind = [kinds[perm[j]] for j in range(nsig)]
+        self.int_cols = [j for j in range(nsig) if sig_kind[j] != 0]
+        rec = m.recorder
+        self.block_writer = getattr(rec, "write_block", None) if rec is not None else None
+        self.row_writer = rec.write if rec is not None else None
+        self.sampling = [ob for ob in m.observers if type(ob).sample is not Observer.sample]
+        worker = rec is not None and getattr(rec, "_flush_seconds", 1.0) == 0
+        self.rows_max = 1 if worker else ROWS_PER_CALL
+        row_chars = (nsig + 1) * _CHARS_PER_VALUE + 2
+        self.rows_max = max(1, min(self.rows_max, (4 << 20) // row_chars))
+        use_text = self.block_writer is not None
+        self._arr = dict(
+            slots=(_Slot * max(1, len(cslots)))(*cslots), io=(_IO * max(1, len(ios)))(*ios),
+            links=(_Link * max(1, len(links)))(*links), rec=(_IO * max(1, len(recs)))(*recs),
+            concat=(ctypes.c_double * max(1, nconcat))(),
+            perm=(ctypes.c_int * max(1, nsig))(*perm),
+            sig_kind=(ctypes.c_int * max(1, nsig))(*sig_kind),
+            rows=(ctypes.c_double * (self.rows_max * (nsig + 1)))(),
+            text=ctypes.create_string_buffer(self.rows_max * row_chars if use_text else 1))
+        A = self._arr
+        self.nsig = nsig
+        ctx = _Ctx(nslots=len(cslots), slots=ctypes.addressof(A["slots"]),
+                   io=ctypes.addressof(A["io"]), links=ctypes.addressof(A["links"]),
+                   jacobi=1 if isinstance(m.algorithm, _alg.Jacobi) else 0, t0=m.t0, h=m.h,
+                   n_steps=m.n_steps, rec_every=m.record_every,
+                   beat=ctypes.addressof(m.beat), hb_step=HB_STEP, hb_time=HB_TIME,
+                   hb_inst=HB_INST, hb_rows=HB_ROWS, hb_stop=HB_STOP,
+                   step_timeout=float(m.step_timeout or 0.0), nrec=len(recs),
+                   rec=ctypes.addressof(A["rec"]), nconcat=nconcat,
+                   concat=ctypes.addressof(A["concat"]), nsig=nsig,
+                   perm=ctypes.addressof(A["perm"]), sig_kind=ctypes.addressof(A["sig_kind"]),
+                   rows=ctypes.addressof(A["rows"]), rows_cap=self.rows_max,
+                   text=ctypes.addressof(A["text"]), text_cap=len(A["text"]),
+                   rows_total=float(m.rows))
+        if use_text:
+            api = ctypes.pythonapi
+            ctx.fmt = ctypes.cast(api.PyOS_double_to_string, _c_void_p).value
+            ctx.pyfree = ctypes.cast(api.PyMem_Free, _c_void_p).value
+            ctx.gil_ensure = ctypes.cast(api.PyGILState_Ensure, _c_void_p).value
+            ctx.gil_release = ctypes.cast(api.PyGILState_Release, _c_void_p).value
+        self.ctx = ctx
+        self.res = _Result()
+        import numpy as np
+
+        self._rows_np = np.frombuffer(A["rows"], dtype=np.float64).reshape(self.rows_max, nsig + 1)
+
+    # draining ------------------------------------------------------------------------------
+    def _drain(self):
+        r = self.res
+        k = r.rows
+        if not k:
+            return
+        m = self.master
+        block = self._rows_np[:k]
+        if self.block_writer is not None:
+            self.block_writer(ctypes.string_at(self._arr["text"], r.text_len).decode("ascii"),
+                              block)
+        rows = None
+        if self.row_writer is not None and self.block_writer is None or self.sampling:
+            rows = [self._row(block[i]) for i in range(k)]
+        if self.block_writer is None and self.row_writer is not None:
+            for t, row in rows:
+                self.row_writer(t, row)
+        for ob in self.sampling:
+            for t, row in rows:
+                ob.sample(t, row)
+        m.rows += k
+
+    def _row(self, vals):
+        lst = vals.tolist()
+        t = lst[0]
+        row = lst[1:]
+        for j in self.int_cols:
+            row[j] = int(row[j])
+        return t, tuple(row)
+
+    # failures ------------------------------------------------------------------------------
+    def _raise(self, interrupt):
+        r, m = self.res, self.master
+        slots = m._ordered
+        code = r.code
+        if code == CL_STOP:
+            raise m._stop_requested(interrupt, r.t)
+        if code == CL_FMI:
+            s = slots[r.slot]
+            name = {0: "fmi2Set*", 1: "fmi2DoStep", 2: _GET_OF_KIND.get(r.kind),
+                    3: "fmi2Get* (recording)"}[r.call]
+            raise _StepFail(s, name, r.status, r.t)
+        if code == CL_NONFINITE:
+            s = slots[r.slot]
+            raise _NonFinite(s, s.rnames[r.var], r.value, r.t)
+        if code == CL_NONFINITE_REC:
+            j = m._rec_perm_index(r.var)
+            raise _NonFinite(slots[r.slot], m.system.signals[j].var.name, r.value, r.t)
+        if code == CL_STEP_TIMEOUT:
+            st_to = m.step_timeout
+            raise RunFailure(
+                f"step_timeout: macro step {r.m} (t = {r.t!r}) took {r.took:.3g} s of wall time, "
+                f"more than simulation.step_timeout = {st_to} s", time=r.t,
+                kind="step_timeout", how={"limit_s": st_to, "took_s": r.took})
+        raise RuntimeError(f"compiled loop: unexpected result code {code}")
+
+    def _sync(self):
+        """Master.time / steps_done as the Python loop leaves them at this point."""
+        r, m = self.res, self.master
+        t0, h, rec, n = m.t0, m.h, m.record_every, m.n_steps
+        code = r.code
+        if code == CL_STOP:
+            mm = r.m
+            m.steps_done = mm
+            if mm > 0:
+                m.time = t0 + mm * h if (mm % rec == 0 or mm == n) else t0 + (mm - 1) * h
+        elif code == CL_NONFINITE or (code == CL_FMI and r.call != 3):   # inside step r.m
+            m.steps_done = r.m
+            m.time = t0 + r.m * h
+        else:       # a step completed (sampled or not), or the recording after it failed
+            md = r.m_done
+            m.steps_done = md
+            if md > 0:
+                m.time = t0 + md * h if (md % rec == 0 or md == n) else t0 + (md - 1) * h
+
+    # the loop ------------------------------------------------------------------------------
+    def run(self, interrupt, timeout, wall0):
+        m = self.master
+        n = m.n_steps
+        clock = time.perf_counter
+        progress = [ob for ob in m.observers if type(ob).progress is not Observer.progress]
+        pstride = max(1, n // 500)
+        next_prog = pstride
+        run = self.lib.cl_run
+        ctx, res = ctypes.byref(self.ctx), ctypes.byref(self.res)
+        rows_max = self.rows_max
+        mb = 0
+        while mb < n:
+            code = run(ctx, mb, min(n, mb + STEPS_PER_CALL), rows_max, res)
+            self._sync()
+            self._drain()
+            if code != CL_OK:
+                self._raise(interrupt)
+            mb = self.res.m_done
+            if timeout and self.res.rows and clock() - wall0 > timeout:
+                tn = m.time
+                raise RunFailure(f"timeout: the run took longer than simulation.timeout = "
+                                 f"{timeout} s of wall time (t = {tn!r})", time=tn,
+                                 kind="timeout", how={"limit_s": timeout})
+            if progress and mb >= next_prog:
+                next_prog = (mb // pstride + 1) * pstride
+                for ob in progress:
+                    ob.progress(mb)
+        m.time = m.t0 + n * m.h
+        m.beat[HB_STEP] = n
+        m.beat[HB_TIME] = m.time
+
+
+def choice(master) -> str:
+    return getattr(master.system.simulation, "master", "auto") or "auto"
+
+
+def take_over(master, interrupt, timeout, wall0) -> bool:
+    """The hook of Master._loop: run the loop in C if chosen and supported (True), else leave it
+    to the Python loop (False). Sets ``master.loop_kind`` ("compiled" | "python") and
+    ``master.loop_note`` (why not, or None)."""
+    want = choice(master)
+    master.loop_kind, master.loop_note = "python", None
+    if want == "python":
+        return False
+    why = unsupported(master)
+    lib = None
+    if why is None:
+        try:
+            lib = library()
+        except Unavailable as exc:
+            why = str(exc)
+            master.log(f"note: simulation.master = {want!r}: the compiled loop is not available "
+                       f"({why}); running the Python master")
+    elif want == "compiled":
+        master.log(f"note: simulation.master = 'compiled': {why}; running the Python master")
+    master.loop_note = why
+    if why is not None:
+        return False
+    loop = CompiledLoop(master, lib)
+    master.loop_kind = "compiled"
+    loop.run(interrupt, timeout, wall0)
+    return True
