@@ -109,7 +109,13 @@ typedef struct {
     gil_ensure_fn gil_ensure;
     gil_release_fn gil_release;
     double rows_total;       /* rows recorded so far (HB_ROWS) */
+    /* per signal: the bits and the text of the last value formatted (a value that did not
+     * change since the last row is not formatted again: same bits, same repr) */
+    unsigned long long *last_bits;
+    char *last_text;         /* nsig x CL_TEXT_W, NUL-terminated; "" = none yet */
 } cl_ctx;
+
+#define CL_TEXT_W 32
 
 enum { CL_OK = 0, CL_STOP = 1, CL_FMI = 2, CL_NONFINITE = 3, CL_NONFINITE_REC = 4,
        CL_STEP_TIMEOUT = 5, CL_TEXT_FULL = 6 };
@@ -347,7 +353,27 @@ static int sample(cl_ctx *C, double tn, cl_result *r)
         for (int j = 0; j < C->nsig && !full; j++) {
             if (p >= end) { full = 1; break; }
             *p++ = ',';
-            full = put_value(C, &p, end, row[j + 1], C->sig_kind[j]);
+            double x = row[j + 1];
+            unsigned long long bits;
+            memcpy(&bits, &x, sizeof bits);
+            char *cache = C->last_text + (size_t)j * CL_TEXT_W;
+            if (cache[0] != '\0' && C->last_bits[j] == bits) {
+                size_t k = strlen(cache);
+                if ((ptrdiff_t)k >= end - p) { full = 1; break; }
+                memcpy(p, cache, k);
+                p += k;
+                continue;
+            }
+            char *at = p;
+            full = put_value(C, &p, end, x, C->sig_kind[j]);
+            size_t k = (size_t)(p - at);
+            if (!full && k < CL_TEXT_W) {
+                memcpy(cache, at, k);
+                cache[k] = '\0';
+                C->last_bits[j] = bits;
+            } else {
+                cache[0] = '\0';
+            }
         }
         C->gil_release(gil);
         if (full || p >= end) {

@@ -89,7 +89,7 @@ class _Ctx(ctypes.Structure):
                 ("rows", _c_void_p), ("rows_cap", _c_int), ("text", _c_void_p),
                 ("text_cap", _c_size_t), ("fmt", _c_void_p), ("pyfree", _c_void_p),
                 ("gil_ensure", _c_void_p), ("gil_release", _c_void_p),
-                ("rows_total", _c_double)]
+                ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p)]
 
 
 class _Result(ctypes.Structure):
@@ -308,7 +308,9 @@ class CompiledLoop:
             perm=(ctypes.c_int * max(1, nsig))(*perm),
             sig_kind=(ctypes.c_int * max(1, nsig))(*sig_kind),
             rows=(ctypes.c_double * (self.rows_max * (nsig + 1)))(),
-            text=ctypes.create_string_buffer(self.rows_max * row_chars if use_text else 1))
+            text=ctypes.create_string_buffer(self.rows_max * row_chars if use_text else 1),
+            last_bits=(ctypes.c_ulonglong * max(1, nsig))(),
+            last_text=ctypes.create_string_buffer(max(1, nsig) * 32))
         A = self._arr
         self.nsig = nsig
         ctx = _Ctx(nslots=len(cslots), slots=ctypes.addressof(A["slots"]),
@@ -323,7 +325,8 @@ class CompiledLoop:
                    perm=ctypes.addressof(A["perm"]), sig_kind=ctypes.addressof(A["sig_kind"]),
                    rows=ctypes.addressof(A["rows"]), rows_cap=self.rows_max,
                    text=ctypes.addressof(A["text"]), text_cap=len(A["text"]),
-                   rows_total=float(m.rows))
+                   rows_total=float(m.rows), last_bits=ctypes.addressof(A["last_bits"]),
+                   last_text=ctypes.addressof(A["last_text"]))
         if use_text:
             api = ctypes.pythonapi
             ctx.fmt = ctypes.cast(api.PyOS_double_to_string, _c_void_p).value
