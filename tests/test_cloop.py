@@ -1,0 +1,209 @@
+"""The compiled master loop (execution/cloop.c, issue 10 item 5) against the Python master, the
+reference: the same timeseries.csv bytes, the same status.json for failures, the heartbeat's
+step_timeout in the worker for a native FMU that hangs, and the fallbacks.
+
+Every run here goes through a worker process (or an own process for pythonfmu state)."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import textwrap
+import uuid
+import zipfile
+
+import pytest
+
+from cosim_util import ROOT_DIR, fixture_fmus, write  # noqa: F401
+from test_faults import fault_toml, status_of
+from pppauv_cosim.execution import cloop
+from pppauv_cosim.execution.run import run_scenario
+
+SCEN = ROOT_DIR / "scenarios"
+#: status.json fields that differ between two runs of the same thing (process, clock, which loop)
+VOLATILE = {"pid", "worker_pid", "wall_time", "realtime_factor", "master", "traceback"}
+
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                              reason="no C compiler: the compiled loop is not available")
+
+
+def _pair(tmp_path, scenario, overrides, isolate=True):
+    """(python result, compiled result) of the same scenario."""
+    out = {}
+    for mode in ("python", "compiled"):
+        out[mode] = run_scenario(scenario, list(overrides) + [f'simulation.master="{mode}"'],
+                                 out_dir=tmp_path / mode, postprocess=False, isolate=isolate)
+    return out["python"], out["compiled"]
+
+
+def _same_csv(a, b):
+    ta = (a.run_dir / "timeseries.csv").read_bytes()
+    tb = (b.run_dir / "timeseries.csv").read_bytes()
+    assert ta == tb, "timeseries.csv differs between the Python and the compiled master"
+    return ta
+
+
+@needs_cc
+@pytest.mark.parametrize("scenario", ["formation.toml", "formation_native.toml"])
+def test_formation_60s_is_byte_identical(tmp_path, scenario):
+    py, co = _pair(tmp_path, SCEN / scenario, ["simulation.stop=60"])
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(py.run_dir)["master"] == "python"
+    assert status_of(co.run_dir)["master"] == "compiled"
+    text = _same_csv(py, co)
+    assert text.count(b"\n") == 602
+    sp, sc = status_of(py.run_dir), status_of(co.run_dir)
+    assert sp["timeseries_sha256"] == sc["timeseries_sha256"]
+
+
+@needs_cc
+@pytest.mark.parametrize("variant", [
+    ['simulation.algorithm="jacobi"'],
+    ["instances.leader_dist.rate=3", "instances.f1_ref.rate=2", "simulation.stop=10.07"],
+    ['simulation.algorithm="jacobi"', "instances.f2_dist.rate=4", "simulation.stop=10.05",
+     "simulation.output_interval=0.03"],
+])
+def test_jacobi_and_multirate_are_byte_identical(tmp_path, variant):
+    ov = ["simulation.stop=10"] + variant
+    py, co = _pair(tmp_path, SCEN / "formation_native.toml", ov)
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(co.run_dir)["master"] == "compiled"
+    _same_csv(py, co)
+
+
+def _same_status(a, b):
+    sa, sb = status_of(a.run_dir), status_of(b.run_dir)
+    assert sb["master"] == "compiled" and sa["master"] == "python"
+    ka = {k: v for k, v in sa.items() if k not in VOLATILE}
+    kb = {k: v for k, v in sb.items() if k not in VOLATILE}
+    assert ka == kb
+    return sb
+
+
+@needs_cc
+@pytest.mark.parametrize("model,params,kind", [
+    ("FixtureRaises", "{ fail_time = 0.5 }", "fmi_status"),
+    ("FixtureNan", "{ nan_time = 0.35 }", "non_finite"),
+])
+def test_failures_report_the_same_status(tmp_path, fixture_fmus, model, params, kind):
+    p = write(tmp_path, fault_toml(fixture_fmus, tmp_path / "runs", model, params))
+    py, co = _pair(tmp_path, p, [])
+    st = _same_status(py, co)
+    assert st["kind"] == kind and st["instance"] == "bad" and st["status"] == "failed"
+    _same_csv(py, co)
+
+
+@needs_cc
+def test_nonfinite_recorded_only_value_reports_the_same_status(tmp_path, fixture_fmus):
+    """A NaN in an output that is recorded but not connected fails at the sample, as in Python."""
+    p = write(tmp_path, f"""
+        [simulation]
+        stop = 1.0
+        step = 0.1
+        output_interval = 0.2
+        [fmus]
+        bad = "{fixture_fmus['FixtureNan']}"
+        integ = "{fixture_fmus['FixtureIntegrator']}"
+        [instances.plant]
+        fmu = "integ"
+        [instances.bad]
+        fmu = "bad"
+        parameters = {{ nan_time = 0.35 }}
+        [outputs]
+        directory = "{tmp_path / 'runs'}"
+        """)
+    py, co = _pair(tmp_path, p, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["variable"], st["time"]) == ("non_finite", "y", pytest.approx(0.4))
+    _same_csv(py, co)
+
+
+# ------------------------------------------------------------------ a native FMU that hangs
+
+def _native_hang_fmu(folder):
+    from pppauv_cosim.fmus import platforms as P
+
+    plat = P.host_platform()
+    if plat != "linux64":
+        pytest.skip("the native hang fixture is built for linux64 here")
+    name = "NativeHang"
+    lib = folder / f"{name}.so"
+    P.compile_shared([ROOT_DIR / "tests" / "fmus" / "native_hang.c"], lib, plat)
+    md = textwrap.dedent(f"""\
+        <?xml version="1.0" encoding="UTF-8"?>
+        <fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{{{uuid.uuid4()}}}"
+            variableNamingConvention="flat" numberOfEventIndicators="0">
+          <CoSimulation modelIdentifier="{name}" canHandleVariableCommunicationStepSize="true"/>
+          <ModelVariables>
+            <ScalarVariable name="hang_time" valueReference="0" causality="parameter" variability="tunable"><Real start="1e300"/></ScalarVariable>
+            <ScalarVariable name="fail_time" valueReference="1" causality="parameter" variability="tunable"><Real start="1e300"/></ScalarVariable>
+            <ScalarVariable name="y" valueReference="2" causality="output" variability="continuous" initial="exact"><Real start="0"/></ScalarVariable>
+          </ModelVariables>
+          <ModelStructure><Outputs><Unknown index="3" dependencies=""/></Outputs></ModelStructure>
+        </fmiModelDescription>
+        """)
+    fmu = folder / f"{name}.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", md)
+        zf.write(lib, f"binaries/linux64/{name}.so")
+    return fmu
+
+
+@needs_cc
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork-based worker, linux64")
+def test_hanging_native_fmu_is_killed_by_the_step_timeout(tmp_path, fixture_fmus):
+    fx = dict(fixture_fmus, NativeHang=_native_hang_fmu(tmp_path))
+    p = write(tmp_path, fault_toml(fx, tmp_path / "runs", "NativeHang", "{ hang_time = 0.5 }",
+                                   "step_timeout = 0.3"))
+    r = run_scenario(p, isolate=True, out_dir=tmp_path / "hang")
+    st = status_of(r.run_dir)
+    assert (st["status"], st["instance"], st["model"], st["kind"], st["phase"]) == (
+        "failed", "bad", "NativeHang", "step_timeout", "run")
+    assert st["time"] == pytest.approx(0.5) and st["step"] == 5 and st["steps_done"] == 5
+    assert st["how"]["killed_by_supervisor"] == "SIGKILL"
+    assert "while stepping 'bad' (NativeHang) in macro step 5 at t = 0.5" in st["message"]
+    assert st["rows"] == 6 and r.exit_code == 1
+    assert len((r.run_dir / "timeseries.csv").read_text().splitlines()) == 7
+
+
+@needs_cc
+def test_native_fmi_error_reports_the_same_status(tmp_path, fixture_fmus):
+    fx = dict(fixture_fmus, NativeHang=_native_hang_fmu(tmp_path))
+    p = write(tmp_path, fault_toml(fx, tmp_path / "runs", "NativeHang", "{ fail_time = 0.3 }"))
+    py, co = _pair(tmp_path, p, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["how"]["call"], st["instance"]) == ("fmi_status", "fmi2DoStep", "bad")
+    assert st["time"] == pytest.approx(0.3)
+    assert "native fixture failure on purpose" in st["message"]
+    _same_csv(py, co)
+
+
+# ------------------------------------------------------------------------------ fallbacks
+
+@needs_cc
+def test_auto_is_the_default_and_python_is_kept(tmp_path):
+    r = run_scenario(SCEN / "formation_native.toml", ["simulation.stop=1"],
+                     out_dir=tmp_path / "a", postprocess=False, isolate=True)
+    assert status_of(r.run_dir)["master"] == "compiled"
+    meta = json.loads((r.run_dir / "metadata.json").read_text())
+    assert meta["resolved_scenario"]["simulation"]["master"] == "auto"
+
+
+def test_no_compiler_falls_back_with_one_note(tmp_path, monkeypatch):
+    monkeypatch.setattr(cloop, "_LIB", {})
+    monkeypatch.setenv("PPPAUV_CC", "no-such-compiler-here")
+    notes = []
+    r = run_scenario(SCEN / "formation_native.toml", ["simulation.stop=1"],
+                     out_dir=tmp_path / "n", postprocess=False, log=notes.append)
+    assert r.ok and status_of(r.run_dir)["master"] == "python"
+    lines = [n for n in notes if "compiled loop is not available" in n]
+    assert len(lines) == 1 and "\n" not in lines[0], notes
+    monkeypatch.setattr(cloop, "_LIB", {})
+
+
+def test_bad_master_value_is_one_line(tmp_path):
+    from pppauv_cosim.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as e:
+        run_scenario(SCEN / "formation_native.toml", ['simulation.master="fast"'])
+    assert "simulation.master" in str(e.value) and "\n" not in str(e.value)
