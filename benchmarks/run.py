@@ -22,7 +22,14 @@ step (h = 0.01 s, all outputs recorded every 0.1 s) it prints:
 5. the one-vehicle loop run by ecospy in-process on the same FMUs (Jacobi) against our master
    in Jacobi mode;
 6. the recorder's memory against step count and output interval (tracemalloc);
-7. the targets of issue 5, measured in this run.
+7. the targets of issue 5, measured in this run;
+8. issue 10: the pythonfmu and the all-native formation side by side with the CLI command
+   (``--stop 200 --no-postprocess``, N = 2 and 16), the ratios, and the master's own overhead
+   per vehicle-step of the compiled loop (benchmarks/native_speed.py).
+
+Sections 1-7 run the Python master (``simulation.master = "python"``, the reference loop;
+"compiled" there is fastloop.py); section 8 the default (``auto``: the C loop of
+execution/cloop.c) against it.
 
 Each configuration runs in its own worker process (clean peak memory, no FMU module state
 shared between configurations). Times are the best of ``--repeat`` runs, co-simulation and
@@ -57,7 +64,8 @@ SCEN = {"python": ROOT / "scenarios" / "formation.toml",
 def _system(spec):
     from pppauv_cosim.execution.run import setup
 
-    ov = [f"simulation.stop={spec['stop']}", f"formation.followers={spec['N']}"]
+    ov = [f"simulation.stop={spec['stop']}", f"formation.followers={spec['N']}",
+          f'simulation.master="{spec.get("master", "python")}"']   # sections 1-7: the Python master
     if spec.get("algorithm"):
         ov.append(f'simulation.algorithm="{spec["algorithm"]}"')
     if spec.get("step"):
@@ -368,8 +376,8 @@ def main(argv=None):
     ap.add_argument("--followers", default="1,4,16,64", help="comma-separated N")
     ap.add_argument("--no-native", action="store_true", help="skip the NativeAuvPlant table")
     ap.add_argument("--no-ecos", action="store_true", help="skip the ecospy comparison")
-    ap.add_argument("--sections", default="tables,profile,ecos,scaling,memory",
-                    help="comma-separated subset of tables,profile,ecos,scaling,memory")
+    ap.add_argument("--sections", default="tables,profile,ecos,scaling,memory,native",
+                    help="comma-separated subset of tables,profile,ecos,scaling,memory,native")
     ap.add_argument("--json", metavar="FILE", help="also write every measurement as JSON")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -509,6 +517,10 @@ def main(argv=None):
         memory(results, quick, out)
 
     targets(results, Ns, stops, out)
+    if "native" in sections:      # issue 10: pythonfmu vs all-native formation, the C loop
+        from benchmarks import native_speed
+
+        native_speed.section([2, 16], 50.0 if quick else 200.0, 2 if quick else repeat, out)
     out(f"\nbenchmark wall time {time.perf_counter() - wall0:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=str))
