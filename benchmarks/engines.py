@@ -147,10 +147,10 @@ def run_container(system, fmu: Path):
     return wall, cpu
 
 
-def run_ours(system):
+def run_ours(system, record=True):
     from benchmarks.instrument import run_master
 
-    m, _ = run_master(system)
+    m, _ = run_master(system, record=record)
     return m.loop_wall, m.loop_cpu, m.loop_kind
 
 
@@ -167,6 +167,9 @@ def worker(spec):
             fmu = build_container(system, folder)
             wall, cpu = run_container(system, fmu)
             note = "fmucontainer FMU, default (parallel) schedule, one output"
+        elif what == "ours-norec":
+            wall, cpu, kind = run_ours(system, record=False)
+            note = f"pppauv-cosim {kind} master, no recorder (the samples' gets still made)"
         else:
             wall, cpu, kind = run_ours(system)
             note = f"pppauv-cosim {kind} master, all signals recorded every 0.1 s"
@@ -189,8 +192,8 @@ def _spawn(spec):
 def compare(Ns, stop, out=print, repeat=2):
     rows = []
     for N in Ns:
-        for engine, master in (("ours", "compiled"), ("ours", "python"), ("libcosim", None),
-                               ("container", None)):
+        for engine, master in (("ours", "compiled"), ("ours-norec", "compiled"), ("ours", "python"),
+                               ("libcosim", None), ("container", None)):
             best = None
             for _ in range(repeat if engine != "container" else 1):
                 res = _spawn({"engine": engine, "N": N, "stop": stop, "master": master or "auto"})
@@ -199,7 +202,7 @@ def compare(Ns, stop, out=print, repeat=2):
                 if "error" in res:
                     break
             rows.append(best)
-            label = engine if master is None else f"ours ({master})"
+            label = engine if master is None else f"{engine} ({master})"
             if "error" in best:
                 out(f"  N = {N:>2}  {label:<18} ERROR {best['error']}")
                 continue

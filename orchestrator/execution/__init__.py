@@ -4,12 +4,15 @@
 * :mod:`.slots` -- one FMU instance at run time (extraction cache, callbacks, prebuilt calls);
 * :mod:`.algorithms` -- :class:`~.algorithms.GaussSeidel`, :class:`~.algorithms.Jacobi`;
   :mod:`.fastloop` -- the same macro step compiled per system;
+  :mod:`.cloop` -- the whole loop in C (cloop.c; ``simulation.master``), the default when it
+  supports the system;
 * :mod:`.observers` -- observers of a run (progress);
 * :mod:`.master` -- :class:`~.master.Master`: instantiate, initialize, step, stop cleanly;
 * :mod:`.run` -- one run end to end (run folder, metadata, status.json, results hooks);
   :mod:`.result` -- :class:`~.result.RunResult`;
 * :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
 
-May import: errors, defaults, setup, results (recording; metrics and plots as hooks); never
-campaigns, interop or the CLI.
+May import: errors, defaults, setup, results (recording; metrics and plots as hooks), fmus
+(platforms and sources: the compiler and build folder of cloop.c); never campaigns, interop or
+the CLI.
 """
