@@ -207,3 +207,41 @@ def test_bad_master_value_is_one_line(tmp_path):
     with pytest.raises(ScenarioError) as e:
         run_scenario(SCEN / "formation_native.toml", ['simulation.master="fast"'])
     assert "simulation.master" in str(e.value) and "\n" not in str(e.value)
+
+
+# ------------------------------------------------------------ the CSV text of the C loop
+
+@needs_cc
+def test_fast_repr_is_cpython_repr():
+    """cloop.c's own shortest-repr (exact integer arithmetic, 2^-16 <= |x| < 2^50) gives repr(x)
+    for every value it formats itself; the rest goes to CPython's PyOS_double_to_string."""
+    import ctypes
+    import random
+    import struct
+
+    lib = cloop.library()
+    f = lib.cl_repr
+    f.argtypes, f.restype = [ctypes.c_double, ctypes.c_char_p], ctypes.c_int
+    buf = ctypes.create_string_buffer(64)
+    rng = random.Random(20261217)
+
+    def from_bits(b):
+        return struct.unpack("<d", struct.pack("<Q", b))[0]
+
+    values = [0.5, 1.0, 0.1, 0.2, 0.3, 1e-5, 1.5e-5, 1e-4, 9.999999999999999e-05, 1e15,
+              1e15 + 1, 2.0 ** 50 - 1, 2.0 ** -16, 123456789012345.67, 60.0, 0.7853981633974483,
+              1.5707963267948966, 5e-05, 2.5, 3.0000000000000004, 100.0, 0.001]
+    for _ in range(60000):
+        e = rng.randint(1023 - 16, 1023 + 49)
+        values += [from_bits((e << 52) | rng.getrandbits(52)), from_bits(e << 52),
+                   from_bits((e << 52) | 1), from_bits((e << 52) - 1),
+                   round(rng.uniform(-1e4, 1e4), rng.randint(0, 12)),
+                   float(rng.randint(1, 10 ** 15)), rng.randint(1, 99999) * 10.0 ** rng.randint(-5, 10)]
+    done = 0
+    for x in values:
+        for v in (x, -x):
+            k = f(v, buf)
+            if k >= 0:
+                assert buf.value.decode() == repr(v), (repr(v), buf.value)
+                done += 1
+    assert done > 0.99 * 2 * len(values) * 0.95

@@ -281,6 +281,158 @@ static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
     return 0;
 }
 
+/* repr(x) of CPython (the shortest decimal that reads back as x; of several, the nearest) by
+ * exact integer arithmetic, for normal x with 2^-16 <= |x| < 2^50 (most recorded values); -1
+ * for any other x and for the rare cases it does not decide itself (a tie, a nearest candidate
+ * outside the round-trip interval): then CPython's own PyOS_double_to_string formats it.
+ * x = m 2^e; the values that read back as x are the interval [L, U] 2^-s around X 2^-s, X = 4m,
+ * s = 2 - e (L, U inclusive when m is even: round-half-even). The digits are the k of the
+ * largest P such that some k 10^P lies in the interval. tests/test_cloop.py compares it with
+ * repr() on millions of values. */
+typedef unsigned __int128 u128;
+
+static u128 pow10_u128(int k)
+{
+    u128 r = 1;
+    while (k-- > 0)
+        r *= 10u;
+    return r;
+}
+
+/* the multiples k 10^P in the interval: k in [*klo, *khi] (non-empty: return 1) */
+static int multiples(int P, int s, unsigned long long L, unsigned long long U, int incl,
+                     u128 *klo, u128 *khi)
+{
+    u128 lo, hi;
+    if (P >= 0) {
+        if (P > 30 || s > 90)
+            return 0;
+        u128 T = pow10_u128(P) << s;
+        if (T > (u128)U)
+            return 0;
+        lo = incl ? ((u128)L + T - 1) / T : (u128)L / T + 1;
+        hi = incl ? (u128)U / T : ((u128)U - 1) / T;
+    } else {
+        u128 p10 = pow10_u128(-P);
+        u128 A = (u128)L * p10, B = (u128)U * p10, mask = ((u128)1 << s) - 1;
+        lo = incl ? (A >> s) + ((A & mask) != 0) : (A >> s) + 1;
+        hi = incl ? (B >> s) : ((B - 1) >> s);
+    }
+    *klo = lo;
+    *khi = hi;
+    return lo <= hi;
+}
+
+static int fast_repr(double x, char *out)
+{
+    unsigned long long bits;
+    memcpy(&bits, &x, sizeof bits);
+    int neg = (int)(bits >> 63);
+    int be = (int)((bits >> 52) & 0x7ff);
+    unsigned long long f = bits & ((1ULL << 52) - 1);
+    if (be == 0 || be == 0x7ff)
+        return -1;
+    int e = be - 1075;
+    if (e < -68 || e > -3)
+        return -1;
+    unsigned long long m = f | (1ULL << 52);
+    int s = 2 - e;
+    unsigned long long X = 4 * m, U = X + 2, L = (f == 0 && be > 1) ? X - 1 : X - 2;
+    int incl = (m & 1) == 0;
+    int E = (int)floor((double)(e + 52) * 0.30102999566398120);   /* floor(log10 x) or one less */
+    int P = E - 18;
+    if (P < -21)
+        P = -21;                                  /* U 10^21 < 2^128; still <= E - 16 here */
+    u128 klo, khi, a, b;
+    if (!multiples(P, s, L, U, incl, &klo, &khi))
+        return -1;
+    while (P < 30 && multiples(P + 1, s, L, U, incl, &a, &b)) {
+        P++;
+        klo = a;
+        khi = b;
+    }
+    /* the nearest k to X 2^-s / 10^P */
+    u128 k, twice_rem, unit;
+    if (P >= 0) {
+        u128 T = pow10_u128(P) << s;
+        k = (u128)X / T;
+        twice_rem = 2 * ((u128)X - k * T);
+        unit = T;
+    } else {
+        u128 Xr = (u128)X * pow10_u128(-P);
+        k = Xr >> s;
+        twice_rem = 2 * (Xr & (((u128)1 << s) - 1));
+        unit = (u128)1 << s;
+    }
+    if (twice_rem == unit)
+        return -1;                                /* a tie: leave it to CPython */
+    if (twice_rem > unit)
+        k += 1;
+    if (k < klo || k > khi)
+        return -1;                                /* the nearest is outside: CPython decides */
+    char dig[24];
+    int n = 0;
+    unsigned long long kk = (unsigned long long)k;
+    char tmp[24];
+    while (kk) {
+        tmp[n++] = (char)('0' + kk % 10);
+        kk /= 10;
+    }
+    if (n == 0 || n > 17)
+        return -1;
+    for (int i = 0; i < n; i++)
+        dig[i] = tmp[n - 1 - i];
+    int decpt = n + P;                            /* x = 0.d1d2..dn 10^decpt */
+    char *p = out;
+    if (neg)
+        *p++ = '-';
+    if (decpt <= -4 || decpt > 16) {              /* CPython's 'r' mode: exponent notation */
+        *p++ = dig[0];
+        if (n > 1) {
+            *p++ = '.';
+            memcpy(p, dig + 1, (size_t)(n - 1));
+            p += n - 1;
+        }
+        int ex = decpt - 1;
+        *p++ = 'e';
+        *p++ = ex < 0 ? '-' : '+';
+        if (ex < 0)
+            ex = -ex;
+        if (ex >= 100)
+            *p++ = (char)('0' + ex / 100);
+        *p++ = (char)('0' + (ex / 10) % 10);
+        *p++ = (char)('0' + ex % 10);
+    } else if (decpt <= 0) {
+        *p++ = '0';
+        *p++ = '.';
+        for (int i = 0; i < -decpt; i++)
+            *p++ = '0';
+        memcpy(p, dig, (size_t)n);
+        p += n;
+    } else if (decpt < n) {
+        memcpy(p, dig, (size_t)decpt);
+        p += decpt;
+        *p++ = '.';
+        memcpy(p, dig + decpt, (size_t)(n - decpt));
+        p += n - decpt;
+    } else {
+        memcpy(p, dig, (size_t)n);
+        p += n;
+        for (int i = n; i < decpt; i++)
+            *p++ = '0';
+        *p++ = '.';
+        *p++ = '0';
+    }
+    *p = '\0';
+    return (int)(p - out);
+}
+
+/* for the tests: fast_repr's text of x (length), or -1 where CPython formats it */
+CL_EXPORT int cl_repr(double x, char *out)
+{
+    return fast_repr(x, out);
+}
+
 /* append repr(x) (CPython's float repr) or the integer to the text buffer */
 static int put_value(cl_ctx *C, char **p, char *end, double x, int integer)
 {
@@ -289,6 +441,15 @@ static int put_value(cl_ctx *C, char **p, char *end, double x, int integer)
         if (k < 0 || k >= end - *p)
             return 1;
         *p += k;
+        return 0;
+    }
+    char fast[40];
+    int kf = fast_repr(x, fast);
+    if (kf > 0) {
+        if (kf >= end - *p)
+            return 1;
+        memcpy(*p, fast, (size_t)kf);
+        *p += kf;
         return 0;
     }
     char *s = C->fmt(x, 'r', 0, 2 /* Py_DTSF_ADD_DOT_0 */, NULL);
