@@ -289,7 +289,7 @@ static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
  * s = 2 - e (L, U inclusive when m is even: round-half-even). The digits are the k of the
  * largest P such that some k 10^P lies in the interval. tests/test_cloop.py compares it with
  * repr() on millions of values. */
-typedef unsigned __int128 u128;
+__extension__ typedef unsigned __int128 u128;   /* gcc and clang on 64-bit targets */
 
 static u128 pow10_u128(int k)
 {
