@@ -13,9 +13,11 @@ for a stop request or a slow step), so ``status.json`` names block, call and tim
 heartbeat (HB_STEP, HB_TIME, HB_INST, HB_ROWS) is written by the C code into the same array (the
 worker's shared mmap), so the supervisor's step_timeout and crash reports work unchanged.
 
-Recording: the C code puts each row into a numeric buffer and, with CPython's
-``PyOS_double_to_string`` (the function behind ``repr(float)``; called with the GIL taken), its
-CSV line into a text buffer; Python drains both after each call into the recorder
+Recording: the C code puts each row into a numeric buffer and its CSV line (``repr`` of every
+value: for normal 2^-16 <= |x| < 2^50 its own exact shortest-digits code, else CPython's
+``PyOS_double_to_string``, the function behind ``repr(float)``, called with the GIL taken; a
+value whose bits did not change since the last row reuses its text) into a text buffer; Python
+drains both after each call into the recorder
 (:meth:`~pppauv_cosim.results.recording.TimeseriesRecorder.write_block`). A worker process
 (``flush_seconds = 0``: every row handed to the OS at once) gets one call per output row; in
 process up to :data:`ROWS_PER_CALL` rows per call. Another recorder gets ``write(t, row)`` per row.
@@ -466,10 +468,10 @@ def take_over(master, interrupt, timeout, wall0) -> bool:
             lib = library()
         except Unavailable as exc:
             why = str(exc)
-            master.log(f"note: simulation.master = {want!r}: the compiled loop is not available "
-                       f"({why}); running the Python master")
+            master.log(f"warning: simulation.master = {want!r}: the compiled loop is not "
+                       f"available ({why}); running the Python master")
     elif want == "compiled":
-        master.log(f"note: simulation.master = 'compiled': {why}; running the Python master")
+        master.log(f"warning: simulation.master = 'compiled': {why}; running the Python master")
     master.loop_note = why
     if why is not None:
         return False
