@@ -4,6 +4,8 @@
 * :mod:`.slots` -- one FMU instance at run time (extraction cache, callbacks, prebuilt calls);
 * :mod:`.algorithms` -- :class:`~.algorithms.GaussSeidel`, :class:`~.algorithms.Jacobi`;
   :mod:`.fastloop` -- the same macro step compiled per system;
+  :mod:`.cloop` -- the whole loop in C (cloop.c; ``simulation.master``), the default when it
+  supports the system;
 * :mod:`.observers` -- observers of a run (progress bar; progress lines without a terminal);
 * :mod:`.messagelog` -- ``fmu_messages.log``, capped;
 * :mod:`.master` -- :class:`~.master.Master`: instantiate, initialize, step, stop cleanly;
@@ -11,6 +13,7 @@
   :mod:`.result` -- :class:`~.result.RunResult`;
 * :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
 
-May import: errors, defaults, limits, setup, results (recording; metrics and plots as hooks); never
-campaigns, interop or the CLI.
+May import: errors, defaults, limits, setup, results (recording; metrics and plots as hooks), fmus
+(platforms and sources: the compiler and build folder of cloop.c); never campaigns, interop or
+the CLI.
 """

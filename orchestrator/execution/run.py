@@ -299,7 +299,8 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                       "realtime_factor": (sim_t / wall) if wall > 0 else None,
                       "timeseries": recording.CSV_NAME,
                       "timeseries_sha256": _sha_or_none(recording, rec.final),
-                      "execution": meta.get("execution", "in-process"), "pid": os.getpid()}
+                      "execution": meta.get("execution", "in-process"), "pid": os.getpid(),
+                      "master": getattr(master, "loop_kind", None)}
             try:
                 status.update(_events_and_pacing(master, run_dir, emit))
             except OSError as exc:      # events.csv on a full disk: the status still gets written
