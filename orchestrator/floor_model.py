@@ -94,7 +94,9 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None):
     if v is None or not v.controller:
         return None, None
     inst = (getattr(system, "instances", None) or {}).get(v.controller)
-    if inst is None or getattr(inst, "model_name", None) != "PPController":
+    from .fmus.sources import model_family
+
+    if inst is None or model_family(getattr(inst, "model_name", None)) != "PPController":
         return None, "not a PPController"
     if ud_dot is None:
         return None, "true Ud unknown"

@@ -64,10 +64,16 @@ def runs(tmp_path_factory):
     ensure_built(names=list(PYTHON.values()) + list(NATIVE.values()), log=None)
     base = tmp_path_factory.mktemp("formation_native")
     out = {}
-    for tag, scen in (("python", "formation.toml"), ("native", "formation_native.toml")):
+    # the pythonfmu blocks hold U_d over each step (pythonfmu has no input derivatives); the
+    # native comparison run does the same (input_derivatives = off); "native_auto" is the file as
+    # shipped: NativeOceanDisturbance -> NativeAuvPlant with first-order input derivatives
+    for tag, scen, extra in (("python", "formation.toml", []),
+                             ("native", "formation_native.toml",
+                              ["--set", "simulation.input_derivatives=off"]),
+                             ("native_auto", "formation_native.toml", [])):
         d = base / tag
         r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", "run", str(SCEN / scen),
-                            "--stop", str(STOP), "--out", str(d), "-q"], capture_output=True,
+                            "--stop", str(STOP), "--out", str(d), "-q", *extra], capture_output=True,
                            text=True, cwd=str(ROOT), timeout=900)
         assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
         out[tag] = d
@@ -180,3 +186,28 @@ def test_status_metrics_and_plots_have_the_same_shape(runs):
             assert a == b, (path, a, b)
 
     walk(mp, mn)
+
+
+def test_shipped_native_formation_uses_input_derivatives(runs):
+    """As shipped, the disturbance reaches the native plant as a ramp (SPEC §12.1): metadata names
+    the links, and the run stays within the sample-and-hold run's O(h) neighbourhood."""
+    meta = json.loads((runs["native_auto"] / "metadata.json").read_text())
+    links = meta.get("input_derivatives") or {}
+    assert "dist_x" in json.dumps(links)
+    hp, rp = _csv(runs["native"] / "timeseries.csv")
+    ha, ra = _csv(runs["native_auto"] / "timeseries.csv")
+    assert ha == hp and len(ra) == len(rp)
+    i = hp.index("f1.x")
+    worst = max(abs(float(a[i]) - float(b[i])) for a, b in zip(ra, rp))
+    assert 0.0 < worst < 1e-2, worst
+
+
+def test_setup_checks_apply_to_the_native_controller_too():
+    """SPEC §9 feasibility checks (and the floor model) treat NativePPController as the
+    PPController it twins: the paper's literal parameters stop at setup with either block."""
+    import pytest
+
+    from pppauv_cosim import ScenarioError, setup
+    for ctrl in ("builtin:PPController", "builtin:NativePPController"):
+        with pytest.raises(ScenarioError, match="rho0|rho_inf|SPEC §9"):
+            setup(SCEN / "paper_literal.toml", {"fmus.controller": ctrl})

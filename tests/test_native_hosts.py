@@ -175,6 +175,8 @@ def _scenario(kind: str, stop: float, tmp: Path) -> dict:
             sc = tomllib.load(fh)
         sc["simulation"]["algorithm"] = "jacobi"   # the hosts are Jacobi masters
     sc["simulation"]["stop"] = stop
+    # the hosts hold every input over the step (no FMI input derivatives): so does our run here
+    sc["simulation"]["input_derivatives"] = "off"
     sc["outputs"] = {"directory": str(tmp), "signals": ["*"]}
     return sc
 

@@ -30,7 +30,7 @@ derivatives (issue 12), scenario events and real-time pacing (issue 15), observe
 every macro step, no C compiler (a one-line note, then the Python loop).
 
 The library is compiled on first use with the C compiler of :mod:`pppauv_cosim.fmus.platforms`
-(the flags of the native FMUs: ``-ffp-contract=off``) into ``build_dir()/cloop/`` named by the
+(the flags of the native FMUs: ``-ffp-contract=off``) into the user cache (``cloop/``) named by the
 SHA-256 of cloop.c and the flags, and reused while that hash holds.
 
 May import: execution.{algorithms,heartbeat,slots,observers}, errors, fmus.platforms, fmus.sources.
@@ -113,9 +113,14 @@ class Unavailable(RuntimeError):
 
 
 def _build_folder() -> Path:
-    from ..fmus.sources import build_dir
+    """Where the compiled loop is cached: ``$PPPAUV_CLOOP_DIR``, else the user cache folder
+    (``platformdirs.user_cache_dir("pppauv-cosim")/cloop``) -- not build/, which holds FMUs only."""
+    env = os.environ.get("PPPAUV_CLOOP_DIR")
+    if env:
+        return Path(env)
+    from platformdirs import user_cache_dir
 
-    return build_dir() / "cloop"
+    return Path(user_cache_dir("pppauv-cosim")) / "cloop"
 
 
 def library():

@@ -50,3 +50,16 @@ def scenarios_dir() -> Path:
     """The folder of the shipped scenario files."""
     inside = PKG / "scenarios"
     return inside if inside.is_dir() else PKG.parent / "scenarios"
+
+
+#: the native C twins of the pythonfmu blocks (modelName -> the twin's modelName): same variables,
+#: same math (fmu_src/native/; docs/ARCHITECTURE.md "Two implementations of every block")
+NATIVE_TWINS = {"NativeAuvPlant": "AuvPlant", "NativePPController": "PPController",
+                "NativeFormationReference": "FormationReference",
+                "NativeOceanDisturbance": "OceanDisturbance"}
+
+
+def model_family(model_name: str | None) -> str | None:
+    """The pythonfmu block a modelName stands for: ``NativePPController`` -> ``PPController``;
+    any other name is its own family."""
+    return NATIVE_TWINS.get(model_name, model_name)

@@ -21,6 +21,7 @@ from pppauv_cosim.fmu_src.pppmath.channel_core import (CHANNELS, FMU_PARAMETER_N
 from pppauv_cosim.fmu_src.pppmath.envelope import validate_parameters
 from pppauv_cosim.fmu_src.pppmath.reference import HelixPath, formation_reference, slot_offset
 
+from ..fmus.sources import model_family
 from .system import add_feasibility_check
 
 _SPEC_FIX = "see SPEC §9 (robust-product requirements) and README 'Deviations from the paper'"
@@ -65,7 +66,7 @@ def _connected(system, inst, var, model):
     if c is None:
         return None
     src = system.instances.get(c.src)
-    if src is None or src.model_name != model:
+    if src is None or model_family(src.model_name) != model:     # AuvPlant or NativeAuvPlant
         return None
     return src
 

@@ -184,7 +184,7 @@ def add_feasibility_check(fn: Callable, *, model: str | None = None, name: str |
 
     * ``model=None``: called as ``fn(system)`` once;
     * ``model="PPController"``: called as ``fn(system, instance)`` for every instance whose
-      modelName is ``model``.
+      modelName is ``model`` or its native twin (``NativePPController``, fmus.sources.NATIVE_TWINS).
 
     A check raises ``system.error(key, message, hint)`` to stop the run at setup (exit 2) and
     may call ``system.warn(message)``. ``instance.value(name)`` gives effective parameter values
@@ -224,8 +224,10 @@ def _run_feasibility(system: System):
             if model is None:
                 fn(system)
             else:
+                from ..fmus.sources import model_family
+
                 for inst in system.instances.values():
-                    if inst.model_name == model:
+                    if model_family(inst.model_name) == model:
                         fn(system, inst)
         except ScenarioError:
             raise
