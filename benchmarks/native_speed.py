@@ -78,8 +78,11 @@ def run_cli(scenario, N, stop, master):
            "--out", str(out / "run"), "--set", f"formation.followers={N}"]
     if master != "auto":
         cmd += ["--set", f'simulation.master="{master}"']
+    # as a user's shell runs it: Python may cache bytecode (this sandbox sets
+    # PYTHONDONTWRITEBYTECODE=1, which makes every command recompile the package: ~0.1-0.2 s)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     w0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     _, status, ru = os.wait4(p.pid, 0)
     wall = time.perf_counter() - w0
     err = p.stderr.read().decode(errors="replace")
