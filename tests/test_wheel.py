@@ -36,8 +36,8 @@ def wheel(tmp_path_factory):
     warnings = [line for line in text.splitlines() if "warning" in line.lower()]
     assert not warnings, "python -m build warned:\n" + "\n".join(warnings[:20])
     after = sorted(p.name for p in (ROOT / "build").glob("*")) if (ROOT / "build").is_dir() else []
-    # build/ holds the generated FMUs (and the build lock) only; setuptools' folders went elsewhere
-    assert [n for n in after if not n.endswith(".fmu") and n != ".lock"] == [], after
+    # build/ holds the generated FMUs only; setuptools' folders (and our build lock) live elsewhere
+    assert [n for n in after if not n.endswith(".fmu")] == [], after
     assert set(after) == set(before)
     wheels = list(out.glob("*.whl"))
     sdists = list(out.glob("*.tar.gz"))

@@ -102,23 +102,29 @@ def ensure_built(names=None, force: bool = False, log=print, out=None,
 
 
 class _build_lock:
-    """An exclusive lock on build/.lock: concurrent runs (sweeps, parallel tests) build each FMU
-    once and never read a half-written one."""
+    """An exclusive lock per build folder: concurrent runs (sweeps, parallel tests) build each FMU
+    once and never read a half-written one. The lock file lives in the user cache folder
+    (``<user cache>/pppauv-cosim/locks/build-<hash of the folder>.lock``, filelock), so the build
+    folder holds nothing but FMUs."""
 
     def __init__(self, folder: Path):
-        self.path = folder / ".lock"
+        import hashlib as _h
+
+        from filelock import FileLock
+        from platformdirs import user_cache_dir
+
+        key = _h.sha256(str(Path(folder).resolve()).encode()).hexdigest()[:16]
+        locks = Path(user_cache_dir("pppauv-cosim")) / "locks"
+        locks.mkdir(parents=True, exist_ok=True, mode=0o700)
+        self.path = locks / f"build-{key}.lock"
+        self._lock = FileLock(str(self.path))
 
     def __enter__(self):
-        self.fh = open(self.path, "a+")
-        try:
-            import fcntl
-            fcntl.flock(self.fh, fcntl.LOCK_EX)
-        except ImportError:     # no fcntl (Windows): builds are not serialised
-            pass
+        self._lock.acquire()
         return self
 
     def __exit__(self, *exc):
-        self.fh.close()         # closing releases the lock
+        self._lock.release()
 
 
 def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
