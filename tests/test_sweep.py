@@ -341,3 +341,13 @@ def test_fmus_are_frozen_per_campaign_and_kept_on_resume(tmp_path, chaos_fmu):
     assert len(msgs) == 1 and "fmus.chaos" in msgs[0] and "keeps its copy" in msgs[0]
     assert sorted(f.name for f in (out / "fmus").glob("*.fmu")) == frozen
     assert d.fmu_map == c.fmu_map
+
+
+def test_campaign_plot_axes_carry_units():
+    from pppauv_cosim.campaigns.plots import _label, metric_unit, param_unit
+    assert _label("settling_time", metric_unit("settling_time")) == "settling_time [s]"
+    assert metric_unit("max_abs_e_pos_after") == "m" and metric_unit("max_abs_e_ang") == "rad"
+    assert metric_unit("violations") == "count"
+    assert param_unit("init.f1.x0") == "m" and param_unit("formation.beta_f") == "rad"
+    assert param_unit("instances.leader.inputs.current_speed") == "m/s"
+    assert _label("plant_scale.mass", param_unit("plant_scale.mass")) == "plant_scale.mass"

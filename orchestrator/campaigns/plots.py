@@ -52,6 +52,40 @@ def _read_xy(run_dir: Path, names: list, max_points=600):
     return out
 
 
+def metric_unit(metric: str) -> str:
+    """The unit of a campaign metric (campaigns.tables' headline columns) for axis labels."""
+    m = metric.split(".")[-1] if metric.startswith("metrics.") else metric
+    if m.startswith("settling_time") or m.endswith("after_t"):
+        return "s"
+    if "_pos" in m:
+        return "m"
+    if "_ang" in m:
+        return "rad"
+    if m in ("violations", "margin_exits", "rearms", "settled") or m.startswith("channel_"):
+        return "count"
+    return ""
+
+
+def param_unit(key: str) -> str:
+    """The unit of a swept key where its name says it (drawn initial states, currents, times)."""
+    leaf = key.split(".")[-1]
+    if leaf in ("x0", "y0", "z0", "R_f", "R0", "min_separation", "spacing"):
+        return "m"
+    if leaf in ("theta0", "psi0", "beta_f", "current_direction"):
+        return "rad"
+    if leaf in ("u0", "v0", "w0", "current_speed"):
+        return "m/s"
+    if leaf in ("q0", "r0"):
+        return "rad/s"
+    if leaf in ("stop", "step", "t_f", "timeout"):
+        return "s"
+    return ""
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
+
+
 def make_plots(c: Campaign, rows: list) -> list:
     """plots/settling_time_hist.png, plots/metric_vs_parameters.png, plots/trajectories_xy.png"""
     import matplotlib
@@ -78,7 +112,7 @@ def make_plots(c: Campaign, rows: list) -> list:
             ax.axvline(v, color="k", ls=ls, lw=1, label=f"p{q} = {v:.3g}")
         ax.legend()
     ns = sum(1 for r in ok if r.get("settled") is False)
-    ax.set_xlabel(metric + (" [s]" if metric.startswith("settling_time") else ""))
+    ax.set_xlabel(_label(metric, metric_unit(metric)))
     ax.set_ylabel("runs")
     ax.set_title(f"{c.spec.name}: {len(xs)} ok runs" + (f", {ns} not settled" if ns else "") +
                  (f", {len(bad)} failed" if bad else ""), fontsize=10)
@@ -113,7 +147,7 @@ def make_plots(c: Campaign, rows: list) -> list:
             pts = [(pos(r[k]), float(r[metric])) for r in ok
                    if r.get(k) is not None and _finite(r.get(metric))]
             if pts:
-                ax.scatter(*zip(*pts), s=10, alpha=0.7, color="tab:blue")
+                ax.scatter(*zip(*pts), s=10, alpha=0.7, color="tab:blue", label="ok runs")
             fx = [pos(r[k]) for r in rows if r.get(k) is not None and (
                 r["status"] in ("failed", "timeout") or (r["status"] == "ok" and not _finite(r.get(metric))))]
             if fx:
@@ -123,9 +157,11 @@ def make_plots(c: Campaign, rows: list) -> list:
             if cats:
                 ax.set_xticks(range(len(cats)))
                 ax.set_xticklabels(cats, rotation=30, fontsize=7)
-            ax.set_xlabel(k, fontsize=8)
-            ax.set_ylabel(metric, fontsize=8)
+            ax.set_xlabel(_label(k, param_unit(k)), fontsize=8)
+            ax.set_ylabel(_label(metric, metric_unit(metric)), fontsize=8)
             ax.tick_params(labelsize=7)
+            if pts or fx:
+                ax.legend(fontsize=6, loc="best")
         for ax in list(axes.flat)[len(params):]:
             ax.set_visible(False)
         fig.suptitle(f"{c.spec.name}: {metric} against the swept values", fontsize=10)
