@@ -6,6 +6,7 @@ Every run here goes through a worker process (or an own process for pythonfmu st
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import textwrap
@@ -175,6 +176,90 @@ def test_native_fmi_error_reports_the_same_status(tmp_path, fixture_fmus):
     assert (st["kind"], st["how"]["call"], st["instance"]) == ("fmi_status", "fmi2DoStep", "bad")
     assert st["time"] == pytest.approx(0.3)
     assert "native fixture failure on purpose" in st["message"]
+    _same_csv(py, co)
+
+
+# -------------------------------------------------------------- FMI input derivatives
+
+@needs_cc
+@pytest.mark.parametrize("variant", [
+    ["simulation.stop=60"],
+    ["simulation.stop=10", 'simulation.algorithm="jacobi"'],
+    ["simulation.stop=10.07", "instances.leader_dist.rate=3", "instances.f1.rate=2"],
+])
+def test_native_formation_with_input_derivatives_is_byte_identical(tmp_path, variant):
+    """NativeOceanDisturbance -> NativeAuvPlant pass derivatives ("auto", the default): the C
+    loop makes the derivative calls itself, and the text is the Python master's."""
+    ov = variant + ['simulation.input_derivatives="auto"']
+    py, co = _pair(tmp_path, SCEN / "formation_native.toml", ov)
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(co.run_dir)["master"] == "compiled"
+    meta = json.loads((co.run_dir / "metadata.json").read_text())
+    assert len(meta["input_derivatives"]["links"]) == 15
+    text = _same_csv(py, co)
+    held = run_scenario(SCEN / "formation_native.toml",
+                        ov + ['simulation.input_derivatives="off"'], out_dir=tmp_path / "off",
+                        postprocess=False, isolate=True)
+    assert (held.run_dir / "timeseries.csv").read_bytes() != text   # the derivatives act
+
+
+def _deriv_pair(tmp_path, fmus, monkeypatch=None, feedthrough=False, **kw):
+    """The C FMU pair of tests/test_input_derivatives.py (sine -> integrator); ``feedthrough``:
+    the source's y declared as depending on its inputs, so Gauss-Seidel reads its derivative
+    right before the integrator steps (the late reads) instead of at the step's start."""
+    import test_input_derivatives as T
+
+    if feedthrough:
+        monkeypatch.setattr(T, "_outs", lambda idx: "\n".join(
+            f'      <Unknown index="{i}"/>' for i in idx))
+        fmus = dict(fmus, source=T._build(tmp_path / "ft", "SineSource", "SINE_SOURCE",
+                                          'maxOutputDerivativeOrder="1"', T.SOURCE_VARS, (1, 4)))
+    return T._scenario(tmp_path, fmus, **kw)
+
+
+@pytest.fixture(scope="module")
+def deriv_fmus(tmp_path_factory):
+    import test_input_derivatives as T
+
+    if shutil.which("gcc") is None or os.uname().machine != "x86_64":
+        pytest.skip("needs gcc on linux64")
+    tmp = tmp_path_factory.mktemp("derivfmus")
+    return {"source": T._build(tmp, "SineSource", "SINE_SOURCE", 'maxOutputDerivativeOrder="1"',
+                               T.SOURCE_VARS, (1, 4)),
+            "ramp": T._build(tmp, "RampIntegrator", None, 'canInterpolateInputs="true"',
+                             T.INTEG_VARS, (2, 3))}
+
+
+@needs_cc
+@pytest.mark.parametrize("algorithm,feedthrough,gain", [
+    ("gauss-seidel", False, 1.0), ("jacobi", False, 1.0), ("gauss-seidel", False, -2.5),
+    ("gauss-seidel", True, 1.0), ("gauss-seidel", True, 0.75), ("jacobi", True, 3.0),
+])
+def test_c_fmu_pair_with_derivatives_is_byte_identical(tmp_path, deriv_fmus, monkeypatch,
+                                                       algorithm, feedthrough, gain):
+    path = _deriv_pair(tmp_path, deriv_fmus, monkeypatch, feedthrough, gain=gain,
+                       sim=f'algorithm = "{algorithm}"')
+    py, co = _pair(tmp_path, path, [])
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(co.run_dir)["master"] == "compiled"
+    _same_csv(py, co)
+    n_set = co.series["integ.n_set"]
+    assert n_set[-1] == 100 and co.series["sine.n_der"][-1] == 100    # one of each per step
+
+
+@needs_cc
+@pytest.mark.parametrize("feedthrough", [False, True])
+def test_failing_derivative_call_reports_the_same_status(tmp_path, deriv_fmus, monkeypatch,
+                                                         feedthrough):
+    """fmi2GetRealOutputDerivatives of a variable the source has no derivative of (its n_der)
+    returns fmi2Error: the same status.json from both loops, naming the call."""
+    path = _deriv_pair(tmp_path, deriv_fmus, monkeypatch, feedthrough)
+    path.write_text(path.read_text().replace('from = "sine.y"', 'from = "sine.n_der"'))
+    py, co = _pair(tmp_path, path, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["how"]["call"], st["instance"]) == (
+        "fmi_status", "fmi2GetRealOutputDerivatives", "sine")
+    assert st["time"] == 0.0 and st["status"] == "failed"
     _same_csv(py, co)
 
 

@@ -13,6 +13,9 @@
  *   - the non-finite checks of connected Real outputs after each instance's step and of recorded
  *     Real values at each sample;
  *   - per-step wall time against simulation.step_timeout (in-process check after the step);
+ *   - FMI input derivatives (execution.derivatives): the groups read at the start of the macro
+ *     step (Gauss-Seidel snapshot links, every Jacobi link), then before each target's doStep
+ *     the late (Gauss-Seidel feedthrough) reads and every fmi2SetRealInputDerivatives;
  *   - recording at the output interval: the row in signal order into a numeric buffer and, when
  *     a formatter is given (CPython's PyOS_double_to_string, the function behind repr(float)),
  *     as the CSV line the Python recorder writes (repr of every value) into a text buffer.
@@ -40,6 +43,7 @@
 
 typedef int (*values_fn)(void *c, const unsigned int *vr, size_t n, void *v);
 typedef int (*dostep_fn)(void *c, double t, double h, int no_set_prior);
+typedef int (*deriv_fn)(void *c, const unsigned int *vr, size_t n, const int *order, double *v);
 typedef char *(*format_fn)(double x, char code, int precision, int flags, int *type);
 typedef void (*free_fn)(void *p);
 typedef int (*gil_ensure_fn)(void);
@@ -79,7 +83,28 @@ typedef struct {
     int sn0, sn1;            /* snapshot links (Gauss-Seidel, read at the step's start) */
     int ft0, ft1;            /* feedthrough links (Gauss-Seidel, read before the slot steps) */
     int al0, al1;            /* every link (Jacobi) */
+    int dv0, dv1;            /* derivative groups into this slot: dtgt[dv0:dv1] */
 } cl_slot;
+
+/* one group of FMI input-derivative links from one source slot to one target slot
+ * (execution.derivatives._Group): fmi2GetRealOutputDerivatives of the source (order 1) into
+ * sbuf, dbuf = sbuf (or sbuf * gain), fmi2SetRealInputDerivatives of the target from dbuf */
+typedef struct {
+    deriv_fn get;
+    void *scomp;
+    const unsigned int *svr;
+    deriv_fn set;
+    void *dcomp;
+    const unsigned int *dvr;
+    size_t n;
+    const int *order;
+    double *sbuf;
+    double *dbuf;
+    const double *gain;      /* NULL: dbuf = sbuf */
+    int src, dst;            /* slot indices */
+    int at_start;            /* read at the macro step's start (else before the target steps) */
+    int pad;
+} cl_deriv;
 
 typedef struct {
     int nslots;
@@ -113,13 +138,21 @@ typedef struct {
      * change since the last row is not formatted again: same bits, same repr) */
     unsigned long long *last_bits;
     char *last_text;         /* nsig x CL_TEXT_W, NUL-terminated; "" = none yet */
+    /* FMI input derivatives (execution.derivatives): the groups, the ones read at the start
+     * of every macro step (in this order), and per target slot its groups (cl_slot.dv0/dv1) */
+    int nderiv;
+    cl_deriv *deriv;
+    int nstart;
+    const int *dstart;
+    const int *dtgt;
 } cl_ctx;
 
 #define CL_TEXT_W 32
 
 enum { CL_OK = 0, CL_STOP = 1, CL_FMI = 2, CL_NONFINITE = 3, CL_NONFINITE_REC = 4,
        CL_STEP_TIMEOUT = 5, CL_TEXT_FULL = 6 };
-enum { CALL_SET = 0, CALL_DOSTEP = 1, CALL_GET = 2, CALL_GET_REC = 3 };
+enum { CALL_SET = 0, CALL_DOSTEP = 1, CALL_GET = 2, CALL_GET_REC = 3, CALL_DGET = 4,
+       CALL_DSET = 5 };
 
 typedef struct {
     int code;
@@ -206,9 +239,48 @@ static int read_outputs(cl_ctx *C, int si, double t, cl_result *r)
     return 0;
 }
 
+/* _Group.read: the source's output derivatives, times the gains */
+static int deriv_read(const cl_deriv *g, double t, cl_result *r)
+{
+    int st = g->get(g->scomp, g->svr, g->n, g->order, g->sbuf);
+    if (st > 1) {
+        r->code = CL_FMI; r->slot = g->src; r->call = CALL_DGET; r->status = st; r->t = t;
+        return 1;
+    }
+    if (g->gain == NULL) {
+        memcpy(g->dbuf, g->sbuf, g->n * sizeof(double));
+    } else {
+        for (size_t j = 0; j < g->n; j++)
+            g->dbuf[j] = g->sbuf[j] * g->gain[j];
+    }
+    return 0;
+}
+
+/* derivatives.install's do_step wrapper: the late (feedthrough) reads, then every set */
+static int deriv_before_step(cl_ctx *C, int si, double t, cl_result *r)
+{
+    const cl_slot *s = &C->slots[si];
+    for (int i = s->dv0; i < s->dv1; i++) {
+        const cl_deriv *g = &C->deriv[C->dtgt[i]];
+        if (!g->at_start && deriv_read(g, t, r))
+            return 1;
+    }
+    for (int i = s->dv0; i < s->dv1; i++) {
+        const cl_deriv *g = &C->deriv[C->dtgt[i]];
+        int st = g->set(g->dcomp, g->dvr, g->n, g->order, g->dbuf);
+        if (st > 1) {
+            r->code = CL_FMI; r->slot = g->dst; r->call = CALL_DSET; r->status = st; r->t = t;
+            return 1;
+        }
+    }
+    return 0;
+}
+
 static int do_step(cl_ctx *C, int si, double t, double hs, cl_result *r)
 {
     const cl_slot *s = &C->slots[si];
+    if (s->dv0 < s->dv1 && deriv_before_step(C, si, t, r))
+        return 1;
     int st = s->do_step(s->comp, t, hs, 1);
     if (st > 1) {
         r->code = CL_FMI; r->slot = si; r->call = CALL_DOSTEP; r->status = st; r->t = t;
@@ -229,6 +301,12 @@ static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
     const double h = C->h;
     volatile double *beat = C->beat;
     const int ns = C->nslots;
+    for (int i = 0; i < C->nstart; i++) {    /* derivatives.install's step wrapper */
+        const cl_deriv *g = &C->deriv[C->dstart[i]];
+        beat[C->hb_inst] = C->slots[g->src].index;
+        if (deriv_read(g, t, r))
+            return 1;
+    }
     if (!C->jacobi) {
         for (int i = 0; i < ns; i++) {
             const cl_slot *s = &C->slots[i];
@@ -601,4 +679,5 @@ CL_EXPORT void cl_sizes(size_t *out)
     out[2] = sizeof(cl_slot);
     out[3] = sizeof(cl_ctx);
     out[4] = sizeof(cl_result);
+    out[5] = sizeof(cl_deriv);
 }

@@ -24,9 +24,10 @@ process up to :data:`ROWS_PER_CALL` rows per call. Another recorder gets ``write
 
 Supported: every FMI function of the loop and the recording a ctypes function pointer (fmpy's
 FMU2Slave), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``, Gauss–Seidel and
-Jacobi, observers with ``sample``/``progress``. Not supported, so the Python loop runs: a
-replaced or wrapped algorithm (e.g. fastloop's, or instrumented function pointers), FMI input
-derivatives (issue 12), scenario events and real-time pacing (issue 15), observers called after
+Jacobi, observers with ``sample``/``progress``, FMI input derivatives (issue 12: the groups of
+:func:`~.derivatives.install`, read and set in C at the moments and in the order of its wrappers,
+which the C loop bypasses). Not supported, so the Python loop runs: a replaced or wrapped
+algorithm (e.g. fastloop's, or instrumented function pointers), scenario events and real-time pacing (issue 15), observers called after
 every macro step, no C compiler (a one-line note, then the Python loop).
 
 The library is compiled on first use with the C compiler of :mod:`pppauv_cosim.fmus.platforms`
@@ -45,6 +46,7 @@ from pathlib import Path
 
 from ..errors import RunFailure
 from . import algorithms as _alg
+from . import derivatives
 from .heartbeat import HB_INST, HB_ROWS, HB_STEP, HB_STOP, HB_TIME
 from .observers import Observer
 from .slots import _NonFinite, _StepFail
@@ -77,7 +79,14 @@ class _Slot(ctypes.Structure):
                 ("index", _c_double), ("in0", _c_int), ("in1", _c_int), ("out0", _c_int),
                 ("out1", _c_int), ("rbuf", _c_void_p), ("rn", _c_int), ("sn0", _c_int),
                 ("sn1", _c_int), ("ft0", _c_int), ("ft1", _c_int), ("al0", _c_int),
-                ("al1", _c_int)]
+                ("al1", _c_int), ("dv0", _c_int), ("dv1", _c_int)]
+
+
+class _Deriv(ctypes.Structure):
+    _fields_ = [("get", _c_void_p), ("scomp", _c_void_p), ("svr", _c_void_p), ("set", _c_void_p),
+                ("dcomp", _c_void_p), ("dvr", _c_void_p), ("n", _c_size_t), ("order", _c_void_p),
+                ("sbuf", _c_void_p), ("dbuf", _c_void_p), ("gain", _c_void_p), ("src", _c_int),
+                ("dst", _c_int), ("at_start", _c_int), ("pad", _c_int)]
 
 
 class _Ctx(ctypes.Structure):
@@ -91,7 +100,9 @@ class _Ctx(ctypes.Structure):
                 ("rows", _c_void_p), ("rows_cap", _c_int), ("text", _c_void_p),
                 ("text_cap", _c_size_t), ("fmt", _c_void_p), ("pyfree", _c_void_p),
                 ("gil_ensure", _c_void_p), ("gil_release", _c_void_p),
-                ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p)]
+                ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p),
+                ("nderiv", _c_int), ("deriv", _c_void_p), ("nstart", _c_int),
+                ("dstart", _c_void_p), ("dtgt", _c_void_p)]
 
 
 class _Result(ctypes.Structure):
@@ -164,9 +175,9 @@ def _load():
         lib = ctypes.CDLL(str(out))
     except OSError as exc:
         raise Unavailable(f"cannot load {out}: {exc}") from None
-    sizes = (ctypes.c_size_t * 5)()
+    sizes = (ctypes.c_size_t * 6)()
     lib.cl_sizes(sizes)
-    mine = [ctypes.sizeof(c) for c in (_IO, _Link, _Slot, _Ctx, _Result)]
+    mine = [ctypes.sizeof(c) for c in (_IO, _Link, _Slot, _Ctx, _Result, _Deriv)]
     if list(sizes) != mine:
         raise Unavailable(f"structure sizes differ between cloop.c {list(sizes)} and cloop.py {mine}")
     lib.cl_run.argtypes = [ctypes.POINTER(_Ctx), _c_ll, _c_ll, _c_int, ctypes.POINTER(_Result)]
@@ -190,10 +201,15 @@ def unsupported(master) -> str | None:
     alg = master.algorithm
     if type(alg) not in (_alg.GaussSeidel, _alg.Jacobi):
         return f"algorithm {type(alg).__name__} is not the default Gauss-Seidel/Jacobi"
-    if getattr(alg.step, "__func__", None) is not type(alg).step:
+    plan = getattr(master, "_derivative_plan", None) or []
+    if plan:    # derivatives.install wrapped the step (and the targets' fmi2DoStep): unwrap
+        if derivatives.inner_step(alg) is not type(alg).step:
+            return "the algorithm's step is wrapped"
+        for g in plan:
+            if _addr(g.get) is None or _addr(g.set) is None:
+                return "an FMI input-derivative call is not a C function pointer"
+    elif getattr(alg.step, "__func__", None) is not type(alg).step:
         return "the algorithm's step is wrapped"
-    if getattr(master, "_derivative_plan", None):
-        return "FMI input derivatives are in use"
     if getattr(master, "events", None) is not None:
         return "scenario events are in use"
     if getattr(master, "pacer", None) is not None:
@@ -205,7 +221,7 @@ def unsupported(master) -> str | None:
     for s in master._ordered:
         if getattr(s, "manip", None) is not None:
             return f"instance {s.name} has an input manipulator"
-        if _addr(s.do_step) is None:
+        if _addr(derivatives.inner_do_step(s)) is None:
             return f"instance {s.name}: fmi2DoStep is not a C function pointer"
         for io in list(s.ins) + list(s.outs):
             if _addr(io[0]) is None:
@@ -255,8 +271,32 @@ class CompiledLoop:
             links.extend(link_of(x) for x in lst)
             return a, len(links)
 
+        plan = list(getattr(m, "_derivative_plan", None) or [])
+        derivs, dstart, dtgt, dv = [], [], [], {}
+
+        def comp_of(s):
+            return s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+
+        for k, g in enumerate(plan):      # derivatives.install's groups, in its order
+            gain = None
+            if not g.plain:
+                ga = (ctypes.c_double * g.n)(*g.gains)
+                self._keep.append(ga)
+                gain = ctypes.addressof(ga)
+            derivs.append(_Deriv(get=_addr(g.get), scomp=comp_of(g.src),
+                                 svr=ctypes.addressof(g.svr), set=_addr(g.set),
+                                 dcomp=comp_of(g.dst), dvr=ctypes.addressof(g.dvr), n=g.n,
+                                 order=ctypes.addressof(g.order), sbuf=ctypes.addressof(g.sbuf),
+                                 dbuf=ctypes.addressof(g.dbuf), gain=gain,
+                                 src=index[id(g.src)], dst=index[id(g.dst)],
+                                 at_start=1 if g.at_start else 0))
+            if g.at_start:
+                dstart.append(k)
+            dv.setdefault(id(g.dst), []).append(k)
         for i, s in enumerate(slots):
             comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            dv0 = len(dtgt)
+            dtgt.extend(dv.get(id(s), []))
             in0 = len(ios)
             for fn, vr, n, buf in s.ins:
                 ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
@@ -270,11 +310,13 @@ class CompiledLoop:
             ft = add_links(s.links)
             al = add_links(s.all_links)
             rb = s.rbuf
-            cslots.append(_Slot(comp=comp, do_step=_addr(s.do_step), rate=s.rate, h=s.h,
+            cslots.append(_Slot(comp=comp, do_step=_addr(derivatives.inner_do_step(s)),
+                                rate=s.rate, h=s.h,
                                 index=float(s.index), in0=in0, in1=in1, out0=out0, out1=out1,
                                 rbuf=ctypes.addressof(rb) if rb is not None else None,
                                 rn=len(rb) if rb is not None else 0, sn0=sn[0], sn1=sn[1],
-                                ft0=ft[0], ft1=ft[1], al0=al[0], al1=al[1]))
+                                ft0=ft[0], ft1=ft[1], al0=al[0], al1=al[1], dv0=dv0,
+                                dv1=len(dtgt)))
         recs = []
         self.rec_slots = []
         for s, fn, vr, n, buf, k in m._rec_calls:
@@ -312,7 +354,10 @@ class CompiledLoop:
             rows=(ctypes.c_double * (self.rows_max * (nsig + 1)))(),
             text=ctypes.create_string_buffer(self.rows_max * row_chars if use_text else 1),
             last_bits=(ctypes.c_ulonglong * max(1, nsig))(),
-            last_text=ctypes.create_string_buffer(max(1, nsig) * 32))
+            last_text=ctypes.create_string_buffer(max(1, nsig) * 32),
+            deriv=(_Deriv * max(1, len(derivs)))(*derivs),
+            dstart=(ctypes.c_int * max(1, len(dstart)))(*dstart),
+            dtgt=(ctypes.c_int * max(1, len(dtgt)))(*dtgt))
         A = self._arr
         self.nsig = nsig
         ctx = _Ctx(nslots=len(cslots), slots=ctypes.addressof(A["slots"]),
@@ -328,7 +373,9 @@ class CompiledLoop:
                    rows=ctypes.addressof(A["rows"]), rows_cap=self.rows_max,
                    text=ctypes.addressof(A["text"]), text_cap=len(A["text"]),
                    rows_total=float(m.rows), last_bits=ctypes.addressof(A["last_bits"]),
-                   last_text=ctypes.addressof(A["last_text"]))
+                   last_text=ctypes.addressof(A["last_text"]), nderiv=len(derivs),
+                   deriv=ctypes.addressof(A["deriv"]), nstart=len(dstart),
+                   dstart=ctypes.addressof(A["dstart"]), dtgt=ctypes.addressof(A["dtgt"]))
         if use_text:
             api = ctypes.pythonapi
             ctx.fmt = ctypes.cast(api.PyOS_double_to_string, _c_void_p).value
@@ -381,7 +428,8 @@ class CompiledLoop:
         if code == CL_FMI:
             s = slots[r.slot]
             name = {0: "fmi2Set*", 1: "fmi2DoStep", 2: _GET_OF_KIND.get(r.kind),
-                    3: "fmi2Get* (recording)"}[r.call]
+                    3: "fmi2Get* (recording)", 4: derivatives.GET,
+                    5: derivatives.SET}[r.call]
             raise _StepFail(s, name, r.status, r.t)
         if code == CL_NONFINITE:
             s = slots[r.slot]

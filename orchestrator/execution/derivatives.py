@@ -23,7 +23,9 @@ When each is read:
 Scenario key ``simulation.input_derivatives = "auto"`` (default: use them wherever both sides
 declare them) or ``"off"``; the links in use are in metadata.json (``input_derivatives``).
 The compiled master (execution.fastloop) falls back to the generic algorithm when links are in
-use (:func:`active`).
+use (:func:`active`). The C loop (execution.cloop) makes the same calls itself: it takes the
+groups from ``master._derivative_plan`` and the unwrapped step / ``fmi2DoStep`` from
+:func:`inner_step` / :func:`inner_do_step`.
 
 May import: execution.slots, execution.heartbeat; fmpy.
 """
@@ -116,6 +118,7 @@ def install(master) -> list:
             g.read(t)
         return _inner(_alg, m, t)
 
+    step.derivatives_inner = inner
     alg.step = step
     # 2. before each target's doStep: feedthrough reads, then set every derivative input
     for dst, gs in per_target.items():
@@ -130,8 +133,20 @@ def install(master) -> list:
                 g.write(t)
             return _orig(comp, t, h, flag)
 
+        do_step.derivatives_inner = orig
         s.do_step = do_step
     return groups
+
+
+def inner_step(alg):
+    """The unbound step function under this module's wrapper of ``alg.step`` (None: the step
+    is not wrapped by :func:`install`, or not only by it)."""
+    return getattr(alg.step, "derivatives_inner", None)
+
+
+def inner_do_step(slot):
+    """The slot's ``fmi2DoStep`` under this module's wrapper (itself when not wrapped)."""
+    return getattr(slot.do_step, "derivatives_inner", slot.do_step)
 
 
 def describe(system) -> dict:
