@@ -263,6 +263,98 @@ def test_failing_derivative_call_reports_the_same_status(tmp_path, deriv_fmus, m
     _same_csv(py, co)
 
 
+# ---------------------------------------------------------------------- online metrics
+
+@needs_cc
+@pytest.mark.parametrize("variant", [
+    ["simulation.stop=60"],
+    ["simulation.stop=50", "metrics.windows=[[10.0, 20.0], [33.333, 45.0], [0.0, 50.0]]"],
+    ["simulation.stop=45", 'simulation.algorithm="jacobi"', "instances.f1_dist.rate=3",
+     "metrics.windows=[[12.345, 30.0]]"],
+])
+def test_online_metrics_are_identical(tmp_path, monkeypatch, variant):
+    """The post-processed run (the README's main job) attaches results.online_metrics: the C
+    loop fills its per-step block (no Python call per step), metrics.csv/json are the Python
+    loop's byte for byte (60 s = 6000 steps: the 4096-row block is reduced mid-run)."""
+    from pppauv_cosim.results import plots
+
+    monkeypatch.setattr(plots, "make_plots", lambda *a, **k: None)   # figures: not compared
+    out = {}
+    for mode in ("python", "compiled"):
+        r = run_scenario(SCEN / "formation_native.toml",
+                         variant + [f'simulation.master="{mode}"'], out_dir=tmp_path / mode)
+        assert r.ok, r.message
+        assert status_of(r.run_dir)["master"] == mode
+        out[mode] = r
+    py, co = out["python"], out["compiled"]
+    _same_csv(py, co)
+    meta = json.loads((co.run_dir / "metrics.json").read_text())
+    assert meta["settings"]["source"] == "online (every macro step)"
+    for name in ("metrics.csv", "metrics.json"):
+        assert (py.run_dir / name).read_bytes() == (co.run_dir / name).read_bytes(), name
+    if any(v.startswith("metrics.windows") for v in variant):
+        assert meta.get("windows"), "no window rows"
+
+
+@needs_cc
+def test_online_metrics_window_edges_are_read_at_the_same_step():
+    """The counters at a window edge are read at the step whose row reaches the edge (the C loop
+    returns to Python there): a probe reading a plant state instead gets the same values."""
+    from pppauv_cosim.api import setup
+    from pppauv_cosim.execution.master import Master
+    from pppauv_cosim.results.online_metrics import OnlineMetrics
+
+    class Probe(OnlineMetrics):
+        def _read_counts(self):
+            s = self.master.slots["f1"]
+            return {"x": (self.master.steps_done,
+                          s.fmu.getReal([s.inst.fmu.variables["x"].vr])[0])}
+
+    got = {}
+    for mode in ("python", "compiled"):
+        sysm = setup(SCEN / "formation_native.toml", [
+            "simulation.stop=45", f'simulation.master="{mode}"',
+            "metrics.windows=[[0.004, 12.345], [12.35, 41.0001], [30.0, 44.995]]"])
+        ob = Probe(sysm)
+        m = Master(sysm, observers=[ob])
+        m.run()
+        assert m.loop_kind == mode and ob.ok, (m.loop_note, ob.error)
+        got[mode] = (ob.counts_at, ob.window_rows())
+    assert got["python"] == got["compiled"]
+    steps = sorted(v["x"][0] for k, v in got["compiled"][0].items() if k != "start")
+    assert steps == [0, 1234, 1235, 3000, 4100, 4499], steps     # t_k >= edge - h/2
+
+
+@needs_cc
+def test_an_observer_without_a_tap_still_falls_back(tmp_path):
+    """A step observer that does not describe its reads (no ``step_tap``) keeps the Python loop."""
+    from pppauv_cosim.api import setup
+    from pppauv_cosim.execution.master import Master
+
+    class Every:
+        n = 0
+
+        def start(self, master):
+            pass
+
+        def sample(self, t, row):
+            pass
+
+        def progress(self, m):
+            pass
+
+        def step(self, t):
+            Every.n += 1
+
+        def finish(self, status):
+            pass
+
+    m = Master(setup(SCEN / "formation_native.toml", ["simulation.stop=1"]), observers=[Every()])
+    m.run()
+    assert m.loop_kind == "python" and "called after every macro step" in m.loop_note
+    assert Every.n == 100
+
+
 # ------------------------------------------------------------------------------ fallbacks
 
 @needs_cc

@@ -145,6 +145,23 @@ typedef struct {
     int nstart;
     const int *dstart;
     const int *dtgt;
+    /* the per-step tap (a step observer's block, results.online_metrics): after every macro
+     * step m1 its getter calls, then block[nrow][j] = *tap_src[j], tap_t[nrow] = t0 + m1 h;
+     * the call returns to Python after the step whose row fills the block (tap_nrow ==
+     * tap_cap) or at step tap_stop_m (Python work at that step); a getter status > Warning
+     * switches the tap off (tap_status, tap_slot: the observer stops, the run goes on) */
+    int tap_on;
+    int ntap;
+    cl_io *tap_io;
+    int tap_ncol;
+    double *const *tap_src;
+    double *tap_block;
+    double *tap_t;
+    int tap_cap;
+    int tap_nrow;
+    long long tap_stop_m;    /* -1: none */
+    int tap_status;
+    int tap_slot;
 } cl_ctx;
 
 #define CL_TEXT_W 32
@@ -628,6 +645,24 @@ static int sample(cl_ctx *C, double tn, cl_result *r)
     return 0;
 }
 
+/* the tap's row after macro step m1 (OnlineMetrics.step -> _read_row) */
+static void tap_row(cl_ctx *C, double t)
+{
+    for (int i = 0; i < C->ntap; i++) {
+        const cl_io *io = &C->tap_io[i];
+        int st = io->fn(io->comp, io->vr, io->n, io->buf);
+        if (st > 1) {
+            C->tap_on = 0; C->tap_status = st; C->tap_slot = io->slot;
+            return;
+        }
+    }
+    double *row = C->tap_block + (size_t)C->tap_nrow * (size_t)C->tap_ncol;
+    for (int j = 0; j < C->tap_ncol; j++)
+        row[j] = *C->tap_src[j];
+    C->tap_t[C->tap_nrow] = t;
+    C->tap_nrow += 1;
+}
+
 /* Run macro steps m_begin .. m_max-1 (Master._loop), returning early after rows_max rows, on a
  * stop request or a failure. r->m_done: steps completed. Returns r->code. */
 CL_EXPORT int cl_run(cl_ctx *C, long long m_begin, long long m_max, int rows_max, cl_result *r)
@@ -654,6 +689,8 @@ CL_EXPORT int cl_run(cl_ctx *C, long long m_begin, long long m_max, int rows_max
             return r->code;
         long long m1 = m + 1;
         r->m_done = m1;
+        if (C->tap_on)
+            tap_row(C, t0 + (double)m1 * h);
         if (m1 % rec == 0 || m1 == n) {
             if (sample(C, t0 + (double)m1 * h, r))
                 return r->code;
@@ -666,6 +703,8 @@ CL_EXPORT int cl_run(cl_ctx *C, long long m_begin, long long m_max, int rows_max
             }
         }
         if (r->rows >= rows_max)
+            break;
+        if (C->tap_on && (C->tap_nrow >= C->tap_cap || m1 == C->tap_stop_m))
             break;
     }
     return CL_OK;

@@ -27,8 +27,17 @@ FMU2Slave), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``,
 Jacobi, observers with ``sample``/``progress``, FMI input derivatives (issue 12: the groups of
 :func:`~.derivatives.install`, read and set in C at the moments and in the order of its wrappers,
 which the C loop bypasses). Not supported, so the Python loop runs: a replaced or wrapped
-algorithm (e.g. fastloop's, or instrumented function pointers), scenario events and real-time pacing (issue 15), observers called after
-every macro step, no C compiler (a one-line note, then the Python loop).
+algorithm (e.g. fastloop's, or instrumented function pointers), scenario events and real-time
+pacing (issue 15), an observer called after every macro step that does not describe its reads
+(``step_tap``, below) or more than one, no C compiler (a one-line note, then the Python loop).
+
+Step observers (results.online_metrics, attached to post-processed runs): an observer with
+``step_tap()`` gives its per-step reads as data -- getter calls, the addresses of the values it
+copies, its row block -- and the C loop fills the block after every macro step (before the
+sample, where Master._loop calls ``step``), returning to Python only when the block is full or
+at a step the observer asks for (``tap_threshold``: a window edge, where it reads counters);
+there ``tap_rows(nrow, t)`` does the rest of ``step``. A failing getter stops the observer as
+in ``step`` (``tap_failed``), never the run.
 
 The library is compiled on first use with the C compiler of :mod:`pppauv_cosim.fmus.platforms`
 (the flags of the native FMUs: ``-ffp-contract=off``) into ``build_dir()/cloop/`` named by the
@@ -40,6 +49,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import time
 from pathlib import Path
@@ -102,7 +112,11 @@ class _Ctx(ctypes.Structure):
                 ("gil_ensure", _c_void_p), ("gil_release", _c_void_p),
                 ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p),
                 ("nderiv", _c_int), ("deriv", _c_void_p), ("nstart", _c_int),
-                ("dstart", _c_void_p), ("dtgt", _c_void_p)]
+                ("dstart", _c_void_p), ("dtgt", _c_void_p), ("tap_on", _c_int),
+                ("ntap", _c_int), ("tap_io", _c_void_p), ("tap_ncol", _c_int),
+                ("tap_src", _c_void_p), ("tap_block", _c_void_p), ("tap_t", _c_void_p),
+                ("tap_cap", _c_int), ("tap_nrow", _c_int), ("tap_stop_m", _c_ll),
+                ("tap_status", _c_int), ("tap_slot", _c_int)]
 
 
 class _Result(ctypes.Structure):
@@ -215,9 +229,15 @@ def unsupported(master) -> str | None:
     if getattr(master, "pacer", None) is not None:
         return "real-time pacing is in use"
     base_step = getattr(Observer, "step", None)
+    taps = 0
     for ob in master.observers:
         if getattr(type(ob), "step", None) is not base_step:
-            return f"observer {type(ob).__name__} is called after every macro step"
+            if not callable(getattr(ob, "step_tap", None)) or taps:
+                return f"observer {type(ob).__name__} is called after every macro step"
+            taps += 1
+            tap = ob.step_tap()
+            if tap is not None and any(_addr(g[1]) is None for g in tap["gets"]):
+                return f"observer {type(ob).__name__}: a getter is not a C function pointer"
     for s in master._ordered:
         if getattr(s, "manip", None) is not None:
             return f"instance {s.name} has an input manipulator"
@@ -382,11 +402,70 @@ class CompiledLoop:
             ctx.pyfree = ctypes.cast(api.PyMem_Free, _c_void_p).value
             ctx.gil_ensure = ctypes.cast(api.PyGILState_Ensure, _c_void_p).value
             ctx.gil_release = ctypes.cast(api.PyGILState_Release, _c_void_p).value
+        self.tap_ob = None
+        for ob in m.observers:
+            if getattr(type(ob), "step", None) is not getattr(Observer, "step", None):
+                tap = ob.step_tap()
+                if tap is not None:
+                    self._bind_tap(ctx, ob, tap, index)
         self.ctx = ctx
         self.res = _Result()
         import numpy as np
 
         self._rows_np = np.frombuffer(A["rows"], dtype=np.float64).reshape(self.rows_max, nsig + 1)
+
+    def _bind_tap(self, ctx, ob, tap, index):
+        """A step observer's block (``ob.step_tap()``, results.online_metrics) filled by C."""
+        block, tb = tap["block"], tap["t"]
+        assert block.flags.c_contiguous and block.dtype.itemsize == 8 and tb.flags.c_contiguous
+        gets = []
+        self.tap_slots = []
+        for s, fn, vr, n, buf in tap["gets"]:
+            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            gets.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                            buf=ctypes.addressof(buf), kind=0, slot=index[id(s)]))
+            self.tap_slots.append(s)
+        cols = tap["cols"]
+        io = (_IO * max(1, len(gets)))(*gets)
+        src = (_c_void_p * max(1, len(cols)))(*cols)
+        self._keep += [io, src, block, tb]
+        ctx.tap_on, ctx.ntap, ctx.tap_io = 1, len(gets), ctypes.addressof(io)
+        ctx.tap_ncol, ctx.tap_src = len(cols), ctypes.addressof(src)
+        ctx.tap_block, ctx.tap_t = block.ctypes.data, tb.ctypes.data
+        ctx.tap_cap, ctx.tap_nrow, ctx.tap_stop_m = int(tap["chunk"]), int(tap["nrow"]), -1
+        self.tap_ob = ob
+
+    def _tap_stop(self, mb):
+        """The first step m1 > mb whose row time reaches the observer's threshold (-1: none):
+        the row time of step m1 is t0 + m1 h, as in Master._loop."""
+        thr = self.tap_ob.tap_threshold()
+        m = self.master
+        if thr is None:
+            return -1
+        t0, h, n = m.t0, m.h, m.n_steps
+        k = max(mb + 1, int(math.ceil((thr - t0) / h)) if math.isfinite(thr) else mb + 1)
+        while k > mb + 1 and t0 + (k - 1) * h >= thr:
+            k -= 1
+        while k <= n and t0 + k * h < thr:
+            k += 1
+        return k if k <= n else -1
+
+    def _tap_after(self):
+        """After a C call: hand the block to the observer (a full block, a window edge)."""
+        c, ob = self.ctx, self.tap_ob
+        if c.tap_status:
+            ob.tap_failed(self.master._ordered[c.tap_slot].name, c.tap_status)
+            c.tap_status = 0
+            c.tap_on = 0
+            return
+        if not c.tap_on:
+            return
+        m = self.master
+        new = ob.tap_rows(c.tap_nrow, m.t0 + self.res.m_done * m.h)
+        if new is None:
+            c.tap_on = 0
+        else:
+            c.tap_nrow = new
 
     # draining ------------------------------------------------------------------------------
     def _drain(self):
@@ -476,10 +555,15 @@ class CompiledLoop:
         ctx, res = ctypes.byref(self.ctx), ctypes.byref(self.res)
         rows_max = self.rows_max
         mb = 0
+        tap = self.tap_ob is not None
         while mb < n:
+            if tap and self.ctx.tap_on:
+                self.ctx.tap_stop_m = self._tap_stop(mb)
             code = run(ctx, mb, min(n, mb + STEPS_PER_CALL), rows_max, res)
             self._sync()
             self._drain()
+            if tap:
+                self._tap_after()
             if code != CL_OK:
                 self._raise(interrupt)
             mb = self.res.m_done

@@ -30,6 +30,9 @@ measure the response to a scenario event.
 
 Hook: :func:`attach` (called by execution.run.execute) adds the observer to a run; the metrics
 hook (``metrics.compute_and_write``) finds it as ``system.online_metrics``.
+The compiled master loop (execution.cloop) does not call :meth:`OnlineMetrics.step`: it fills the
+same block in C from :meth:`OnlineMetrics.step_tap` and calls :meth:`OnlineMetrics.tap_rows` when
+the block is full or at a window edge (:meth:`OnlineMetrics.tap_threshold`); same numbers.
 
 May import: numpy, the standard library, results.metrics (pure functions). The observer
 interface of execution.observers is followed by duck typing (results never imports execution).
@@ -353,6 +356,58 @@ class OnlineMetrics:
         except Exception as exc:
             self.ok = False
             self.error = f"{type(exc).__name__}: {exc}"
+
+    # -- the same per step, the rows filled by a compiled master loop (execution.cloop) -----
+    def step_tap(self):
+        """What :meth:`step` reads, as data, for a master loop that fills the rows itself
+        (execution.cloop, without a Python call per step); None when :meth:`step` does nothing.
+
+        ``gets``: the getter calls made after every macro step, in order, as (slot, fn, vr, n,
+        buf); ``cols``: per block column the address of the double it copies (the master's
+        output buffers or ``buf`` of ``gets``); ``block`` / ``t``: the row block (``chunk`` x
+        columns, C order) and its times, filled from row ``nrow``. After each stretch of
+        steps the loop calls :meth:`tap_rows`."""
+        if not self.ok:
+            return None
+        cols = [0] * len(self.cols)
+        for view, js, idxs in self._plan:
+            base = view.ctypes.data
+            for j, i in zip(js.tolist(), idxs.tolist()):
+                cols[j] = base + 8 * i
+        return {"gets": list(self._own_calls), "cols": cols, "block": self.block,
+                "t": self.tblock, "nrow": self.nrow, "chunk": self.chunk}
+
+    def tap_threshold(self):
+        """The row time t at or after which :meth:`tap_rows` must be called at that very step
+        (the next window edge - h/2, s), or None."""
+        if not self.ok or self._next_edge >= len(self._edges):
+            return None
+        return self._edges[self._next_edge] - 0.5 * self.h
+
+    def tap_rows(self, nrow, t):
+        """The loop wrote the block up to ``nrow`` rows, the last one at ``t`` (at a step due
+        by :meth:`tap_threshold`, or with the block full): what :meth:`step` does after the row
+        -- the reduction of a full block, the counters at a window edge. Idempotent for the same
+        step. Returns the rows now in the block (None: the observer stopped)."""
+        if not self.ok:
+            return None
+        self.nrow = nrow
+        try:
+            if self.nrow >= self.chunk:
+                self._flush()
+            if (self._next_edge < len(self._edges)
+                    and t >= self._edges[self._next_edge] - 0.5 * self.h):
+                self._counts_edge(t)
+        except Exception as exc:
+            self.ok = False
+            self.error = f"{type(exc).__name__}: {exc}"
+            return None
+        return self.nrow
+
+    def tap_failed(self, slot_name, status):
+        """A getter of ``gets`` returned ``status`` > fmi2Warning: as in :meth:`step`."""
+        self.ok = False
+        self.error = f"RuntimeError: online metrics: fmi2GetReal of {slot_name} returned {status}"
 
     def _counts_edge(self, t, initial=False):
         while (self._next_edge < len(self._edges)
