@@ -263,6 +263,52 @@ def test_failing_derivative_call_reports_the_same_status(tmp_path, deriv_fmus, m
     _same_csv(py, co)
 
 
+@needs_cc
+def test_failing_derivative_set_reports_the_same_status(tmp_path, deriv_fmus):
+    """fmi2SetRealInputDerivatives returning fmi2Error (a second sine source that declares its
+    frequency w an input and canInterpolateInputs, but refuses derivatives): same status.json."""
+    import test_input_derivatives as T
+
+    vars_ = T.SOURCE_VARS.replace(
+        '<ScalarVariable name="w" valueReference="2" causality="parameter" variability="fixed" '
+        'initial="exact"><Real start="1.0"/>',
+        '<ScalarVariable name="w" valueReference="2" causality="input" variability="continuous">'
+        '<Real start="1.0"/>')
+    assert vars_ != T.SOURCE_VARS
+    sink = T._build(tmp_path / "sink", "SineSource", "SINE_SOURCE",
+                    'maxOutputDerivativeOrder="1" canInterpolateInputs="true"', vars_, (1, 4))
+    p = tmp_path / "set.toml"
+    p.write_text(textwrap.dedent(f"""
+        [simulation]
+        stop = 1.0
+        step = 0.1
+        output_interval = 0.1
+
+        [fmus]
+        src = "{deriv_fmus['source']}"
+        sink = "{sink}"
+
+        [instances.sine]
+        fmu = "src"
+
+        [instances.sink]
+        fmu = "sink"
+
+        [[connections]]
+        from = "sine.y"
+        to = "sink.w"
+
+        [outputs]
+        directory = "{tmp_path / 'runs'}"
+        """))
+    py, co = _pair(tmp_path, p, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["how"]["call"], st["instance"]) == (
+        "fmi_status", "fmi2SetRealInputDerivatives", "sink")
+    assert st["time"] == 0.0
+    _same_csv(py, co)
+
+
 # ---------------------------------------------------------------------- online metrics
 
 @needs_cc
