@@ -17,7 +17,8 @@
    no-op idea) -- once returning the values unchanged, once writing fresh values on every get
    (so every recorded value is formatted anew: the compiled loop skips formatting a value whose
    bits did not change) -- for the compiled and the Python master (CPU time of the loop, all
-   signals recorded every 0.1 s as in the scenario).
+   signals recorded every 0.1 s as in the scenario; ``simulation.input_derivatives = "off"``:
+   the stand-ins are the loop's Set/DoStep/Get, section 1 measures the derivative calls).
 """
 from __future__ import annotations
 
@@ -155,8 +156,11 @@ def overhead(N, stop, master, fresh, repeat=2):
     from benchmarks.instrument import make_recorder
     from pppauv_cosim.execution.run import setup
 
+    # input derivatives off: the stand-ins replace the loop's Set/DoStep/Get (derivatives.install
+    # would wrap do_step in Python, and its calls have another signature)
     system = setup(SCEN["native"], [f"simulation.stop={stop}", f"formation.followers={N}",
-                                    f'simulation.master="{master}"'])
+                                    f'simulation.master="{master}"',
+                                    'simulation.input_derivatives="off"'])
     cls = _noop_master(fresh)
     best, kind = None, None
     for _ in range(repeat):
