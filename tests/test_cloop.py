@@ -6,6 +6,7 @@ Every run here goes through a worker process (or an own process for pythonfmu st
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import textwrap
@@ -176,6 +177,228 @@ def test_native_fmi_error_reports_the_same_status(tmp_path, fixture_fmus):
     assert st["time"] == pytest.approx(0.3)
     assert "native fixture failure on purpose" in st["message"]
     _same_csv(py, co)
+
+
+# -------------------------------------------------------------- FMI input derivatives
+
+@needs_cc
+@pytest.mark.parametrize("variant", [
+    ["simulation.stop=60"],
+    ["simulation.stop=10", 'simulation.algorithm="jacobi"'],
+    ["simulation.stop=10.07", "instances.leader_dist.rate=3", "instances.f1.rate=2"],
+])
+def test_native_formation_with_input_derivatives_is_byte_identical(tmp_path, variant):
+    """NativeOceanDisturbance -> NativeAuvPlant pass derivatives ("auto", the default): the C
+    loop makes the derivative calls itself, and the text is the Python master's."""
+    ov = variant + ['simulation.input_derivatives="auto"']
+    py, co = _pair(tmp_path, SCEN / "formation_native.toml", ov)
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(co.run_dir)["master"] == "compiled"
+    meta = json.loads((co.run_dir / "metadata.json").read_text())
+    assert len(meta["input_derivatives"]["links"]) == 15
+    text = _same_csv(py, co)
+    held = run_scenario(SCEN / "formation_native.toml",
+                        ov + ['simulation.input_derivatives="off"'], out_dir=tmp_path / "off",
+                        postprocess=False, isolate=True)
+    assert (held.run_dir / "timeseries.csv").read_bytes() != text   # the derivatives act
+
+
+def _deriv_pair(tmp_path, fmus, monkeypatch=None, feedthrough=False, **kw):
+    """The C FMU pair of tests/test_input_derivatives.py (sine -> integrator); ``feedthrough``:
+    the source's y declared as depending on its inputs, so Gauss-Seidel reads its derivative
+    right before the integrator steps (the late reads) instead of at the step's start."""
+    import test_input_derivatives as T
+
+    if feedthrough:
+        monkeypatch.setattr(T, "_outs", lambda idx: "\n".join(
+            f'      <Unknown index="{i}"/>' for i in idx))
+        fmus = dict(fmus, source=T._build(tmp_path / "ft", "SineSource", "SINE_SOURCE",
+                                          'maxOutputDerivativeOrder="1"', T.SOURCE_VARS, (1, 4)))
+    return T._scenario(tmp_path, fmus, **kw)
+
+
+@pytest.fixture(scope="module")
+def deriv_fmus(tmp_path_factory):
+    import test_input_derivatives as T
+
+    if shutil.which("gcc") is None or os.uname().machine != "x86_64":
+        pytest.skip("needs gcc on linux64")
+    tmp = tmp_path_factory.mktemp("derivfmus")
+    return {"source": T._build(tmp, "SineSource", "SINE_SOURCE", 'maxOutputDerivativeOrder="1"',
+                               T.SOURCE_VARS, (1, 4)),
+            "ramp": T._build(tmp, "RampIntegrator", None, 'canInterpolateInputs="true"',
+                             T.INTEG_VARS, (2, 3))}
+
+
+@needs_cc
+@pytest.mark.parametrize("algorithm,feedthrough,gain", [
+    ("gauss-seidel", False, 1.0), ("jacobi", False, 1.0), ("gauss-seidel", False, -2.5),
+    ("gauss-seidel", True, 1.0), ("gauss-seidel", True, 0.75), ("jacobi", True, 3.0),
+])
+def test_c_fmu_pair_with_derivatives_is_byte_identical(tmp_path, deriv_fmus, monkeypatch,
+                                                       algorithm, feedthrough, gain):
+    path = _deriv_pair(tmp_path, deriv_fmus, monkeypatch, feedthrough, gain=gain,
+                       sim=f'algorithm = "{algorithm}"')
+    py, co = _pair(tmp_path, path, [])
+    assert py.ok and co.ok, (py.message, co.message)
+    assert status_of(co.run_dir)["master"] == "compiled"
+    _same_csv(py, co)
+    n_set = co.series["integ.n_set"]
+    assert n_set[-1] == 100 and co.series["sine.n_der"][-1] == 100    # one of each per step
+
+
+@needs_cc
+@pytest.mark.parametrize("feedthrough", [False, True])
+def test_failing_derivative_call_reports_the_same_status(tmp_path, deriv_fmus, monkeypatch,
+                                                         feedthrough):
+    """fmi2GetRealOutputDerivatives of a variable the source has no derivative of (its n_der)
+    returns fmi2Error: the same status.json from both loops, naming the call."""
+    path = _deriv_pair(tmp_path, deriv_fmus, monkeypatch, feedthrough)
+    path.write_text(path.read_text().replace('from = "sine.y"', 'from = "sine.n_der"'))
+    py, co = _pair(tmp_path, path, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["how"]["call"], st["instance"]) == (
+        "fmi_status", "fmi2GetRealOutputDerivatives", "sine")
+    assert st["time"] == 0.0 and st["status"] == "failed"
+    _same_csv(py, co)
+
+
+@needs_cc
+def test_failing_derivative_set_reports_the_same_status(tmp_path, deriv_fmus):
+    """fmi2SetRealInputDerivatives returning fmi2Error (a second sine source that declares its
+    frequency w an input and canInterpolateInputs, but refuses derivatives): same status.json."""
+    import test_input_derivatives as T
+
+    vars_ = T.SOURCE_VARS.replace(
+        '<ScalarVariable name="w" valueReference="2" causality="parameter" variability="fixed" '
+        'initial="exact"><Real start="1.0"/>',
+        '<ScalarVariable name="w" valueReference="2" causality="input" variability="continuous">'
+        '<Real start="1.0"/>')
+    assert vars_ != T.SOURCE_VARS
+    sink = T._build(tmp_path / "sink", "SineSource", "SINE_SOURCE",
+                    'maxOutputDerivativeOrder="1" canInterpolateInputs="true"', vars_, (1, 4))
+    p = tmp_path / "set.toml"
+    p.write_text(textwrap.dedent(f"""
+        [simulation]
+        stop = 1.0
+        step = 0.1
+        output_interval = 0.1
+
+        [fmus]
+        src = "{deriv_fmus['source']}"
+        sink = "{sink}"
+
+        [instances.sine]
+        fmu = "src"
+
+        [instances.sink]
+        fmu = "sink"
+
+        [[connections]]
+        from = "sine.y"
+        to = "sink.w"
+
+        [outputs]
+        directory = "{tmp_path / 'runs'}"
+        """))
+    py, co = _pair(tmp_path, p, [])
+    st = _same_status(py, co)
+    assert (st["kind"], st["how"]["call"], st["instance"]) == (
+        "fmi_status", "fmi2SetRealInputDerivatives", "sink")
+    assert st["time"] == 0.0
+    _same_csv(py, co)
+
+
+# ---------------------------------------------------------------------- online metrics
+
+@needs_cc
+@pytest.mark.parametrize("variant", [
+    ["simulation.stop=60"],
+    ["simulation.stop=50", "metrics.windows=[[10.0, 20.0], [33.333, 45.0], [0.0, 50.0]]"],
+    ["simulation.stop=45", 'simulation.algorithm="jacobi"', "instances.f1_dist.rate=3",
+     "metrics.windows=[[12.345, 30.0]]"],
+])
+def test_online_metrics_are_identical(tmp_path, monkeypatch, variant):
+    """The post-processed run (the README's main job) attaches results.online_metrics: the C
+    loop fills its per-step block (no Python call per step), metrics.csv/json are the Python
+    loop's byte for byte (60 s = 6000 steps: the 4096-row block is reduced mid-run)."""
+    from pppauv_cosim.results import plots
+
+    monkeypatch.setattr(plots, "make_plots", lambda *a, **k: None)   # figures: not compared
+    out = {}
+    for mode in ("python", "compiled"):
+        r = run_scenario(SCEN / "formation_native.toml",
+                         variant + [f'simulation.master="{mode}"'], out_dir=tmp_path / mode)
+        assert r.ok, r.message
+        assert status_of(r.run_dir)["master"] == mode
+        out[mode] = r
+    py, co = out["python"], out["compiled"]
+    _same_csv(py, co)
+    meta = json.loads((co.run_dir / "metrics.json").read_text())
+    assert meta["settings"]["source"] == "online (every macro step)"
+    for name in ("metrics.csv", "metrics.json"):
+        assert (py.run_dir / name).read_bytes() == (co.run_dir / name).read_bytes(), name
+    if any(v.startswith("metrics.windows") for v in variant):
+        assert meta.get("windows"), "no window rows"
+
+
+@needs_cc
+def test_online_metrics_window_edges_are_read_at_the_same_step():
+    """The counters at a window edge are read at the step whose row reaches the edge (the C loop
+    returns to Python there): a probe reading a plant state instead gets the same values."""
+    from pppauv_cosim.api import setup
+    from pppauv_cosim.execution.master import Master
+    from pppauv_cosim.results.online_metrics import OnlineMetrics
+
+    class Probe(OnlineMetrics):
+        def _read_counts(self):
+            s = self.master.slots["f1"]
+            return {"x": (self.master.steps_done,
+                          s.fmu.getReal([s.inst.fmu.variables["x"].vr])[0])}
+
+    got = {}
+    for mode in ("python", "compiled"):
+        sysm = setup(SCEN / "formation_native.toml", [
+            "simulation.stop=45", f'simulation.master="{mode}"',
+            "metrics.windows=[[0.004, 12.345], [12.35, 41.0001], [30.0, 44.995]]"])
+        ob = Probe(sysm)
+        m = Master(sysm, observers=[ob])
+        m.run()
+        assert m.loop_kind == mode and ob.ok, (m.loop_note, ob.error)
+        got[mode] = (ob.counts_at, ob.window_rows())
+    assert got["python"] == got["compiled"]
+    steps = sorted(v["x"][0] for k, v in got["compiled"][0].items() if k != "start")
+    assert steps == [0, 1234, 1235, 3000, 4100, 4499], steps     # t_k >= edge - h/2
+
+
+@needs_cc
+def test_an_observer_without_a_tap_still_falls_back(tmp_path):
+    """A step observer that does not describe its reads (no ``step_tap``) keeps the Python loop."""
+    from pppauv_cosim.api import setup
+    from pppauv_cosim.execution.master import Master
+
+    class Every:
+        n = 0
+
+        def start(self, master):
+            pass
+
+        def sample(self, t, row):
+            pass
+
+        def progress(self, m):
+            pass
+
+        def step(self, t):
+            Every.n += 1
+
+        def finish(self, status):
+            pass
+
+    m = Master(setup(SCEN / "formation_native.toml", ["simulation.stop=1"]), observers=[Every()])
+    m.run()
+    assert m.loop_kind == "python" and "called after every macro step" in m.loop_note
+    assert Every.n == 100
 
 
 # ------------------------------------------------------------------------------ fallbacks

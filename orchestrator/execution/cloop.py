@@ -24,10 +24,20 @@ process up to :data:`ROWS_PER_CALL` rows per call. Another recorder gets ``write
 
 Supported: every FMI function of the loop and the recording a ctypes function pointer (fmpy's
 FMU2Slave), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``, Gauss–Seidel and
-Jacobi, observers with ``sample``/``progress``. Not supported, so the Python loop runs: a
-replaced or wrapped algorithm (e.g. fastloop's, or instrumented function pointers), FMI input
-derivatives (issue 12), scenario events and real-time pacing (issue 15), observers called after
-every macro step, no C compiler (a one-line note, then the Python loop).
+Jacobi, observers with ``sample``/``progress``, FMI input derivatives (issue 12: the groups of
+:func:`~.derivatives.install`, read and set in C at the moments and in the order of its wrappers,
+which the C loop bypasses). Not supported, so the Python loop runs: a replaced or wrapped
+algorithm (e.g. fastloop's, or instrumented function pointers), scenario events and real-time
+pacing (issue 15), an observer called after every macro step that does not describe its reads
+(``step_tap``, below) or more than one, no C compiler (a one-line note, then the Python loop).
+
+Step observers (results.online_metrics, attached to post-processed runs): an observer with
+``step_tap()`` gives its per-step reads as data -- getter calls, the addresses of the values it
+copies, its row block -- and the C loop fills the block after every macro step (before the
+sample, where Master._loop calls ``step``), returning to Python only when the block is full or
+at a step the observer asks for (``tap_threshold``: a window edge, where it reads counters);
+there ``tap_rows(nrow, t)`` does the rest of ``step``. A failing getter stops the observer as
+in ``step`` (``tap_failed``), never the run.
 
 The library is compiled on first use with the C compiler of :mod:`pppauv_cosim.fmus.platforms`
 (the flags of the native FMUs: ``-ffp-contract=off``) into the user cache (``cloop/``) named by the
@@ -39,12 +49,14 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import time
 from pathlib import Path
 
 from ..errors import RunFailure
 from . import algorithms as _alg
+from . import derivatives
 from .heartbeat import HB_INST, HB_ROWS, HB_STEP, HB_STOP, HB_TIME
 from .observers import Observer
 from .slots import _NonFinite, _StepFail
@@ -77,7 +89,14 @@ class _Slot(ctypes.Structure):
                 ("index", _c_double), ("in0", _c_int), ("in1", _c_int), ("out0", _c_int),
                 ("out1", _c_int), ("rbuf", _c_void_p), ("rn", _c_int), ("sn0", _c_int),
                 ("sn1", _c_int), ("ft0", _c_int), ("ft1", _c_int), ("al0", _c_int),
-                ("al1", _c_int)]
+                ("al1", _c_int), ("dv0", _c_int), ("dv1", _c_int)]
+
+
+class _Deriv(ctypes.Structure):
+    _fields_ = [("get", _c_void_p), ("scomp", _c_void_p), ("svr", _c_void_p), ("set", _c_void_p),
+                ("dcomp", _c_void_p), ("dvr", _c_void_p), ("n", _c_size_t), ("order", _c_void_p),
+                ("sbuf", _c_void_p), ("dbuf", _c_void_p), ("gain", _c_void_p), ("src", _c_int),
+                ("dst", _c_int), ("at_start", _c_int), ("pad", _c_int)]
 
 
 class _Ctx(ctypes.Structure):
@@ -91,7 +110,13 @@ class _Ctx(ctypes.Structure):
                 ("rows", _c_void_p), ("rows_cap", _c_int), ("text", _c_void_p),
                 ("text_cap", _c_size_t), ("fmt", _c_void_p), ("pyfree", _c_void_p),
                 ("gil_ensure", _c_void_p), ("gil_release", _c_void_p),
-                ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p)]
+                ("rows_total", _c_double), ("last_bits", _c_void_p), ("last_text", _c_void_p),
+                ("nderiv", _c_int), ("deriv", _c_void_p), ("nstart", _c_int),
+                ("dstart", _c_void_p), ("dtgt", _c_void_p), ("tap_on", _c_int),
+                ("ntap", _c_int), ("tap_io", _c_void_p), ("tap_ncol", _c_int),
+                ("tap_src", _c_void_p), ("tap_block", _c_void_p), ("tap_t", _c_void_p),
+                ("tap_cap", _c_int), ("tap_nrow", _c_int), ("tap_stop_m", _c_ll),
+                ("tap_status", _c_int), ("tap_slot", _c_int)]
 
 
 class _Result(ctypes.Structure):
@@ -169,9 +194,9 @@ def _load():
         lib = ctypes.CDLL(str(out))
     except OSError as exc:
         raise Unavailable(f"cannot load {out}: {exc}") from None
-    sizes = (ctypes.c_size_t * 5)()
+    sizes = (ctypes.c_size_t * 6)()
     lib.cl_sizes(sizes)
-    mine = [ctypes.sizeof(c) for c in (_IO, _Link, _Slot, _Ctx, _Result)]
+    mine = [ctypes.sizeof(c) for c in (_IO, _Link, _Slot, _Ctx, _Result, _Deriv)]
     if list(sizes) != mine:
         raise Unavailable(f"structure sizes differ between cloop.c {list(sizes)} and cloop.py {mine}")
     lib.cl_run.argtypes = [ctypes.POINTER(_Ctx), _c_ll, _c_ll, _c_int, ctypes.POINTER(_Result)]
@@ -195,22 +220,33 @@ def unsupported(master) -> str | None:
     alg = master.algorithm
     if type(alg) not in (_alg.GaussSeidel, _alg.Jacobi):
         return f"algorithm {type(alg).__name__} is not the default Gauss-Seidel/Jacobi"
-    if getattr(alg.step, "__func__", None) is not type(alg).step:
+    plan = getattr(master, "_derivative_plan", None) or []
+    if plan:    # derivatives.install wrapped the step (and the targets' fmi2DoStep): unwrap
+        if derivatives.inner_step(alg) is not type(alg).step:
+            return "the algorithm's step is wrapped"
+        for g in plan:
+            if _addr(g.get) is None or _addr(g.set) is None:
+                return "an FMI input-derivative call is not a C function pointer"
+    elif getattr(alg.step, "__func__", None) is not type(alg).step:
         return "the algorithm's step is wrapped"
-    if getattr(master, "_derivative_plan", None):
-        return "FMI input derivatives are in use"
     if getattr(master, "events", None) is not None:
         return "scenario events are in use"
     if getattr(master, "pacer", None) is not None:
         return "real-time pacing is in use"
     base_step = getattr(Observer, "step", None)
+    taps = 0
     for ob in master.observers:
         if getattr(type(ob), "step", None) is not base_step:
-            return f"observer {type(ob).__name__} is called after every macro step"
+            if not callable(getattr(ob, "step_tap", None)) or taps:
+                return f"observer {type(ob).__name__} is called after every macro step"
+            taps += 1
+            tap = ob.step_tap()
+            if tap is not None and any(_addr(g[1]) is None for g in tap["gets"]):
+                return f"observer {type(ob).__name__}: a getter is not a C function pointer"
     for s in master._ordered:
         if getattr(s, "manip", None) is not None:
             return f"instance {s.name} has an input manipulator"
-        if _addr(s.do_step) is None:
+        if _addr(derivatives.inner_do_step(s)) is None:
             return f"instance {s.name}: fmi2DoStep is not a C function pointer"
         for io in list(s.ins) + list(s.outs):
             if _addr(io[0]) is None:
@@ -260,8 +296,32 @@ class CompiledLoop:
             links.extend(link_of(x) for x in lst)
             return a, len(links)
 
+        plan = list(getattr(m, "_derivative_plan", None) or [])
+        derivs, dstart, dtgt, dv = [], [], [], {}
+
+        def comp_of(s):
+            return s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+
+        for k, g in enumerate(plan):      # derivatives.install's groups, in its order
+            gain = None
+            if not g.plain:
+                ga = (ctypes.c_double * g.n)(*g.gains)
+                self._keep.append(ga)
+                gain = ctypes.addressof(ga)
+            derivs.append(_Deriv(get=_addr(g.get), scomp=comp_of(g.src),
+                                 svr=ctypes.addressof(g.svr), set=_addr(g.set),
+                                 dcomp=comp_of(g.dst), dvr=ctypes.addressof(g.dvr), n=g.n,
+                                 order=ctypes.addressof(g.order), sbuf=ctypes.addressof(g.sbuf),
+                                 dbuf=ctypes.addressof(g.dbuf), gain=gain,
+                                 src=index[id(g.src)], dst=index[id(g.dst)],
+                                 at_start=1 if g.at_start else 0))
+            if g.at_start:
+                dstart.append(k)
+            dv.setdefault(id(g.dst), []).append(k)
         for i, s in enumerate(slots):
             comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            dv0 = len(dtgt)
+            dtgt.extend(dv.get(id(s), []))
             in0 = len(ios)
             for fn, vr, n, buf in s.ins:
                 ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
@@ -275,11 +335,13 @@ class CompiledLoop:
             ft = add_links(s.links)
             al = add_links(s.all_links)
             rb = s.rbuf
-            cslots.append(_Slot(comp=comp, do_step=_addr(s.do_step), rate=s.rate, h=s.h,
+            cslots.append(_Slot(comp=comp, do_step=_addr(derivatives.inner_do_step(s)),
+                                rate=s.rate, h=s.h,
                                 index=float(s.index), in0=in0, in1=in1, out0=out0, out1=out1,
                                 rbuf=ctypes.addressof(rb) if rb is not None else None,
                                 rn=len(rb) if rb is not None else 0, sn0=sn[0], sn1=sn[1],
-                                ft0=ft[0], ft1=ft[1], al0=al[0], al1=al[1]))
+                                ft0=ft[0], ft1=ft[1], al0=al[0], al1=al[1], dv0=dv0,
+                                dv1=len(dtgt)))
         recs = []
         self.rec_slots = []
         for s, fn, vr, n, buf, k in m._rec_calls:
@@ -317,7 +379,10 @@ class CompiledLoop:
             rows=(ctypes.c_double * (self.rows_max * (nsig + 1)))(),
             text=ctypes.create_string_buffer(self.rows_max * row_chars if use_text else 1),
             last_bits=(ctypes.c_ulonglong * max(1, nsig))(),
-            last_text=ctypes.create_string_buffer(max(1, nsig) * 32))
+            last_text=ctypes.create_string_buffer(max(1, nsig) * 32),
+            deriv=(_Deriv * max(1, len(derivs)))(*derivs),
+            dstart=(ctypes.c_int * max(1, len(dstart)))(*dstart),
+            dtgt=(ctypes.c_int * max(1, len(dtgt)))(*dtgt))
         A = self._arr
         self.nsig = nsig
         ctx = _Ctx(nslots=len(cslots), slots=ctypes.addressof(A["slots"]),
@@ -333,18 +398,79 @@ class CompiledLoop:
                    rows=ctypes.addressof(A["rows"]), rows_cap=self.rows_max,
                    text=ctypes.addressof(A["text"]), text_cap=len(A["text"]),
                    rows_total=float(m.rows), last_bits=ctypes.addressof(A["last_bits"]),
-                   last_text=ctypes.addressof(A["last_text"]))
+                   last_text=ctypes.addressof(A["last_text"]), nderiv=len(derivs),
+                   deriv=ctypes.addressof(A["deriv"]), nstart=len(dstart),
+                   dstart=ctypes.addressof(A["dstart"]), dtgt=ctypes.addressof(A["dtgt"]))
         if use_text:
             api = ctypes.pythonapi
             ctx.fmt = ctypes.cast(api.PyOS_double_to_string, _c_void_p).value
             ctx.pyfree = ctypes.cast(api.PyMem_Free, _c_void_p).value
             ctx.gil_ensure = ctypes.cast(api.PyGILState_Ensure, _c_void_p).value
             ctx.gil_release = ctypes.cast(api.PyGILState_Release, _c_void_p).value
+        self.tap_ob = None
+        for ob in m.observers:
+            if getattr(type(ob), "step", None) is not getattr(Observer, "step", None):
+                tap = ob.step_tap()
+                if tap is not None:
+                    self._bind_tap(ctx, ob, tap, index)
         self.ctx = ctx
         self.res = _Result()
         import numpy as np
 
         self._rows_np = np.frombuffer(A["rows"], dtype=np.float64).reshape(self.rows_max, nsig + 1)
+
+    def _bind_tap(self, ctx, ob, tap, index):
+        """A step observer's block (``ob.step_tap()``, results.online_metrics) filled by C."""
+        block, tb = tap["block"], tap["t"]
+        assert block.flags.c_contiguous and block.dtype.itemsize == 8 and tb.flags.c_contiguous
+        gets = []
+        self.tap_slots = []
+        for s, fn, vr, n, buf in tap["gets"]:
+            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            gets.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                            buf=ctypes.addressof(buf), kind=0, slot=index[id(s)]))
+            self.tap_slots.append(s)
+        cols = tap["cols"]
+        io = (_IO * max(1, len(gets)))(*gets)
+        src = (_c_void_p * max(1, len(cols)))(*cols)
+        self._keep += [io, src, block, tb]
+        ctx.tap_on, ctx.ntap, ctx.tap_io = 1, len(gets), ctypes.addressof(io)
+        ctx.tap_ncol, ctx.tap_src = len(cols), ctypes.addressof(src)
+        ctx.tap_block, ctx.tap_t = block.ctypes.data, tb.ctypes.data
+        ctx.tap_cap, ctx.tap_nrow, ctx.tap_stop_m = int(tap["chunk"]), int(tap["nrow"]), -1
+        self.tap_ob = ob
+
+    def _tap_stop(self, mb):
+        """The first step m1 > mb whose row time reaches the observer's threshold (-1: none):
+        the row time of step m1 is t0 + m1 h, as in Master._loop."""
+        thr = self.tap_ob.tap_threshold()
+        m = self.master
+        if thr is None:
+            return -1
+        t0, h, n = m.t0, m.h, m.n_steps
+        k = max(mb + 1, int(math.ceil((thr - t0) / h)) if math.isfinite(thr) else mb + 1)
+        while k > mb + 1 and t0 + (k - 1) * h >= thr:
+            k -= 1
+        while k <= n and t0 + k * h < thr:
+            k += 1
+        return k if k <= n else -1
+
+    def _tap_after(self):
+        """After a C call: hand the block to the observer (a full block, a window edge)."""
+        c, ob = self.ctx, self.tap_ob
+        if c.tap_status:
+            ob.tap_failed(self.master._ordered[c.tap_slot].name, c.tap_status)
+            c.tap_status = 0
+            c.tap_on = 0
+            return
+        if not c.tap_on:
+            return
+        m = self.master
+        new = ob.tap_rows(c.tap_nrow, m.t0 + self.res.m_done * m.h)
+        if new is None:
+            c.tap_on = 0
+        else:
+            c.tap_nrow = new
 
     # draining ------------------------------------------------------------------------------
     def _drain(self):
@@ -386,7 +512,8 @@ class CompiledLoop:
         if code == CL_FMI:
             s = slots[r.slot]
             name = {0: "fmi2Set*", 1: "fmi2DoStep", 2: _GET_OF_KIND.get(r.kind),
-                    3: "fmi2Get* (recording)"}[r.call]
+                    3: "fmi2Get* (recording)", 4: derivatives.GET,
+                    5: derivatives.SET}[r.call]
             raise _StepFail(s, name, r.status, r.t)
         if code == CL_NONFINITE:
             s = slots[r.slot]
@@ -433,10 +560,15 @@ class CompiledLoop:
         ctx, res = ctypes.byref(self.ctx), ctypes.byref(self.res)
         rows_max = self.rows_max
         mb = 0
+        tap = self.tap_ob is not None
         while mb < n:
+            if tap and self.ctx.tap_on:
+                self.ctx.tap_stop_m = self._tap_stop(mb)
             code = run(ctx, mb, min(n, mb + STEPS_PER_CALL), rows_max, res)
             self._sync()
             self._drain()
+            if tap:
+                self._tap_after()
             if code != CL_OK:
                 self._raise(interrupt)
             mb = self.res.m_done
