@@ -33,6 +33,10 @@ def _versions() -> dict:
     out = {}
     for pkg in ("pppauv-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "tqdm", "pyarrow",
                 "matplotlib"):
+        mod = sys.modules.get(pkg)      # an imported package knows its version (no metadata scan)
+        if mod is not None and isinstance(getattr(mod, "__version__", None), str):
+            out[pkg] = mod.__version__
+            continue
         try:
             out[pkg] = metadata.version(pkg)
         except Exception:

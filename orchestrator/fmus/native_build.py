@@ -217,11 +217,26 @@ def source_hash(name: str) -> str:
     h.update(_plat.fingerprint())
     files = [GENERATOR, *sorted(COMMON.glob("*")), *_folder_files(spec), *_twin_sources(spec)]
     for f in files:
-        h.update(f.relative_to(ROOT).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        h.update(f.relative_to(ROOT).as_posix().encode() + b"\0" + _file_bytes(f) + b"\0")
     hdr = fmi_headers_dir()
     for n in FMI_HEADERS:
-        h.update(n.encode() + b"\0" + (hdr / n).read_bytes() + b"\0")
+        h.update(n.encode() + b"\0" + _file_bytes(hdr / n) + b"\0")
     return h.hexdigest()
+
+
+_FILES: dict = {}      # path -> ((mtime_ns, size), bytes): the four FMUs share most sources
+
+
+def _file_bytes(f: Path) -> bytes:
+    """The file's content, read once per process while its mtime and size stay the same."""
+    st = f.stat()
+    key = (st.st_mtime_ns, st.st_size)
+    hit = _FILES.get(f)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    data = f.read_bytes()
+    _FILES[f] = (key, data)
+    return data
 
 
 def guid_for(name: str, src_hash: str) -> str:
