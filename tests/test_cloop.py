@@ -63,6 +63,8 @@ def test_formation_60s_is_byte_identical(tmp_path, scenario):
     ["instances.leader_dist.rate=3", "instances.f1_ref.rate=2", "simulation.stop=10.07"],
     ['simulation.algorithm="jacobi"', "instances.f2_dist.rate=4", "simulation.stop=10.05",
      "simulation.output_interval=0.03"],
+    # a rate past the run (steps at m = 0 only); once made the C loop divide by zero (SIGFPE)
+    ["instances.f1_dist.rate=1e308", "simulation.stop=1"],
 ])
 def test_jacobi_and_multirate_are_byte_identical(tmp_path, variant):
     ov = ["simulation.stop=10"] + variant

@@ -336,7 +336,10 @@ class CompiledLoop:
             al = add_links(s.all_links)
             rb = s.rbuf
             cslots.append(_Slot(comp=comp, do_step=_addr(derivatives.inner_do_step(s)),
-                                rate=s.rate, h=s.h,
+                                # a rate past the run's steps acts as "step at m = 0 only" in
+                                # both loops; clamped so it fits a C long long (never 0)
+                                rate=max(1, min(int(s.rate), int(m.system.simulation.n_steps) + 1)),
+                                h=s.h,
                                 index=float(s.index), in0=in0, in1=in1, out0=out0, out1=out1,
                                 rbuf=ctypes.addressof(rb) if rb is not None else None,
                                 rn=len(rb) if rb is not None else 0, sn0=sn[0], sn1=sn[1],
