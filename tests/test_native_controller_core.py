@@ -58,7 +58,8 @@ def lib(tmp_path_factory):
     if shutil.which(cc) is None:
         pytest.skip(f"no C compiler ({cc})")
     out = tmp_path_factory.mktemp("ppc") / "libppc_core.so"
-    subprocess.run([cc, *CFLAGS, str(SRC / "ppc_core.c"), "-o", str(out), "-lm"], check=True)
+    subprocess.run([cc, *CFLAGS, f"-I{SRC.parent / 'common'}", str(SRC / "ppc_core.c"), "-o", str(out), "-lm"],
+                   check=True)
     L = ctypes.CDLL(str(out))
     P, D, I, S = ctypes.c_void_p, ctypes.c_double, ctypes.c_int, ctypes.c_size_t
     C = ctypes.c_char_p
