@@ -219,7 +219,8 @@ def test_a_full_disk_ends_with_a_final_status(fixture_fmus, tmp_path, small_disk
 
 def test_an_injected_enospc_at_the_write_call_ends_with_a_final_status(fixture_fmus, tmp_path,
                                                                        monkeypatch):
-    """The same without a mount: the time series' write call raises ENOSPC after 50 rows."""
+    """The same without a mount: the time series' write call raises ENOSPC past 4 KiB, with the
+    compiled loop (block writes) and the Python loop (row writes)."""
     from pppauv_cosim.results import recording
 
     orig = recording.TimeseriesRecorder.__init__
@@ -231,15 +232,16 @@ def test_an_injected_enospc_at_the_write_call_ends_with_a_final_status(fixture_f
         orig(self, *a, **k)
         fh, n = self._fh, [0]
 
-        class Wrapper:
+        class Wrapper:       # the disk holds 4 KiB of time series (row by row or in blocks)
             def write(self, s):
-                n[0] += 1
-                if n[0] > 50:
+                if n[0] + len(s) > 4096:
+                    n[0] = 4097
                     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                n[0] += len(s)
                 return fh.write(s)
 
             def flush(self):
-                if n[0] > 50:
+                if n[0] > 4096:
                     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
                 return fh.flush()
 
@@ -251,11 +253,14 @@ def test_an_injected_enospc_at_the_write_call_ends_with_a_final_status(fixture_f
     monkeypatch.setattr(recording.TimeseriesRecorder, "__init__", init)
     p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
     out = tmp_path / "run"
-    rc, _, err = cli(p, "-q", "--in-process", "--out", out, "--set", "simulation.stop=100")
-    assert rc == 1 and "internal error" not in err, err
-    st = status(out)
-    assert st["status"] == "error" and "disk is full" in st["message"], st
-    assert (out / "timeseries.csv").exists()
+    for master in ("compiled", "python"):
+        out = tmp_path / f"run-{master}"
+        rc, _, err = cli(p, "-q", "--in-process", "--out", out, "--set", "simulation.stop=100",
+                         "--set", f'simulation.master="{master}"')
+        assert rc == 1 and "internal error" not in err, (master, err)
+        st = status(out)
+        assert st["status"] == "error" and "disk is full" in st["message"], (master, st)
+        assert (out / "timeseries.csv").exists()
 
 
 def test_enospc_writing_status_json_uses_the_reserve(tmp_path, monkeypatch):
