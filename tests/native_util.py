@@ -54,6 +54,7 @@ class Inst:
             atexit.register(shutil.rmtree, _EXTRACTED[path][1], True)
         self.md, d = _EXTRACTED[path]
         self.var = {v.name: v for v in self.md.modelVariables}
+        self.vr = {n: v.valueReference for n, v in self.var.items()}
         self.outputs = [v.name for v in self.md.modelVariables
                         if v.causality == "output" and v.type == "Real"]
         self.log: list[tuple[int, str]] = []

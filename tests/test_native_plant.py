@@ -11,7 +11,6 @@
 """
 from __future__ import annotations
 
-import atexit
 import ctypes
 import math
 import shutil
@@ -23,10 +22,11 @@ from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException, calloc, free
+from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
 
+from native_util import Inst, status
 from pppauv_cosim.fmus import native_build as nb
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,63 +55,8 @@ def native():
     return nb.build_native_plant(build_dir() / "NativeAuvPlant.fmu", log=None)
 
 
-_EXTRACTED: dict = {}
-
-
-class Inst:
-    """One instance with a capturing logger and name-based access."""
-
-    def __init__(self, path, name="inst", logging=False):
-        path = str(path)
-        if path not in _EXTRACTED:
-            _EXTRACTED[path] = (read_model_description(path), extract(path))
-            atexit.register(shutil.rmtree, _EXTRACTED[path][1], True)
-        self.md, d = _EXTRACTED[path]
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.log: list[tuple[int, str]] = []
-
-        def logger(env, inst, status, category, message):
-            self.log.append((status, message.decode(errors="replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=d,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=cb, loggingOn=logging)
-
-    def start(self, params=None, t0=0.0):
-        self.fmu.setupExperiment(startTime=t0)
-        self.fmu.enterInitializationMode()
-        if params:
-            self.set(params)
-        self.fmu.exitInitializationMode()
-        return self
-
-    def set(self, values: dict):
-        self.fmu.setReal([self.vr[n] for n in values], [float(v) for v in values.values()])
-
-    def get(self, *names):
-        return self.fmu.getReal([self.vr[n] for n in names])
-
-    def free(self):
-        self.fmu.freeInstance()
-
-
-def status(fn, *args):
-    """FMI status of an fmpy call (fmpy raises for > fmi2Warning)."""
-    try:
-        fn(*args)
-        return 0
-    except FMICallException as exc:
-        return exc.status
-
-
 def errors(inst):
-    return [m for s, m in inst.log if s >= 3]
+    return inst.errors()
 
 
 def run(path, n, h=0.01, params=PARAMS, steps=None, timing=False):
