@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 from .heartbeat import HB_INST
-from .slots import _NonFinite, _StepFail, check_status
+from .slots import _NonFinite, check_status
 
 # ----------------------------------------------------------------------------------------------
 # algorithms
@@ -92,9 +92,14 @@ def _read_outputs(s, t):
     if rb is not None:
         x = sum(rb[:])
         if x - x != 0.0:
-            for i, v in enumerate(rb):
-                if not math.isfinite(v):
-                    raise _NonFinite(s, s.rnames[i], v, t)
+            raise_nonfinite(s, rb, t)
+
+
+def raise_nonfinite(s, rb, t):
+    """Name the first non-finite value of ``rb`` (the slot's read buffer): :class:`_NonFinite`."""
+    for i, v in enumerate(rb):
+        if not math.isfinite(v):
+            raise _NonFinite(s, s.rnames[i], v, t)
 
 
 class GaussSeidel(Algorithm):

@@ -54,12 +54,11 @@ import os
 import time
 from pathlib import Path
 
-from ..errors import RunFailure
 from . import algorithms as _alg
 from . import derivatives
 from .heartbeat import HB_INST, HB_ROWS, HB_STEP, HB_STOP, HB_TIME
 from .observers import Observer
-from .slots import _NonFinite, _StepFail
+from .slots import _NonFinite, _StepFail, step_timeout_failure, timeout_failure
 
 SOURCE = Path(__file__).with_name("cloop.c")
 CHOICES = ("auto", "python", "compiled")
@@ -128,7 +127,7 @@ class _Result(ctypes.Structure):
 
 CL_OK, CL_STOP, CL_FMI, CL_NONFINITE, CL_NONFINITE_REC, CL_STEP_TIMEOUT, CL_TEXT_FULL = range(7)
 _KIND = {"R": 0, "I": 1, "B": 2}
-_GET_OF_KIND = {0: "fmi2GetReal", 1: "fmi2GetInteger", 2: "fmi2GetBoolean"}
+_GET_OF_KIND = {code: _alg.GET_NAMES[k] for k, code in _KIND.items()}
 
 _LIB: dict = {}          # "lib" -> ctypes.CDLL, or "error" -> why not
 
@@ -525,11 +524,7 @@ class CompiledLoop:
             j = m._rec_perm_index(r.var)
             raise _NonFinite(slots[r.slot], m.system.signals[j].var.name, r.value, r.t)
         if code == CL_STEP_TIMEOUT:
-            st_to = m.step_timeout
-            raise RunFailure(
-                f"step_timeout: macro step {r.m} (t = {r.t!r}) took {r.took:.3g} s of wall time, "
-                f"more than simulation.step_timeout = {st_to} s", time=r.t,
-                kind="step_timeout", how={"limit_s": st_to, "took_s": r.took})
+            raise step_timeout_failure(r.m, r.t, r.took, m.step_timeout)
         raise RuntimeError(f"compiled loop: unexpected result code {code}")
 
     def _sync(self):
@@ -576,10 +571,7 @@ class CompiledLoop:
                 self._raise(interrupt)
             mb = self.res.m_done
             if timeout and self.res.rows and clock() - wall0 > timeout:
-                tn = m.time
-                raise RunFailure(f"timeout: the run took longer than simulation.timeout = "
-                                 f"{timeout} s of wall time (t = {tn!r})", time=tn,
-                                 kind="timeout", how={"limit_s": timeout})
+                raise timeout_failure(timeout, m.time)
             if progress and mb >= next_prog:
                 next_prog = (mb // pstride + 1) * pstride
                 for ob in progress:

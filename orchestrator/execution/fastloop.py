@@ -27,7 +27,6 @@ Hook (not done here; orchestrator/master.py belongs to the master's owner)::
 from __future__ import annotations
 
 import ctypes
-import math
 
 from . import algorithms as _alg, heartbeat as _hb, slots as _slots
 
@@ -138,17 +137,11 @@ class _Compiled(_alg.Algorithm):
 
     def _namespace(self, master):
         have_beat = getattr(master, "beat", None) is not None and hasattr(_hb, "HB_INST")
-        ns = {"StepFail": _slots.check_status, "nonfinite": _nonfinite, "__builtins__": __builtins__,
+        ns = {"StepFail": _slots.check_status, "nonfinite": _alg.raise_nonfinite, "__builtins__": __builtins__,
               "c_double": ctypes.c_double, "fmi2True": ctypes.c_int(1)}
         if have_beat:
             ns["beat"] = master.beat
         return ns, have_beat
-
-
-def _nonfinite(s, rb, t):
-    for i, v in enumerate(rb):
-        if not math.isfinite(v):
-            raise _slots._NonFinite(s, s.rnames[i], v, t)
 
 
 class CompiledGaussSeidel(_Compiled):

@@ -37,7 +37,8 @@ from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _spl
 from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
 from . import derivatives
 from .observers import Observer
-from .slots import Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status, extracted_dir, watch_fmpy_calls
+from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status,
+                    extracted_dir, step_timeout_failure, timeout_failure, watch_fmpy_calls)
 
 # ----------------------------------------------------------------------------------------------
 # master
@@ -452,10 +453,7 @@ class Master:
         except ValueError:
             signame = f"signal {sig}"
         if code == STOP_TIMEOUT:
-            lim = self.system.simulation.timeout
-            return RunFailure(f"timeout: the run took longer than simulation.timeout = {lim} s of "
-                              f"wall time (t = {t!r})", time=t, kind="timeout",
-                              how={"limit_s": lim})
+            return timeout_failure(self.system.simulation.timeout, t)
         if code == STOP_INTERRUPT:
             return RunFailure(f"interrupted ({signame or 'signal'} to the supervisor) at t = {t!r}",
                               status="interrupted", time=t, kind="interrupted",
@@ -508,16 +506,11 @@ class Master:
                 self._sample(tn)
                 next_rec += rec
                 if timeout and clock() - wall0 > timeout:
-                    raise RunFailure(f"timeout: the run took longer than simulation.timeout = "
-                                     f"{timeout} s of wall time (t = {tn!r})", time=tn,
-                                     kind="timeout", how={"limit_s": timeout})
+                    raise timeout_failure(timeout, tn)
             if st_to:
                 took = clock() - c0
                 if took > st_to:
-                    raise RunFailure(
-                        f"step_timeout: macro step {m} (t = {t!r}) took {took:.3g} s of wall time, "
-                        f"more than simulation.step_timeout = {st_to} s", time=t,
-                        kind="step_timeout", how={"limit_s": st_to, "took_s": took})
+                    raise step_timeout_failure(m, t, took, st_to)
             if m1 == next_prog:
                 next_prog += pstride
                 for ob in progress:

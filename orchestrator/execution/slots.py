@@ -146,6 +146,23 @@ class _NonFinite(Exception):
         self.slot, self.var, self.value, self.t = slot, var, value, t
 
 
+def timeout_failure(limit, t):
+    """The failure of a run past ``simulation.timeout`` (the Python master and the C loop)."""
+    from ..errors import RunFailure
+
+    return RunFailure(f"timeout: the run took longer than simulation.timeout = {limit} s of "
+                      f"wall time (t = {t!r})", time=t, kind="timeout", how={"limit_s": limit})
+
+
+def step_timeout_failure(m, t, took, limit):
+    """The failure of macro step ``m`` past ``simulation.step_timeout`` (both loops)."""
+    from ..errors import RunFailure
+
+    return RunFailure(f"step_timeout: macro step {m} (t = {t!r}) took {took:.3g} s of wall time, "
+                      f"more than simulation.step_timeout = {limit} s", time=t,
+                      kind="step_timeout", how={"limit_s": limit, "took_s": took})
+
+
 _KIND_OF = {"Real": "R", "Integer": "I", "Enumeration": "I", "Boolean": "B"}
 
 

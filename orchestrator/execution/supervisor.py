@@ -453,7 +453,7 @@ def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
         status = recording.read_json(run_dir / "status.json")
     except Exception:
         status = {}
-    finished = status.get("status") in ("ok", "failed", "interrupted", "error")
+    finished = status.get("status") in runfolder.FINAL
     clean_exit = how_exit.get("exit_code") in (0, 1, 130) and result is not None
     crash = run_dir / _CRASH_TMP
     crash_text = ""

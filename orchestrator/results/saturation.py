@@ -8,14 +8,15 @@ samples with |τ_i| at its limit, the first and last such time [s]; and the shar
 any channel saturated. Samples are the recorded ones (``output_interval``), so a saturation
 shorter than one interval can be missed. SPEC §1 (saturation, observer input consistency).
 
-May import: the standard library, numpy.
+May import: the standard library, numpy, results.recording.
 """
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
+
+from .recording import read_timeseries
 
 TAU = ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")
 NO_LIMIT = 1.0e9
@@ -28,12 +29,8 @@ def saturation(run_dir) -> dict:
     run_dir = Path(run_dir)
     meta = json.loads((run_dir / "metadata.json").read_text(encoding="utf-8"))
     inst = (meta.get("resolved_scenario") or {}).get("instances", {})
-    with (run_dir / "timeseries.csv").open(newline="") as fh:
-        rd = csv.reader(fh)
-        head = next(rd)
-        data = np.array([[float(x) for x in r] for r in rd if r])
-    col = {n: i for i, n in enumerate(head)}
-    t = data[:, col["time"]]
+    series = read_timeseries(run_dir / "timeseries.csv")
+    t = series["time"]
     out = {}
     for v in meta.get("vehicles", []):
         ctrl = v.get("controller")
@@ -41,10 +38,10 @@ def saturation(run_dir) -> dict:
         chans, anysat = {}, np.zeros(t.shape, bool)
         for n in TAU:
             lim = float(params.get(f"{n}_max", NO_LIMIT))
-            c = col.get(f"{ctrl}.{n}")
-            if c is None or lim >= NO_LIMIT:
+            tau = series.get(f"{ctrl}.{n}")
+            if tau is None or lim >= NO_LIMIT:
                 continue
-            sat = np.abs(data[:, c]) >= lim * (1.0 - 1e-12)
+            sat = np.abs(tau) >= lim * (1.0 - 1e-12)
             anysat |= sat
             chans[n] = {"limit": lim, "share": float(sat.mean()),
                         "first": float(t[sat][0]) if sat.any() else None,
