@@ -36,6 +36,17 @@ from pathlib import Path
 
 from .. import limits
 
+
+def sha256_file(path) -> str:
+    """SHA-256 of a file's content (FMU identity, SSP cache keys), read in 1 MiB chunks."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
 #: members below this size are not checked for their compression ratio (small text files of
 #: zeros or spaces compress 1000:1 and are harmless)
 RATIO_MIN_BYTES = 1 << 20

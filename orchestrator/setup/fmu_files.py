@@ -7,7 +7,6 @@ May import: errors, limits, setup.archives, setup.scenario (types), fmus (lazily
 """
 from __future__ import annotations
 
-import hashlib
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 
 from .. import limits
 from . import archives
+from .archives import sha256_file  # noqa: F401 (re-exported)
 from ..errors import ScenarioError, did_you_mean
 from .scenario import Scenario
 
@@ -60,14 +60,6 @@ class FmuInfo:
 
 
 
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _fmpy_platform():

@@ -26,7 +26,6 @@ integer/enumeration mapping transformations.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -97,11 +96,7 @@ def _extract(path: Path, label: str) -> Path:
     private, or a cached copy that differs, is not used (a fresh private copy is made)."""
     from . import archives
 
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    digest = h.hexdigest()
+    digest = archives.sha256_file(path)
     try:
         with zipfile.ZipFile(path) as zf:
             archives.check_zip(zf)
