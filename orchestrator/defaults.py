@@ -11,6 +11,7 @@ Keys are ``"module.name"``; :data:`defaults` holds the shipped values and
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any, Mapping
 
 #: the shipped values (never edited at run time; :data:`defaults` is the live copy)
@@ -94,3 +95,23 @@ def check_settings(settings: Mapping[str, Any] | None, module: str) -> list[str]
         if full not in defaults:
             bad.append(k)
     return bad
+
+
+def check_windows(value) -> str | None:
+    """None if ``value`` is a valid ``metrics.windows`` (checked at setup, used by
+    results.online_metrics) (a list of [t0, t1] pairs of finite
+    numbers with t0 < t1), else the problem as text (for a one-line scenario error)."""
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)):
+        return f"expected a list of [t0, t1] pairs in s, got {value!r}"
+    for i, w in enumerate(value):
+        if (not isinstance(w, (list, tuple)) or len(w) != 2
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)):
+            return f"window {i} = {w!r} is not a pair [t0, t1] of numbers (s)"
+        a, b = float(w[0]), float(w[1])
+        if not (math.isfinite(a) and math.isfinite(b)):
+            return f"window {i} = {w!r} is not finite"
+        if not a < b:
+            return f"window {i} = {w!r} needs t0 < t1"
+    return None

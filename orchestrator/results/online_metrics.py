@@ -34,7 +34,7 @@ The compiled master loop (execution.cloop) does not call :meth:`OnlineMetrics.st
 same block in C from :meth:`OnlineMetrics.step_tap` and calls :meth:`OnlineMetrics.tap_rows` when
 the block is full or at a window edge (:meth:`OnlineMetrics.tap_threshold`); same numbers.
 
-May import: numpy, the standard library, results.metrics (pure functions). The observer
+May import: numpy, the standard library, defaults, results.metrics (pure functions). The observer
 interface of execution.observers is followed by duck typing (results never imports execution).
 """
 from __future__ import annotations
@@ -42,6 +42,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ..defaults import check_windows  # noqa: F401,E402 (setup checks it; re-exported)
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
 ANGLES = ("theta", "psi")
@@ -56,25 +58,6 @@ ONLINE_COLUMNS = (
     "sup_Ud_after", "violations", "rearms", "margin_exits", "channel_violations",
     "channel_margin_exits", "channel_rearms",
 )
-
-
-def check_windows(value) -> str | None:
-    """None if ``value`` is a valid ``metrics.windows`` (a list of [t0, t1] pairs of finite
-    numbers with t0 < t1), else the problem as text (for a one-line scenario error)."""
-    if value is None:
-        return None
-    if not isinstance(value, (list, tuple)):
-        return f"expected a list of [t0, t1] pairs in s, got {value!r}"
-    for i, w in enumerate(value):
-        if (not isinstance(w, (list, tuple)) or len(w) != 2
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)):
-            return f"window {i} = {w!r} is not a pair [t0, t1] of numbers (s)"
-        a, b = float(w[0]), float(w[1])
-        if not (math.isfinite(a) and math.isfinite(b)):
-            return f"window {i} = {w!r} is not finite"
-        if not a < b:
-            return f"window {i} = {w!r} needs t0 < t1"
-    return None
 
 
 class _Acc:

@@ -773,7 +773,7 @@ def _results_section(ctx, data, sec) -> dict:
         if isinstance(v, dict):
             raise ctx.err(key, f"expected a value, got a table {_show(v)}")
         if key == "metrics.windows":
-            from ..results.online_metrics import check_windows
+            from ..defaults import check_windows
 
             problem = check_windows(v)
             if problem:
