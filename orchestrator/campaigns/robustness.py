@@ -21,13 +21,14 @@ May import: the standard library, numpy, matplotlib.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 from pathlib import Path
 
 BOUND_POS, BOUND_ANG = 1.0, 0.5   # m, rad: "bounded" (module doc)
-GROUP_ORDER = ("mass", "added_mass", "damping", "lift", "restoring")
+from ..setup.plant_match import GROUPS as _GROUPS  # noqa: E402
+
+GROUP_ORDER = tuple(_GROUPS)          # the coefficient groups of plant_scale, in their order
 
 
 def case_label(scale: dict) -> str:
@@ -54,20 +55,23 @@ def _limits_label(limits: dict) -> str:
 
 
 def _saturated_share(run_dir: Path, limits: dict, ctrl: str) -> float | None:
+    """Share of recorded samples with any of the controller's τ at its limit (``limits``:
+    ``tau_*_max`` of the case)."""
     import numpy as np
+
+    from ..results.recording import read_timeseries
 
     p = run_dir / "timeseries.csv"
     if not limits or not p.exists():
         return None
-    with p.open(newline="") as fh:
-        rd = csv.reader(fh)
-        head = next(rd)
-        cols = [(head.index(f"{ctrl}.{k[:-4]}"), float(v)) for k, v in limits.items()
-                if k.endswith("_max") and f"{ctrl}.{k[:-4]}" in head]
-        rows = [[float(r[i]) for i, _ in cols] for r in rd if r]
-    if not rows:
+    series = read_timeseries(p)
+    cols = [(series[f"{ctrl}.{k[:-4]}"], float(v)) for k, v in limits.items()
+            if k.endswith("_max") and f"{ctrl}.{k[:-4]}" in series]
+    if not len(series["time"]):
         return None
-    a = np.abs(np.asarray(rows))
+    if not cols:
+        return 0.0
+    a = np.abs(np.column_stack([x for x, _ in cols]))
     lim = np.asarray([v for _, v in cols])
     return float(np.mean(np.any(a >= lim * (1 - 1e-9), axis=1)))
 

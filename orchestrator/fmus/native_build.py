@@ -107,8 +107,7 @@ class NativeFmu:
     def available(self) -> bool:
         """The C sources exist and one of them defines the model (``const Fmi2Model fmi2_model``):
         a folder still being written is not built."""
-        return any("Fmi2Model fmi2_model" in p.read_text(errors="replace")
-                   for p in self.source_files)
+        return any(b"Fmi2Model fmi2_model" in _file_bytes(p) for p in self.source_files)
 
 
 _TWIN_NOTE = "native C implementation (no Python), same variables as {}"
