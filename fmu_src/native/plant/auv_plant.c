@@ -32,8 +32,6 @@
 #include <math.h>
 
 #include "linalg5.h"    /* inv5, sym_positive_definite (fmu_src/native/common) */
-#include <stdarg.h>
-#include <stdio.h>
 #include <string.h>
 
 #include "fmi2_slave.h"
