@@ -27,6 +27,9 @@ _SHIPPED: dict[str, Any] = {
     # residual_fraction of the run when it is shorter (SPEC §11 takes the band over t >= 20 s)
     "metrics.residual_after": 20.0,     # s
     "metrics.residual_fraction": 0.5,
+    # grid of the tau-hold term of the band prediction (floor_model.hold_rates; the plant's state
+    # is sampled every hold_grid seconds of the residual window, whatever output_interval is)
+    "metrics.hold_grid": 0.2,           # s
     # current / nominal-model comparison (is dist_* the true Ud?)
     "metrics.current_atol": 1e-9,       # m/s and rad
     "metrics.nominal_rtol": 1e-9,       # relative, nom_* against the plant's coefficient

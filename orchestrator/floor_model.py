@@ -19,6 +19,20 @@ smdo with low-pass τ > 0           (τ + h_eff)·sup|U̇d_i| + γ_o·h/τ (lag 
 none                               sup|Ud_i|
 =================================  ====================================================
 
+**τ held (every input treatment).** The controller's inverse gives τ_k with
+applied_U(x_k, τ_k) = U_k; over the step τ_k is held while the state moves, so the plant's
+η̈(t) − U_d(t) = U_k + (t − t_k)·Ṁ with Ṁ = d/dt applied_U(x(t), τ_k)
+(:meth:`~pppauv_cosim.fmu_src.pppmath.vehicle.Vehicle.held_input_rate`): the observer reads the
+step mean ½h·Ṁ as disturbance. To first order the residual is then the signal
+
+    Ũd_i(t) ≈ c·U̇d_i(t) − ½h·Ṁ_i(t) (+ k)     (c: the lag coefficient above, h_eff, 1/a1 + h_eff, ...)
+
+and the predicted band is its maximum over the window (:func:`predicted_band` with the hold
+samples of the online metrics, the plant's model from its parameters). Ṁ is largest where τ is
+large and the heading turns it, e.g. against a current: in the §6.3 formation with 0.5 m/s,
+½h·sup|Ṁ_y| is 23 % of h·sup|U̇d_y| (README 'Deviations'). The setup check's floor cannot know
+Ṁ before the run and leaves it out (k_s covers it there).
+
 The P2 floor is ``ρ∞_i ≥ k_s·|Ũd_i|/Φ*(δ)`` (k_s = 2). :func:`predicted_band` evaluates the
 model for metrics.json (with the sup|U̇d| measured over the residual window, so the prediction
 can be compared with the measured band); :func:`floor` gives the floor of an instance for the
@@ -52,32 +66,81 @@ def _val(inst, name, default):
     return v.decode() if isinstance(v, bytes) else v
 
 
-def residual(observer: str, h: float, ud_dot: float, treatment: str = HELD, *, gamma_o=3.2,
-             a1=15.0, omega0=5.0, lpf_tau=0.0, ud_max=None, slow=False) -> tuple[float, str]:
-    """(|Ũd| [unit/s²], the model's formula as text) for one channel (table above).
-    ``h`` [s]; ``ud_dot`` = sup|U̇d| [unit/s³]; ``ud_max`` = sup|Ud| [unit/s²] or None.
-    ``slow``: only the slowly varying part (what P2's floor is about; the filtered SMDO's
-    switching ripple γ_o·h/τ is left out -- the loop filters it)."""
+def lag_model(observer: str, h: float, treatment: str = HELD, *, gamma_o=3.2, a1=15.0,
+              omega0=5.0, lpf_tau=0.0, ud_max=None, slow=False):
+    """(c [s], k [unit/s²], text) of one channel's residual |Ũd| = c·sup|U̇d| + k (table
+    above); c is None for the observers whose band is not a lag (k alone: the explicit
+    FT-SMDO's and the raw SMDO's chattering, no observer). ``h`` [s]; ``ud_max`` = sup|Ud|
+    [unit/s²] or None; ``slow``: leave out the filtered SMDO's switching ripple γ_o·h/τ."""
     he = h if treatment == HELD else 0.5 * h
     hs = "h" if treatment == HELD else "h/2"
     if observer == "ftsmdo_implicit":
         if ud_max is not None and gamma_o < ud_max:
-            return ud_dot / a1 + he * ud_dot, f"sup|dUd|/a1 + {hs}*sup|dUd| (gamma_o < sup|Ud|)"
-        return he * ud_dot, f"{hs}*sup|dUd|"
+            return 1.0 / a1 + he, 0.0, f"sup|dUd|/a1 + {hs}*sup|dUd| (gamma_o < sup|Ud|)"
+        return he, 0.0, f"{hs}*sup|dUd|"
     if observer == "ftsmdo_explicit":
-        return 2.0 * gamma_o, "2*gamma_o (chattering band)"
+        return None, 2.0 * gamma_o, "2*gamma_o (chattering band)"
     if observer == "eso":
-        return (2.0 / omega0 + he) * ud_dot, f"(2/omega0 + {hs})*sup|dUd|"
+        return 2.0 / omega0 + he, 0.0, f"(2/omega0 + {hs})*sup|dUd|"
     if observer == "smdo":
         if lpf_tau > 0.0:
             if slow:
-                return (lpf_tau + he) * ud_dot, f"(tau_lpf + {hs})*sup|dUd| (slow part)"
-            return ((lpf_tau + he) * ud_dot + gamma_o * h / lpf_tau,
+                return lpf_tau + he, 0.0, f"(tau_lpf + {hs})*sup|dUd| (slow part)"
+            return (lpf_tau + he, gamma_o * h / lpf_tau,
                     f"(tau_lpf + {hs})*sup|dUd| + gamma_o*h/tau_lpf (filtered switching)")
-        return 2.0 * gamma_o, "2*gamma_o (raw switching)"
+        return None, 2.0 * gamma_o, "2*gamma_o (raw switching)"
     if observer == "none":
-        return (ud_max if ud_max is not None else float("inf")), "sup|Ud| (no observer)"
-    return float("nan"), f"unknown observer {observer!r}"
+        return None, (ud_max if ud_max is not None else float("inf")), "sup|Ud| (no observer)"
+    return None, float("nan"), f"unknown observer {observer!r}"
+
+
+def residual(observer: str, h: float, ud_dot: float, treatment: str = HELD, *, gamma_o=3.2,
+             a1=15.0, omega0=5.0, lpf_tau=0.0, ud_max=None, slow=False) -> tuple[float, str]:
+    """(|Ũd| [unit/s²], the model's formula as text) for one channel (table above, without
+    the τ-hold term). ``h`` [s]; ``ud_dot`` = sup|U̇d| [unit/s³]; ``ud_max`` = sup|Ud|
+    [unit/s²] or None. ``slow``: only the slowly varying part (what P2's floor is about; the
+    filtered SMDO's switching ripple γ_o·h/τ is left out -- the loop filters it)."""
+    c, k, text = lag_model(observer, h, treatment, gamma_o=gamma_o, a1=a1, omega0=omega0,
+                           lpf_tau=lpf_tau, ud_max=ud_max, slow=slow)
+    return (k if c is None else c * ud_dot + k), text
+
+
+def plant_vehicle(system, plant: str | None):
+    """The :class:`~pppauv_cosim.fmu_src.pppmath.vehicle.Vehicle` of a plant instance of the
+    AuvPlant family (its coefficient parameters as set up), or None for any other plant."""
+    from .fmus.sources import model_family
+    from pppauv_cosim.fmu_src.pppmath.vehicle import Vehicle, VehicleParams
+
+    inst = (getattr(system, "instances", None) or {}).get(plant) if plant else None
+    if inst is None or model_family(getattr(inst, "model_name", None)) != "AuvPlant":
+        return None
+    vals = {}
+    for n in VehicleParams.names():
+        v = _val(inst, n, None)
+        if v is not None:
+            vals[n] = float(v)
+    return Vehicle(VehicleParams(**vals))
+
+
+def hold_rates(system, vehicle: str, samples: dict | None):
+    """Ṁ (n, 5) [unit/s³] of the τ-hold term at the hold samples of one vehicle (the online
+    metrics' ``hold_samples``: η, ν, τ, U_d, current per row), with the plant's own model; None
+    for a plant outside the AuvPlant family or without samples."""
+    import numpy as np
+
+    v = next((x for x in getattr(system, "vehicles", []) or [] if x.name == vehicle), None)
+    veh = plant_vehicle(system, v.plant) if v is not None else None
+    if veh is None or samples is None:
+        return None
+    eta, nu, tau = samples["eta"].tolist(), samples["nu"].tolist(), samples["tau"].tolist()
+    ud, cur = samples["ud"].tolist(), samples["current"].tolist()
+    out = np.empty((len(eta), 5))
+    for i in range(len(eta)):
+        if any(x != x for x in tau[i]) or any(x != x for x in ud[i]):
+            out[i] = np.nan          # τ or U_d not recorded (not connected)
+            continue
+        out[i] = veh.held_input_rate(eta[i], nu[i], tau[i], ud[i], cur[i][0], cur[i][1])
+    return out
 
 
 def _controller_params(inst):
@@ -87,9 +150,11 @@ def _controller_params(inst):
             "lpf_tau": float(_val(inst, "smdo_lpf_tau", 0.0))}
 
 
-def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None):
+def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold=None):
     """(predicted half-band of Ud − Ûd [unit/s²], model text) of one vehicle's channel, or
-    (None, reason). ``ud_dot``/``ud_max``: sup|U̇d|, sup|Ud| measured over the residual window."""
+    (None, reason). ``ud_dot``/``ud_max``: sup|U̇d|, sup|Ud| measured over the residual window.
+    ``hold``: (U̇d(t), Ṁ(t)) of the channel on the hold grid of that window (arrays), or None;
+    with it the band is max|c·U̇d − ½h·Ṁ| + k (the τ-hold term, module docstring)."""
     v = next((x for x in getattr(system, "vehicles", []) or [] if x.name == vehicle), None)
     if v is None or not v.controller:
         return None, None
@@ -103,8 +168,18 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None):
     p = _controller_params(inst)
     tr = input_treatment(system, v.plant, channel)
     h = float(system.simulation.step) * int(getattr(inst, "rate", 1) or 1)
-    val, text = residual(p["observer"], h, float(ud_dot), tr, gamma_o=p["gamma_o"], a1=p["a1"],
-                         omega0=p["omega0"], lpf_tau=p["lpf_tau"], ud_max=ud_max)
+    c, k, text = lag_model(p["observer"], h, tr, gamma_o=p["gamma_o"], a1=p["a1"],
+                           omega0=p["omega0"], lpf_tau=p["lpf_tau"], ud_max=ud_max)
+    if c is not None and hold is not None:
+        import numpy as np
+
+        udot, mdot = (np.asarray(x, dtype=float) for x in hold)
+        ok = np.isfinite(udot) & np.isfinite(mdot)
+        if np.any(ok):
+            val = float(np.max(np.abs(c * udot[ok] - 0.5 * h * mdot[ok]))) + k
+            return val, (f"{p['observer']}, U_d {tr}, tau held: max|{text.replace('sup|dUd|', 'dUd')}"
+                         f" - h/2*dM|")
+    val = k if c is None else c * float(ud_dot) + k
     return val, f"{p['observer']}, U_d {tr}: {text}"
 
 

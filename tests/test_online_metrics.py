@@ -139,3 +139,12 @@ def test_online_off_uses_the_samples(tmp_path):
     res, doc = _one_auv(tmp_path, 0.1, ["metrics.online=false"])
     assert doc["settings"]["source"] == "recorded samples"
     assert res.system.online_metrics is None
+
+
+def test_band_prediction_does_not_depend_on_output_interval(two_intervals):
+    """The τ-hold term is sampled on metrics.hold_grid, not on the recording: same prediction."""
+    (_, a), (_, b) = two_intervals
+    for ra, rb in zip(a["rows"], b["rows"]):
+        assert "tau held" in ra["residual_model"]
+        assert rb["residual_pred"] == pytest.approx(ra["residual_pred"], rel=1e-12)
+        assert rb["sup_hold_dot"] == pytest.approx(ra["sup_hold_dot"], rel=1e-12)

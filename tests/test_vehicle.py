@@ -83,3 +83,23 @@ def test_rk4_converges_fourth_order():
     e1 = abs(run(0.1) - run(0.0125))
     e2 = abs(run(0.05) - run(0.0125))
     assert e1 / e2 > 10  # ~16 for 4th order
+
+
+@pytest.mark.parametrize("current", [0.0, 0.5])
+def test_held_input_rate_is_the_slope_of_applied_U_under_a_held_tau(current):
+    """SPEC §12.1 τ-hold term: integrate the plant with τ held over h and compare the change of
+    applied_U(x(t), τ) with h·Ṁ (first order in h: the quotient converges as h -> 0)."""
+    veh = V.Vehicle()
+    tau, dist = [40.0, 8.0, -5.0, 1.5, -2.0], [0.2, -0.1, 0.05, 0.01, 0.02]
+    eta, nu = [1.0, 2.0, 3.0, 0.2, 0.7], [1.2, 0.1, -0.05, 0.02, 0.05]
+    mdot = veh.held_input_rate(eta, nu, tau, dist, current, 0.5)
+    a0 = veh.applied_U(eta, nu, tau, current, 0.5)
+    errs = []
+    for h in (0.002, 0.001):
+        e1, n1 = veh.rk4_step(eta, nu, tau, dist, current, 0.5, h)
+        a1 = veh.applied_U(e1, n1, tau, current, 0.5)
+        slope = [(a1[i] - a0[i]) / h for i in range(5)]
+        errs.append(max(abs(slope[i] - mdot[i]) for i in range(5)))
+        assert errs[-1] < 0.05 * max(abs(m) for m in mdot)
+    assert errs[1] < 0.6 * errs[0]          # O(h): halves with h
+    assert max(abs(m) for m in mdot) > 1e-3  # not trivially zero

@@ -417,6 +417,23 @@ class Vehicle:
         return ([eta[i] + h6 * (k1e[i] + 2.0 * k2e[i] + 2.0 * k3e[i] + k4e[i]) for i in range(5)],
                 [nu[i] + h6 * (k1n[i] + 2.0 * k2n[i] + 2.0 * k3n[i] + k4n[i]) for i in range(5)])
 
+    def held_input_rate(self, eta, nu, tau, dist, cur_speed=0.0, cur_dir=0.0, dt=1e-3):
+        """Ṁ = d/dt applied_U(x(t), τ) with τ held [m/s³, rad/s³] (SPEC §12.1, the τ-hold term).
+
+        The controller's inverse makes applied_U(x_k, τ_k) = U_k at the sample; inside the step
+        the plant's state moves while τ_k stays, so η̈(t) − U_d(t) = U_k + (t − t_k)·Ṁ + O(h²):
+        the observer sees ½h·Ṁ more disturbance than U_d (floor_model). Central difference of
+        :meth:`applied_U` along the state's direction of motion ẋ = :meth:`derivatives`
+        (``dt`` [s] along it; the error is O(dt²))."""
+        ed, nd = self.derivatives(eta, nu, tau, dist, cur_speed, cur_dir)
+        ep = [eta[i] + dt * ed[i] for i in range(5)]
+        npl = [nu[i] + dt * nd[i] for i in range(5)]
+        em = [eta[i] - dt * ed[i] for i in range(5)]
+        nm = [nu[i] - dt * nd[i] for i in range(5)]
+        ap = self.applied_U(ep, npl, tau, cur_speed, cur_dir)
+        am = self.applied_U(em, nm, tau, cur_speed, cur_dir)
+        return [(ap[i] - am[i]) / (2.0 * dt) for i in range(5)]
+
 
 # ----------------------------------------------------------------------------- scalar hot paths
 # The closures below evaluate exactly the expressions of current_body, forces, derivatives,

@@ -68,9 +68,10 @@ COLUMNS = (
     "max_abs_e_after_settling", "after_t", "max_abs_e_after", "max_abs_w", "rho_final",
     "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
     "channel_violations", "channel_margin_exits", "channel_rearms",
-    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "sup_Ud_dot", "sup_Ud",
+    "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "residual_until_t",
+    "sup_Ud_dot", "sup_Ud",
     "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "residual_pred",
-    "residual_pred_ratio", "residual_model", "ud_source",
+    "residual_pred_ratio", "residual_model", "sup_hold_dot", "ud_source",
     "error_source", "missing", "source",
 )
 #: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
@@ -135,18 +136,19 @@ def max_abs_after(t, x, t_after: float) -> float:
 
 
 def band_after(t, x, t_after: float) -> tuple[float, float]:
-    """(min x, max x) over t ≥ t_after ((nan, nan) if there are no samples)."""
+    """(min x, max x) over t ≥ t_after ((nan, nan) if there are no samples; NaN samples, e.g.
+    a residual after :func:`ud_valid_until`, are left out)."""
     t, x = _arr(t), _arr(x)
-    m = t >= t_after
+    m = (t >= t_after) & ~np.isnan(x)
     if not np.any(m):
         return math.nan, math.nan
     return float(np.min(x[m])), float(np.max(x[m]))
 
 
 def rms_after(t, x, t_after: float) -> float:
-    """Root mean square of x over t ≥ t_after (nan if there are no samples)."""
+    """Root mean square of x over t ≥ t_after (nan if there are no samples; NaN left out)."""
     t, x = _arr(t), _arr(x)
-    m = t >= t_after
+    m = (t >= t_after) & ~np.isnan(x)
     return float(np.sqrt(np.mean(x[m] ** 2))) if np.any(m) else math.nan
 
 
@@ -332,6 +334,32 @@ def true_disturbance_status(system, vehicle, settings=None) -> tuple[bool, str]:
     return True, f"{src} ({', '.join(notes)})"
 
 
+#: controller variables whose change by an event alters the inverse (what the observer sees)
+_INVERSE_VARS = ("current_known", "inverse_model")
+
+
+def ud_valid_until(system, vehicle) -> tuple[float | None, str | None]:
+    """(t [s], reason) from which the plant's ``dist_*`` stop being the U_d the observer sees:
+    the first scenario event acting on the vehicle's plant (current, τ scale, coefficients,
+    ...) or on its controller's inputs, ``nom_*`` or ``current_known``/``inverse_model``; (None,
+    None) without such an event. The residual band is taken over controller times before t."""
+    sim = getattr(system, "simulation", None)
+    best = (None, None)
+    for e in getattr(system, "events", None) or []:
+        inst, var = getattr(e, "instance", None), getattr(e, "var", None)
+        name = getattr(var, "name", "")
+        hit = inst == vehicle.plant or (
+            inst == vehicle.controller and inst is not None
+            and (getattr(var, "causality", "") == "input" or name.startswith("nom_")
+                 or name in _INVERSE_VARS))
+        if not hit or sim is None:
+            continue
+        t = float(sim.start) + int(e.step) * float(sim.step)
+        if best[0] is None or t < best[0]:
+            best = (t, f"events[{e.index}] {e.action} {inst}.{name} at t = {t:g} s")
+    return best
+
+
 def vehicle_info(system, vehicle, series=None, settings=None) -> dict:
     """Per-vehicle facts: instance names, law/observer, counters, whether Ud is known."""
     ctrl = vehicle.controller
@@ -342,7 +370,11 @@ def vehicle_info(system, vehicle, series=None, settings=None) -> dict:
         v = _value(system, ctrl, p)
         info[p] = v if not isinstance(v, bytes) else v.decode()
     known, why = true_disturbance_status(system, vehicle, settings)
+    until, until_why = ud_valid_until(system, vehicle)
+    if known and until is not None:
+        why += f"; until {until_why}"
     info["ud_known"], info["ud_source"] = known, why
+    info["ud_until"] = until if known else None
     # vehicle totals (violations = strict exits only, SPEC §12.3) and, as channel_<counter>, the
     # per-channel counts of the controller outputs <counter>_<channel> (None when absent)
     for k in ("violations", "rearms", "margin_exits"):
@@ -453,6 +485,8 @@ def vehicle_signals(series: Mapping[str, Any], system, vehicle, settings=None) -
             ud_source = "unknown: no recorded dist_* feeding the plant"
         elif info["ud_known"]:
             residual = Ud - Ud_hat
+            if info["ud_until"] is not None:       # an event changed what the observer sees
+                residual = np.where(tc < info["ud_until"], residual, np.nan)
         out["channels"][c] = {"meas": meas, "des": des, "e": e, "e_t": e_t, "err_src": err_src,
                               "e_ctrl": e_ctrl, "rho": rho, "U": U, "Ud_hat": Ud_hat, "tau": tau,
                               "Ud": Ud, "residual": residual, "ud_source": ud_source,
@@ -510,10 +544,11 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "residual_hi": band_after(tc, r, t_res)[1] if r is not None else None,
                 "residual_rms": rms_after(tc, r, t_res) if r is not None else None,
                 "residual_after_t": t_res if r is not None else None,
+                "residual_until_t": info["ud_until"] if r is not None else None,
                 "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None,
                 "residual_band_after": None, "sup_Ud_dot_after": None, "sup_Ud_after": None,
                 "residual_pred": None,
-                "residual_pred_ratio": None, "residual_model": None,
+                "residual_pred_ratio": None, "residual_model": None, "sup_hold_dot": None,
                 "source": "recorded samples",
                 "ud_source": ch["ud_source"], "error_source": ch["err_src"],
                 "missing": _fmt_missing(ch["missing"]),
@@ -803,6 +838,26 @@ def apply_band_prediction(rows: list, system) -> None:
     residual_after_t values."""
     from .. import floor_model
 
+    ob = getattr(system, "online_metrics", None)
+    hold = {}                  # vehicle -> (samples, Ṁ) of the τ-hold term, or None
+
+    def hold_of(vehicle, channel, t_from):
+        if vehicle not in hold:
+            smp = ob.hold_samples(vehicle) if ob is not None and hasattr(ob, "hold_samples") \
+                else None
+            md = floor_model.hold_rates(system, vehicle, smp) if smp is not None else None
+            hold[vehicle] = (smp, md) if md is not None else None
+        if hold[vehicle] is None:
+            return None, None
+        smp, md = hold[vehicle]
+        j = CHANNELS.index(channel)
+        m = smp["tc"] >= t_from
+        if not np.any(m):
+            return None, None
+        mj = md[m, j]
+        sup = float(np.max(np.abs(mj))) if np.any(np.isfinite(mj)) else None
+        return (smp["ud_dot"][m, j], mj), sup
+
     for r in rows:
         r.setdefault("sup_Ud_dot", None)
         lo, hi = r.get("residual_lo"), r.get("residual_hi")
@@ -812,7 +867,11 @@ def apply_band_prediction(rows: list, system) -> None:
         udd = r.get("sup_Ud_dot_after") if steady else r.get("sup_Ud_dot")
         udm = r.get("sup_Ud_after") if steady else r.get("sup_Ud")
         band = r.get("residual_band_after") if steady else r["residual_band"]
-        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm)
+        t_from = r.get("after_t") if steady else r.get("residual_after_t")
+        hs, r["sup_hold_dot"] = (hold_of(r["vehicle"], r["channel"], t_from)
+                                 if udd is not None and t_from is not None else (None, None))
+        pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm,
+                                                 hold=hs)
         r["residual_pred"], r["residual_model"] = pred, model
         r["residual_pred_ratio"] = (band / pred if pred and band is not None else None)
 

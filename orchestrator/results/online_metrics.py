@@ -44,11 +44,14 @@ import math
 import numpy as np
 
 from ..defaults import check_windows  # noqa: F401,E402 (setup checks it; re-exported)
+from .metrics import ud_valid_until  # pure function (no cycle: metrics never imports us)
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
 ANGLES = ("theta", "psi")
 TAU = dict(zip(CHANNELS, ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N")))
 COUNTERS = ("violations", "margin_exits", "rearms")
+#: the plant's state outputs η, ν (FMU-CONTRACT §1), for the τ-hold term
+STATE = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
 
 #: metric columns this observer computes (it replaces the sample-based values of these)
 ONLINE_COLUMNS = (
@@ -188,6 +191,7 @@ class OnlineMetrics:
         self.t_res = window_start(self.t0, self.t1,
                                   float(get_param("metrics", "residual_after", settings=st)),
                                   float(get_param("metrics", "residual_fraction", settings=st)))
+        self.hold_grid = float(get_param("metrics", "hold_grid", settings=st))
         self.windows = [tuple(map(float, w)) for w in (get_param("metrics", "windows", settings=st)
                                                         or [])]
         self.chunk = int(chunk)
@@ -262,6 +266,8 @@ class OnlineMetrics:
                     dlag = int(getattr(sysm.instances.get(dc.src), "rate", 1) or 1) if nf else 0
                 d["shift"] = max(0, lag_rows - dlag)
                 vi["ch"][c] = d
+            vi["hold"] = self._hold_plan(sysm, plant, col_of, fed) if plant else None
+            vi["until"] = ud_valid_until(sysm, v)[0]   # an event changes what the observer sees
             self.vinfo.append(vi)
         self.cols = cols
         # own getters: one fmi2GetReal per slot
@@ -293,6 +299,9 @@ class OnlineMetrics:
         self.nrow = 0
         hmax = max((d["shift"] for vi in self.vinfo for d in vi["ch"].values()), default=0)
         self._hist = np.full((hmax + 2, len(self.vinfo) * len(CHANNELS)), np.nan)
+        lmax = max((vi["lag"] for vi in self.vinfo), default=1)
+        self._hold_hist = np.full((max(1, lmax), len(cols) + len(self.vinfo) * len(CHANNELS)),
+                                  np.nan)
         # accumulators: per range, one per vehicle with a column per channel
         tol = np.array([(self.tol_a if c in ANGLES else self.tol_p) for c in CHANNELS])
         nveh, C = len(self.vinfo), len(CHANNELS)
@@ -306,6 +315,33 @@ class OnlineMetrics:
         self._read_row(self.t0)
         self._counts_edge(self.t0, initial=True)
         self.ok = True
+
+    def _hold_plan(self, sysm, plant, col_of, fed):
+        """Columns of the plant's state η, ν (its outputs) and current for the τ-hold term of
+        the band prediction (floor_model.hold_rates); None without those outputs. The current
+        is the signal feeding ``current_speed``/``current_direction``; unconnected, its start
+        value, read from the plant at every step only when an event changes it."""
+        st = [col_of(plant, n) for n in STATE]
+        if None in st:
+            return None
+        events = getattr(sysm, "events", None) or []
+        cur = []
+        for n in ("current_speed", "current_direction"):
+            cc, _ = fed(plant, n)
+            if cc is None and any(getattr(e, "instance", None) == plant
+                                  and getattr(getattr(e, "var", None), "name", None) == n
+                                  for e in events):
+                cc = col_of(plant, n)
+            if cc is not None:
+                cur.append(("col", cc))
+                continue
+            inst = sysm.instances.get(plant)
+            try:
+                v = float(inst.value(n) or 0.0) if inst is not None else 0.0
+            except Exception:
+                v = 0.0
+            cur.append(("const", v))
+        return {"state": st, "cur": cur, "chunks": []}
 
     def sample(self, t, row):      # the recorder's samples are not needed
         pass
@@ -468,12 +504,61 @@ class OnlineMetrics:
         ud_p = full[rows - 1, cols]
         R = ud_s - UH
         RD = (ud_s - ud_p) / self.h
+        for v, vi in enumerate(self.vinfo):
+            if vi["until"] is not None:
+                late = TC[:, v * C] >= vi["until"]
+                if np.any(late):
+                    sl = slice(v * C, (v + 1) * C)
+                    R[late, sl] = RD[late, sl] = ud_s[late, sl] = np.nan
         self._hist = full[-H:].copy()
+        self._keep_hold(X, t, TV, UD, RD, n, C)
         for accs in [self.acc_all, self.acc_after] + self.acc_win:
             for v, acc in enumerate(accs):
                 sl = slice(v * C, (v + 1) * C)
                 acc.feed(t, TC[:, v * C], E[:, sl], U[:, sl], TV[:, sl], W[:, sl], RHO[:, sl],
                          R[:, sl], RD[:, sl], ud_s[:, sl])
+
+    def _keep_hold(self, X, t, TV, UD, RD, n, C):
+        """Keep the rows of the hold grid (every ``metrics.hold_grid`` s of the residual window,
+        controller time) for the τ-hold term: per vehicle (tc, η|ν, τ, U_d, U̇_d, current)."""
+        k = max(1, int(round(self.hold_grid / self.h)))
+        grid = (np.rint((t - self.t0) / self.h).astype(np.int64) % k) == 0
+        nh = self._hold_hist.shape[0]
+        XU = np.vstack((self._hold_hist, np.hstack((X, UD))))   # rows before this block first
+        self._hold_hist = XU[-nh:].copy()
+        ncol = X.shape[1]
+        for v, vi in enumerate(self.vinfo):
+            hp = vi.get("hold")
+            if hp is None:
+                continue
+            lag = vi["lag"]
+            tc = t - lag * self.h
+            m = grid & (tc >= self.t_res)
+            if vi["until"] is not None:
+                m &= tc < vi["until"]
+            if not np.any(m):
+                continue
+            # τ of row g was computed from the state of row g - lag and held from then on:
+            # pair them (and the U_d that fed the plant then), at the controller's time tc
+            rows = np.flatnonzero(m) + nh - lag
+            past = XU[rows]
+            sl = slice(v * C, (v + 1) * C)
+            cur = np.column_stack([past[:, j] if kind == "col" else np.full(rows.size, j)
+                                   for kind, j in hp["cur"]])
+            hp["chunks"].append(np.column_stack((tc[m], past[:, hp["state"]], TV[m, sl],
+                                                 past[:, ncol + v * C:ncol + (v + 1) * C],
+                                                 RD[m, sl], cur)))
+
+    def hold_samples(self, vehicle: str) -> dict | None:
+        """The hold-grid rows of ``vehicle`` (see :meth:`_keep_hold`) as arrays: ``tc`` (n,),
+        ``eta``, ``nu``, ``tau``, ``ud``, ``ud_dot`` (n, 5), ``current`` (n, 2) [speed m/s,
+        direction rad]; None when the observer did not collect them."""
+        vi = next((x for x in getattr(self, "vinfo", []) if x["name"] == vehicle), None)
+        if not self.ok or vi is None or vi.get("hold") is None or not vi["hold"]["chunks"]:
+            return None
+        a = np.vstack(vi["hold"]["chunks"])
+        return {"tc": a[:, 0], "eta": a[:, 1:6], "nu": a[:, 6:11], "tau": a[:, 11:16],
+                "ud": a[:, 16:21], "ud_dot": a[:, 21:26], "current": a[:, 26:28]}
 
     def finish(self, status):
         self.finished = status
