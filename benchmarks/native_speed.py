@@ -11,7 +11,11 @@
    (``--set simulation.master="python"``, the loop of before issue 10): wall time and CPU time
    (user + system of the command and its worker, ``os.wait4``), best of ``--repeat``, the
    runs of one N interleaved so that load from other processes hits all alike; the ratios
-   pythonfmu / native;
+   pythonfmu / native.  Both commands, pythonfmu and native alike, run with
+   ``PYTHONDONTWRITEBYTECODE`` removed from their environment (:func:`user_env`), as in a user's
+   shell: Python caches the package's bytecode (``__pycache__``) as it does for users; a sandbox
+   that sets the variable would otherwise make every command recompile ~110 modules (~0.1 s, a
+   fixed cost that hits the short native command hardest).  Nothing else differs between the two;
 2. the master's own overhead per vehicle-step: the native formation's loop with every FMI
    function of the loop and the recording replaced by a C function (benchmarks/instrument.py's
    no-op idea) -- once returning the values unchanged, once writing fresh values on every get
@@ -71,6 +75,13 @@ def _lib():
 
 # ---------------------------------------------------------------------------------- 1: CLI
 
+def user_env() -> dict:
+    """The environment of the measured commands: this process's, less ``PYTHONDONTWRITEBYTECODE``
+    (a user's shell lets Python cache bytecode; the same for the pythonfmu and the native
+    command)."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def run_cli(scenario, N, stop, master):
     """(wall, cpu) of one ``pppauv-cosim`` command (cpu: user + sys of it and its children)."""
     exe = shutil.which("pppauv-cosim") or str(Path(sys.executable).with_name("pppauv-cosim"))
@@ -79,9 +90,7 @@ def run_cli(scenario, N, stop, master):
            "--out", str(out / "run"), "--set", f"formation.followers={N}"]
     if master != "auto":
         cmd += ["--set", f'simulation.master="{master}"']
-    # as a user's shell runs it: Python may cache bytecode (this sandbox sets
-    # PYTHONDONTWRITEBYTECODE=1, which makes every command recompile the package: ~0.1-0.2 s)
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env = user_env()
     w0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     _, status, ru = os.wait4(p.pid, 0)
@@ -107,6 +116,8 @@ def side_by_side(Ns, stop, repeat, out):
                     res[key] = (min(w, best[0]), min(c, best[1])) if best else (w, c)
     cmd = "pppauv-cosim SCENARIO --stop %g --no-postprocess --quiet --set formation.followers=N" % stop
     out(f"  command: {cmd} [--set simulation.master=\"python\"]; best of {repeat}, interleaved")
+    out("  environment: as a user's shell, PYTHONDONTWRITEBYTECODE removed (bytecode cached), "
+        "both formations alike")
     out(f"  {'N':>3} {'master':<8} | {'pythonfmu wall':>14} {'cpu':>7} | {'native wall':>11} "
         f"{'cpu':>7} | {'ratio wall':>10} {'cpu':>6}")
     for N in Ns:
