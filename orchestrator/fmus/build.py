@@ -8,7 +8,9 @@
   ``./build`` of the current folder (``--out DIR`` to choose).
 * ``ensure_built(names=None, force=False, log=print) -> dict[str, Path]`` -- builds the named FMUs
   when missing or stale (a SHA-256 over their sources and the pythonfmu version, stored in the
-  FMU as ``resources/pppauv_build.json``) and returns their paths.
+  FMU as ``resources/pppauv_build.json``) and returns their paths.  The hash is recomputed only
+  when a source's stat stamp changed (:mod:`pppauv_cosim.fmus.stamps`), and FMUs that are all up
+  to date are returned without taking the build lock: the check of every run costs ~1 ms.
 * ``builtin_path(name)`` -- ``ensure_built([name])[name]``.
 * ``ensure_built(..., platforms="linux64,win64")`` -- the binary platforms of the native (C) FMUs
   (default: this machine's and every one whose compiler is found, orchestrator/fmus/platforms.py);
@@ -61,7 +63,18 @@ def _sources(name: str) -> list[tuple[str, Path]]:
 
 
 def source_hash(name: str) -> str:
-    """SHA-256 over the FMU's sources (paths and contents) and the pythonfmu version."""
+    """SHA-256 over the FMU's sources (paths and contents) and the pythonfmu version; computed
+    when one of them changed since the last call (stat stamps, :mod:`pppauv_cosim.fmus.stamps`)."""
+    from . import stamps
+    from .native_build import pythonfmu_files
+
+    files = [Path(__file__)] + [f for _, f in _sources(name)] + pythonfmu_files()
+    labels = "\n".join(label for label, _ in _sources(name))
+    return stamps.remembered("pythonfmu-source", f"{name}\0{FMU_SRC}", files,
+                             lambda: _compute_source_hash(name), labels)
+
+
+def _compute_source_hash(name: str) -> str:
     import pythonfmu
     h = hashlib.sha256()
     h.update(f"pythonfmu {pythonfmu.__version__}\n".encode())
@@ -97,8 +110,33 @@ def ensure_built(names=None, force: bool = False, log=print, out=None,
     names = list(BUILTIN_FMUS) if names is None else list(names)
     out = Path(out) if out is not None else build_dir()
     out.mkdir(parents=True, exist_ok=True)
+    if not force:
+        fresh = _all_up_to_date(names, out, platforms)
+        if fresh is not None:
+            if log:
+                for p in fresh.values():
+                    log(f"{p} is up to date")
+            return fresh
     with _build_lock(out):
         return _ensure_built(names, out, force, log, platforms)
+
+
+def _all_up_to_date(names, out, platforms) -> dict[str, Path] | None:
+    """The paths when every named FMU is up to date, else None; checked without the build lock
+    (every build replaces its FMU atomically, so an FMU is never seen half-written; a stale or
+    unknown one goes the locked way, which checks again)."""
+    from . import native_build as nb
+
+    paths = {}
+    for name in names:
+        fmu = out / f"{name}.fmu"
+        if name in NATIVE_FMUS:
+            if not nb.spec_of(name).available() or nb.is_stale(name, fmu, platforms):
+                return None
+        elif name not in BUILTIN_FMUS or is_stale(name, fmu):
+            return None
+        paths[name] = fmu
+    return paths
 
 
 class _build_lock:

@@ -153,14 +153,19 @@ def available_names() -> tuple[str, ...]:
 
 
 def fmi_headers_dir() -> Path:
-    """The FMI 2.0 headers shipped with the installed fmpy (``<fmpy>/c-code``)."""
+    """The FMI 2.0 headers shipped with the installed fmpy (``<fmpy>/c-code``), found without
+    importing fmpy (``importlib.util.find_spec``: the stale check of every run needs only the
+    path)."""
     try:
-        import fmpy
-    except ImportError as exc:  # pragma: no cover - fmpy is a dependency
-        raise NativeBuildError(f"fmpy is not importable ({exc}); its FMI headers are needed") from exc
-    d = Path(fmpy.__file__).resolve().parent / "c-code"
+        spec = importlib.util.find_spec("fmpy")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or not spec.origin:   # pragma: no cover - fmpy is a dependency
+        raise NativeBuildError("fmpy is not importable; its FMI headers are needed")
+    d = Path(spec.origin).resolve().parent / "c-code"
     missing = [h for h in FMI_HEADERS if not (d / h).is_file()]
     if missing:
+        import fmpy
         raise NativeBuildError(f"FMI 2.0 headers {', '.join(missing)} not found in {d} "
                                f"(fmpy {getattr(fmpy, '__version__', '?')})")
     return d
@@ -204,9 +209,43 @@ def _folder_files(spec: NativeFmu) -> list[Path]:
             and p.suffix in (".c", ".h", ".md")]
 
 
+def _hash_inputs(name: str) -> tuple[str, list[Path]]:
+    """(the text, the files) :func:`source_hash` of ``name`` is computed from, besides
+    pythonfmu's version (its files: :func:`pppauv_cosim.fmus.stamps` keeps the hash while they
+    are unchanged)."""
+    spec = spec_of(name)
+    files = [GENERATOR, *sorted(COMMON.glob("*")), *_folder_files(spec), *_twin_sources(spec)]
+    hdr = fmi_headers_dir()
+    return (f"pppauv native build 3\n{name}\n{spec!r}",
+            [Path(__file__), *_plat.fingerprint_files(), *files, *(hdr / n for n in FMI_HEADERS),
+             *pythonfmu_files()])
+
+
+def pythonfmu_files() -> list[Path]:
+    """The files pythonfmu's version is read from (found without importing pythonfmu, whose
+    import costs ~10 ms); [] if it is not installed (the hash then fails on its import)."""
+    try:
+        spec = importlib.util.find_spec("pythonfmu")
+    except (ImportError, ValueError):
+        return []
+    if spec is None or not spec.origin:
+        return []
+    init = Path(spec.origin)
+    return [init] + [f for f in [init.with_name("_version.py")] if f.is_file()]
+
+
 def source_hash(name: str) -> str:
     """SHA-256 over everything the native FMU ``name`` is built from (not the platform set: the
-    GUID is the same for every binary; the stamp records the platforms apart)."""
+    GUID is the same for every binary; the stamp records the platforms apart).  Computed when one
+    of its inputs changed since the last call (stat stamps, :mod:`pppauv_cosim.fmus.stamps`)."""
+    from . import stamps
+
+    extra, files = _hash_inputs(name)
+    return stamps.remembered("native-source", f"{name}\0{ROOT}", files,
+                             lambda: _compute_source_hash(name), extra)
+
+
+def _compute_source_hash(name: str) -> str:
     import pythonfmu
     spec = spec_of(name)
     h = hashlib.sha256()
@@ -223,13 +262,14 @@ def source_hash(name: str) -> str:
     return h.hexdigest()
 
 
-_FILES: dict = {}      # path -> ((mtime_ns, size), bytes): the four FMUs share most sources
+_FILES: dict = {}      # path -> (stat key, bytes): the four FMUs share most sources
 
 
 def _file_bytes(f: Path) -> bytes:
-    """The file's content, read once per process while its mtime and size stay the same."""
+    """The file's content, read once per process while its size, mtime, ctime and inode stay the
+    same (ctime and inode: an edit that keeps the size and puts the mtime back still shows)."""
     st = f.stat()
-    key = (st.st_mtime_ns, st.st_size)
+    key = (st.st_mtime_ns, st.st_ctime_ns, st.st_size, st.st_ino)
     hit = _FILES.get(f)
     if hit is not None and hit[0] == key:
         return hit[1]

@@ -151,13 +151,26 @@ _TARGETS: dict[str, str] = {}
 
 
 def _dumpmachine(cc: str) -> str:
+    """``cc -dumpmachine``: once per process, and remembered across runs while the compiler's
+    file (its real path) is unchanged (:mod:`.stamps`: a subprocess per compiler is ~3 ms of every
+    run's stale check)."""
     if cc not in _TARGETS:
-        try:
-            _TARGETS[cc] = subprocess.run([cc, "-dumpmachine"], capture_output=True, text=True,
-                                          timeout=30).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            _TARGETS[cc] = ""
+        from . import stamps
+
+        real = os.path.realpath(cc)
+        _TARGETS[cc] = stamps.remembered("dumpmachine", f"{cc}\0{real}", [real],
+                                         lambda: _run_dumpmachine(cc)) or ""
     return _TARGETS[cc]
+
+
+def _run_dumpmachine(cc: str) -> str | None:
+    """The target, or None (not remembered) when the compiler cannot tell."""
+    try:
+        out = subprocess.run([cc, "-dumpmachine"], capture_output=True, text=True,
+                             timeout=30).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out or None
 
 
 def find_compiler(name: str) -> str | None:
@@ -260,9 +273,14 @@ def stamp_info(platforms) -> dict:
     return info
 
 
+def fingerprint_files() -> list[Path]:
+    """The files :func:`fingerprint` reads (the stat stamps of the stale checks watch them)."""
+    return [Path(__file__)]
+
+
 def fingerprint() -> bytes:
     """Bytes that change whenever a flag or a check here changes (part of every stale-check)."""
-    return Path(__file__).read_bytes()
+    return b"".join(f.read_bytes() for f in fingerprint_files())
 
 
 # ------------------------------------------------------------------------------------ checks
