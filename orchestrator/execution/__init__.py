@@ -10,10 +10,11 @@
 * :mod:`.messagelog` -- ``fmu_messages.log``, capped;
 * :mod:`.master` -- :class:`~.master.Master`: instantiate, initialize, step, stop cleanly;
 * :mod:`.run` -- one run end to end (run folder, metadata, status.json, results hooks);
-  :mod:`.result` -- :class:`~.result.RunResult`;
+  :mod:`.result` -- :class:`~.result.RunResult`; :mod:`.versions` -- the package versions of
+  the run metadata (remembered across runs);
 * :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
 
 May import: errors, defaults, limits, setup, results (recording; metrics and plots as hooks), fmus
-(platforms and sources: the compiler and build folder of cloop.c); never campaigns, interop or
-the CLI.
+(platforms and sources: the compiler and build folder of cloop.c; stamps: cheap stale checks);
+never campaigns, interop or the CLI.
 """

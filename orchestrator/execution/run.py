@@ -28,24 +28,9 @@ from .slots import _KIND_OF
 
 
 def _versions() -> dict:
-    from importlib import metadata
+    from .versions import package_versions    # cheap: versions remembered across runs
 
-    out = {}
-    for pkg in ("pppauv-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "tqdm", "pyarrow",
-                "matplotlib"):
-        mod = sys.modules.get(pkg)      # an imported package knows its version (no metadata scan)
-        if mod is not None and isinstance(getattr(mod, "__version__", None), str):
-            out[pkg] = mod.__version__
-            continue
-        try:
-            out[pkg] = metadata.version(pkg)
-        except Exception:
-            out[pkg] = None
-    if out.get("pppauv-cosim") is None:
-        from .. import __version__
-
-        out["pppauv-cosim"] = __version__ + " (source tree)"
-    return out
+    return package_versions()
 
 
 def _git_commit() -> str | None:
