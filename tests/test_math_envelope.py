@@ -238,3 +238,20 @@ def test_validate_catches_each_rule(change, param, section):
 def test_validate_exponential_skips_c_rule():
     cfg = dataclasses.replace(ControllerConfig(), sigma=1e-5, t_f=10.0, performance="exponential")
     assert validate_parameters(cfg) == []
+
+
+def test_phi_star_memo_gives_the_computed_float():
+    """Issue 10 item 5: phi_star is memoized; the result is the uncached computation's float."""
+    from pppauv_cosim.fmu_src.pppmath import envelope as env
+
+    env._phi_star_memo.cache_clear()
+    for kw in ({}, {"delta": 0.0}, {"alpha": 0.7, "q": 5, "p": 7, "kappa2": 0.25}):
+        args = dict(delta=1.0, alpha=0.5, beta=0.05, q=3, p=5, kappa1=0.12, kappa2=0.3,
+                    kappa3=1.0, n1=0.1, n2=0.1) | kw
+        first = phi_star(**args)
+        assert phi_star(**args) == first == env._phi_star(**args)
+        assert math.copysign(1.0, first) == 1.0 and first.hex() == env._phi_star(**args).hex()
+    info = env._phi_star_memo.cache_info()
+    assert info.misses == 3 and info.hits == 3
+    assert phi_star(1) == env._phi_star(1, 0.5, 0.05, 3, 5, 0.12, 0.3, 1.0, 0.1, 0.1)
+    assert env._phi_star_memo.cache_info().misses == 4          # typed: 1 is not 1.0

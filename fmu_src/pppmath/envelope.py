@@ -13,6 +13,7 @@ Units: e, ρ in m (x, y, z) or rad (θ, ψ); t in s; Ũd in unit/s².
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import NamedTuple
@@ -64,8 +65,20 @@ def phi_star(delta: float = 1.0, alpha: float = 0.5, beta: float = 0.05, q: int 
     """Φ*(δ) = max_ε κ(αε + β sig^{q/p}(ε))·(1+δ)/(2cosh²ε) (SPEC §9 finding 3), dimensionless·1/s.
 
     A bounded equilibrium against a slowly varying residual Ũd exists only if |Ũd|/ρ ≤ Φ*.
-    Paper gains: Φ*(0) = 0.1275, Φ*(1) = 0.2549.  Computed numerically (grid + golden section).
+    Paper gains: Φ*(0) = 0.1275, Φ*(1) = 0.2549.  Computed numerically (grid + golden section,
+    ~2000 evaluations); the result is memoized per argument tuple (``functools.lru_cache``,
+    typed: 1 and 1.0 are computed apart), so it is the same float as an uncached call.
     """
+    args = (delta, alpha, beta, q, p, kappa1, kappa2, kappa3, n1, n2)
+    try:
+        hash(args)
+    except TypeError:       # e.g. a gain given as a list: no memo (the computation says why)
+        return _phi_star(*args)
+    return _phi_star_memo(*args)
+
+
+def _phi_star(delta, alpha, beta, q, p, kappa1, kappa2, kappa3, n1, n2) -> float:
+    """Φ*(δ) of :func:`phi_star`, computed."""
     a = q / p
     args = (delta, alpha, beta, a, kappa1, kappa2, kappa3, n1, n2)
     f = lambda x: _phi_star_obj(x, *args)  # noqa: E731
@@ -92,6 +105,9 @@ def phi_star(delta: float = 1.0, alpha: float = 0.5, beta: float = 0.05, q: int 
             x1 = hi - g * (hi - lo)
             f1 = f(x1)
     return max(f1, f2, vals[i])
+
+
+_phi_star_memo = functools.lru_cache(maxsize=64, typed=True)(_phi_star)
 
 
 def observer_residual(observer: str, h: float, Ud_dot_max, Ud_max=None, gains=None) -> list[float]:
