@@ -164,12 +164,15 @@ def _cmd_check(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .execution.run import run_system, setup
+    from .startup import setup_phase
 
-    if args.overwrite and args.out is None:
-        _warn("--overwrite has no effect without --out (every run gets a new folder under "
-              "outputs.directory)")
-    system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
+    with setup_phase():     # no garbage collection while importing and setting up (startup.py)
+        from .execution.run import run_system, setup
+
+        if args.overwrite and args.out is None:
+            _warn("--overwrite has no effect without --out (every run gets a new folder under "
+                  "outputs.directory)")
+        system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
     _warn_all(system.warnings)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
                      log=_warn, postprocess=not args.no_postprocess,
@@ -312,6 +315,9 @@ def _cmd_lazy(name, rest) -> int:
 def main(argv=None) -> int:
     """Entry point; returns the exit status (never raises for user errors)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    from .startup import single_threaded_blas
+
+    single_threaded_blas()      # before numpy is imported (startup.py; a user's setting wins)
     if not argv:
         _parser().print_help(sys.stderr)
         return EXIT_SETUP
