@@ -8,7 +8,10 @@
  * (tests/test_native_plant.py: 1e-9 over 100 s).  The only operation that is not the same is
  * M^-1: vehicle.py uses numpy.linalg.inv (LAPACK), this file a 5x5 Gauss-Jordan elimination with
  * partial pivoting (differences of the order of 1e-16).  Build with -ffp-contract=off (no fused
- * multiply-add) so that every product and sum is rounded as in Python.
+ * multiply-add) so that every product and sum is rounded as in Python.  cos/sin of theta and psi
+ * are computed once per RK4 stage (Trig) and those of the current direction once per doStep
+ * (Current), where vehicle.py calls them again in each function: the same values, so the same
+ * results bit for bit, with 4 libm calls per stage instead of up to 16.
  *
  *     M nu_r_dot = tau_sat + F(nu_r, theta),   nu_r = nu - nu_c(eta)
  *     nu_dot     = nu_r_dot + nu_c_dot + J(eta)^-1 dist
@@ -55,10 +58,25 @@ typedef struct {
 
 #define P(name) (s->r[IR_##name])
 
+/* cos and sin of theta and psi, computed once per RK4 stage and shared by every function of the
+ * stage below (vehicle.py computes them anew in each; the values are the same: one libm call
+ * per angle instead of four, bit-identical results) */
+typedef struct {
+    double ct, st, cp, sp;
+} Trig;
+
+static Trig trig_of(const double eta[5]) {
+    Trig g;
+    g.ct = cos(eta[3]);
+    g.st = sin(eta[3]);
+    g.cp = cos(eta[4]);
+    g.sp = sin(eta[4]);
+    return g;
+}
+
 /* eta_dot = J(eta) nu (vehicle.j_apply) */
-static void j_apply(const double eta[5], const double nu[5], double out[5]) {
-    const double th = eta[3], ps = eta[4];
-    const double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+static void j_apply(const Trig *g, const double nu[5], double out[5]) {
+    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     const double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
     out[0] = cp * ct * u - sp * v + cp * st * w;
     out[1] = sp * ct * u + cp * v + sp * st * w;
@@ -68,9 +86,8 @@ static void j_apply(const double eta[5], const double nu[5], double out[5]) {
 }
 
 /* J(eta)^-1 a (vehicle.jinv_apply) */
-static void jinv_apply(const double eta[5], const double a[5], double out[5]) {
-    const double th = eta[3], ps = eta[4];
-    const double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+static void jinv_apply(const Trig *g, const double a[5], double out[5]) {
+    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     const double a1 = a[0], a2 = a[1], a3 = a[2], a4 = a[3], a5 = a[4];
     out[0] = cp * ct * a1 + sp * ct * a2 - st * a3;
     out[1] = -sp * a1 + cp * a2;
@@ -79,16 +96,29 @@ static void jinv_apply(const double eta[5], const double a[5], double out[5]) {
     out[4] = ct * a5;
 }
 
+/* the current's north and east components speed cos(direction), speed sin(direction): constant
+ * over a doStep, computed once per doStep (vehicle.current_body computes them per call) */
+typedef struct {
+    double speed, vn, ve;
+} Current;
+
+static Current current_of(double speed, double direction) {
+    Current c = {speed, 0.0, 0.0};
+    if (speed != 0.0) {
+        c.vn = speed * cos(direction);
+        c.ve = speed * sin(direction);
+    }
+    return c;
+}
+
 /* nu_c and nu_c_dot (vehicle.current_body): c = (uc, vc, wc, ucd, vcd, wcd) */
-static void current_body(const double eta[5], const double nu[5], double speed, double direction,
-                         double c[6]) {
-    if (speed == 0.0) {
+static void current_body(const Trig *g, const double nu[5], const Current *cur, double c[6]) {
+    if (cur->speed == 0.0) {
         c[0] = c[1] = c[2] = c[3] = c[4] = c[5] = 0.0;
         return;
     }
-    const double th = eta[3], ps = eta[4];
-    const double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
-    const double vn = speed * cos(direction), ve = speed * sin(direction);
+    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
+    const double vn = cur->vn, ve = cur->ve;
     const double uc = cp * ct * vn + sp * ct * ve;
     const double vc = -sp * vn + cp * ve;
     const double wc = cp * st * vn + sp * st * ve;
@@ -102,11 +132,10 @@ static void current_body(const double eta[5], const double nu[5], double speed, 
     c[5] = -(ox * vc - oy * uc);
 }
 
-/* F(nu_r, theta) (vehicle.Vehicle.forces) */
-static void forces(const Fmi2Slave *s, const double nu_r[5], double theta, double F[5]) {
+/* F(nu_r, theta) (vehicle.Vehicle.forces); st, ct: sin and cos of theta */
+static void forces(const Fmi2Slave *s, const double nu_r[5], double st, double ct, double F[5]) {
     const double m = ((const PlantData *)s->data)->m;
     const double u = nu_r[0], v = nu_r[1], w = nu_r[2], q = nu_r[3], r = nu_r[4];
-    const double st = sin(theta), ct = cos(theta);
     const double WB = P(W) - P(B);
     F[0] = P(X_uu) * u * fabs(u) + (P(X_wq) - m) * w * q + P(X_qq) * q * q + (P(X_vr) + m) * v * r
            + P(X_rr) * r * r - WB * st;
@@ -121,16 +150,17 @@ static void forces(const Fmi2Slave *s, const double nu_r[5], double theta, doubl
 
 /* right-hand side (vehicle.Vehicle.derivatives) */
 static void derivatives(const Fmi2Slave *s, const double eta[5], const double nu[5],
-                        const double tau[5], const double dist[5], double cur_speed,
-                        double cur_dir, double eta_dot[5], double nu_dot[5]) {
+                        const double tau[5], const double dist[5], const Current *cur,
+                        double eta_dot[5], double nu_dot[5]) {
     double c[6], nu_r[5], F[5], rhs[5];
-    current_body(eta, nu, cur_speed, cur_dir, c);
+    const Trig g = trig_of(eta);
+    current_body(&g, nu, cur, c);
     nu_r[0] = nu[0] - c[0];
     nu_r[1] = nu[1] - c[1];
     nu_r[2] = nu[2] - c[2];
     nu_r[3] = nu[3];
     nu_r[4] = nu[4];
-    forces(s, nu_r, eta[3], F);
+    forces(s, nu_r, g.st, g.ct, F);
     for (int i = 0; i < 5; ++i) rhs[i] = tau[i] + F[i];
     for (int i = 0; i < 5; ++i) {
         const double *Mi = ((const PlantData *)s->data)->Minv[i];
@@ -142,28 +172,28 @@ static void derivatives(const Fmi2Slave *s, const double eta[5], const double nu
     nu_dot[2] += c[5];
     if (dist[0] != 0.0 || dist[1] != 0.0 || dist[2] != 0.0 || dist[3] != 0.0 || dist[4] != 0.0) {
         double jd[5];
-        jinv_apply(eta, dist, jd);
+        jinv_apply(&g, dist, jd);
         for (int i = 0; i < 5; ++i) nu_dot[i] += jd[i];
     }
-    j_apply(eta, nu, eta_dot);
+    j_apply(&g, nu, eta_dot);
 }
 
 /* one classical RK4 step of length h (vehicle.Vehicle.rk4_step), in place; the disturbance is
  * d1 at the start, d2 at the midpoint and d4 at the end of the step (all the same array without
  * input derivatives: then the operations are exactly those of vehicle.py) */
 static void rk4_step(const Fmi2Slave *s, double eta[5], double nu[5], const double tau[5],
-                     const double d1[5], const double d2[5], const double d4[5], double cs,
-                     double cd, double h) {
+                     const double d1[5], const double d2[5], const double d4[5],
+                     const Current *cur, double h) {
     double k1e[5], k1n[5], k2e[5], k2n[5], k3e[5], k3n[5], k4e[5], k4n[5];
     double e[5], n[5];
     const double h2 = 0.5 * h;
-    derivatives(s, eta, nu, tau, d1, cs, cd, k1e, k1n);
+    derivatives(s, eta, nu, tau, d1, cur, k1e, k1n);
     for (int i = 0; i < 5; ++i) { e[i] = eta[i] + h2 * k1e[i]; n[i] = nu[i] + h2 * k1n[i]; }
-    derivatives(s, e, n, tau, d2, cs, cd, k2e, k2n);
+    derivatives(s, e, n, tau, d2, cur, k2e, k2n);
     for (int i = 0; i < 5; ++i) { e[i] = eta[i] + h2 * k2e[i]; n[i] = nu[i] + h2 * k2n[i]; }
-    derivatives(s, e, n, tau, d2, cs, cd, k3e, k3n);
+    derivatives(s, e, n, tau, d2, cur, k3e, k3n);
     for (int i = 0; i < 5; ++i) { e[i] = eta[i] + h * k3e[i]; n[i] = nu[i] + h * k3n[i]; }
-    derivatives(s, e, n, tau, d4, cs, cd, k4e, k4n);
+    derivatives(s, e, n, tau, d4, cur, k4e, k4n);
     const double h6 = h / 6.0;
     for (int i = 0; i < 5; ++i) {
         eta[i] = eta[i] + h6 * (k1e[i] + 2.0 * k2e[i] + 2.0 * k3e[i] + k4e[i]);
@@ -197,7 +227,8 @@ static void publish(Fmi2Slave *s) {
     static const int IR_ETA_DOT[5] = {IR_x_dot, IR_y_dot, IR_z_dot, IR_theta_dot, IR_psi_dot};
     const PlantData *d = (const PlantData *)s->data;
     double ed[5];
-    j_apply(d->eta, d->nu, ed);
+    const Trig g = trig_of(d->eta);
+    j_apply(&g, d->nu, ed);
     for (int i = 0; i < 5; ++i) {
         s->r[IR_ETA[i]] = d->eta[i];
         s->r[IR_NU[i]] = d->nu[i];
@@ -324,7 +355,7 @@ static fmi2Status plant_step(Fmi2Slave *s, double t, double h) {
         ddot[i] = s->rder[IR_DIST[i]];
         if (ddot[i] != 0.0) ramp = 1;
     }
-    const double cs = P(current_speed), cd = P(current_direction);
+    const Current cur = current_of(P(current_speed), P(current_direction));
     double nsub_d = ceil(ratio);
     if (nsub_d < 1.0) nsub_d = 1.0;
     const long nsub = (long)nsub_d;
@@ -335,7 +366,7 @@ static fmi2Status plant_step(Fmi2Slave *s, double t, double h) {
     memcpy(nu, d->nu, sizeof nu);
     for (long k = 0; k < nsub; ++k) {
         if (!ramp) {
-            rk4_step(s, eta, nu, tau, dist, dist, dist, cs, cd, hs);
+            rk4_step(s, eta, nu, tau, dist, dist, dist, &cur, hs);
         } else {                /* dist(t_k + tau) = dist + ddot tau at the RK4 stage times */
             const double t1 = (double)k * hs, t2 = t1 + 0.5 * hs, t4 = t1 + hs;
             double d1[5], d2[5], d4[5];
@@ -344,7 +375,7 @@ static fmi2Status plant_step(Fmi2Slave *s, double t, double h) {
                 d2[i] = dist[i] + ddot[i] * t2;
                 d4[i] = dist[i] + ddot[i] * t4;
             }
-            rk4_step(s, eta, nu, tau, d1, d2, d4, cs, cd, hs);
+            rk4_step(s, eta, nu, tau, d1, d2, d4, &cur, hs);
         }
         if (!(fabs(eta[3]) < thmax)) {
             memcpy(d->eta, eta, sizeof eta);
