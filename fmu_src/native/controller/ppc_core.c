@@ -896,9 +896,24 @@ int ppc_vehicle_problems(const PpcConfig *c, char *msg, size_t n) {
     return M.count;
 }
 
-void ppc_j_apply(const double eta[5], const double nu[5], double out[5]) {
-    double th = eta[3], ps = eta[4];
-    double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+/* cos and sin of theta and psi of one control step, computed once and shared by the kinematics
+ * below (the Python twin computes them anew in each function: same values, so the same results
+ * bit for bit, with 4 libm calls per step instead of 10, or 26 when tau saturates) */
+typedef struct {
+    double ct, st, cp, sp;
+} PpcTrig;
+
+static PpcTrig trig_of(const double eta[5]) {
+    PpcTrig g;
+    g.ct = cos(eta[3]);
+    g.st = sin(eta[3]);
+    g.cp = cos(eta[4]);
+    g.sp = sin(eta[4]);
+    return g;
+}
+
+static void j_apply_t(const PpcTrig *g, const double nu[5], double out[5]) {
+    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
     out[0] = cp * ct * u - sp * v + cp * st * w;
     out[1] = sp * ct * u + cp * v + sp * st * w;
@@ -907,9 +922,13 @@ void ppc_j_apply(const double eta[5], const double nu[5], double out[5]) {
     out[4] = r / ct;
 }
 
-static void jinv_apply(const double eta[5], const double a[5], double out[5]) {
-    double th = eta[3], ps = eta[4];
-    double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+void ppc_j_apply(const double eta[5], const double nu[5], double out[5]) {
+    const PpcTrig g = trig_of(eta);
+    j_apply_t(&g, nu, out);
+}
+
+static void jinv_apply(const PpcTrig *g, const double a[5], double out[5]) {
+    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     out[0] = cp * ct * a[0] + sp * ct * a[1] - st * a[2];
     out[1] = -sp * a[0] + cp * a[1];
     out[2] = cp * st * a[0] + sp * st * a[1] + ct * a[2];
@@ -917,9 +936,8 @@ static void jinv_apply(const double eta[5], const double a[5], double out[5]) {
     out[4] = ct * a[4];
 }
 
-static void jdot_nu(const double eta[5], const double nu[5], double out[5]) {
-    double th = eta[3], ps = eta[4];
-    double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+static void jdot_nu(const PpcTrig *g, const double nu[5], double out[5]) {
+    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
     double ox = -r * st / ct, oy = q, oz = r;
     double cx = oy * w - oz * v;
@@ -932,18 +950,18 @@ static void jdot_nu(const double eta[5], const double nu[5], double out[5]) {
     out[4] = q * r * st / (ct * ct);
 }
 
-static void nu_dot_desired(const double eta[5], const double nu[5], const double U[5],
+static void nu_dot_desired(const PpcTrig *g, const double nu[5], const double U[5],
                            double out[5]) {
     double jd[5], a[5];
-    jdot_nu(eta, nu, jd);
+    jdot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) a[i] = U[i] - jd[i];
-    jinv_apply(eta, a, out);
+    jinv_apply(g, a, out);
 }
 
-/* Vehicle.forces (readable form) */
-static void forces(const double *P, double m, const double nr[5], double theta, double F[5]) {
+/* Vehicle.forces (readable form); st, ct: sin and cos of theta */
+static void forces(const double *P, double m, const double nr[5], double st, double ct,
+                   double F[5]) {
     double u = nr[0], v = nr[1], w = nr[2], q = nr[3], r = nr[4];
-    double st = sin(theta), ct = cos(theta);
     double WB = P[V_W] - P[V_B];
     F[0] = P[V_X_uu] * u * fabs(u) + (P[V_X_wq] - m) * w * q + P[V_X_qq] * q * q
            + (P[V_X_vr] + m) * v * r + P[V_X_rr] * r * r - WB * st;
@@ -958,11 +976,10 @@ static void forces(const double *P, double m, const double nr[5], double theta, 
            + P[V_N_uv] * u * v;
 }
 
-static void current_body(const double eta[5], const double nu[5], double speed, double dir,
+static void current_body(const PpcTrig *g, const double nu[5], double speed, double dir,
                          double c[6]) {
     if (speed == 0.0) { for (int i = 0; i < 6; ++i) c[i] = 0.0; return; }
-    double th = eta[3], ps = eta[4];
-    double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     double vn = speed * cos(dir), ve = speed * sin(dir);
     double uc = cp * ct * vn + sp * ct * ve;
     double vc = -sp * vn + cp * ve;
@@ -976,8 +993,8 @@ static void current_body(const double eta[5], const double nu[5], double speed, 
 }
 
 /* Vehicle.inverse (the scalar closure _make_inverse; same expressions as inverse_reference) */
-void ppc_inverse(const PpcCore *C, const double eta[5], const double nu[5], const double U[5],
-                 double speed, double direction, double tau[5]) {
+static void inverse_t(const PpcCore *C, const PpcTrig *g, const double nu[5], const double U[5],
+                      double speed, double direction, double tau[5]) {
     const double *P = C->cfg.nom;
     const double m = C->mass;
     const double Xuu = P[V_X_uu], Xwq = P[V_X_wq] - m, Xqq = P[V_X_qq], Xvr = P[V_X_vr] + m,
@@ -987,8 +1004,7 @@ void ppc_inverse(const PpcCore *C, const double eta[5], const double nu[5], cons
                  Mqq = P[V_M_qq], Muq = P[V_M_uq], Muw = P[V_M_uw],
                  BG = P[V_z_G] * P[V_W] - P[V_z_B] * P[V_B], Nvv = P[V_N_vv], Nrr = P[V_N_rr],
                  Nur = P[V_N_ur], Nuv = P[V_N_uv];
-    double th = eta[3], ps = eta[4];
-    double ct = cos(th), st = sin(th), cp = cos(ps), sp = sin(ps);
+    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
     double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
     double ox = -r * st / ct;
     double cx = q * w - r * v;
@@ -1037,24 +1053,36 @@ void ppc_inverse(const PpcCore *C, const double eta[5], const double nu[5], cons
                  + M[i][4] * nd[4] - F[i];
 }
 
-void ppc_inverse_inertia(const PpcCore *C, const double eta[5], const double nu[5],
-                         const double U[5], double tau[5]) {
+void ppc_inverse(const PpcCore *C, const double eta[5], const double nu[5], const double U[5],
+                 double speed, double direction, double tau[5]) {
+    const PpcTrig g = trig_of(eta);
+    inverse_t(C, &g, nu, U, speed, direction, tau);
+}
+
+static void inverse_inertia_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+                              const double U[5], double tau[5]) {
     double nd[5];
-    nu_dot_desired(eta, nu, U, nd);
+    nu_dot_desired(g, nu, U, nd);
     const double (*M)[5] = C->M;
     for (int i = 0; i < 5; ++i)
         tau[i] = M[i][0] * nd[0] + M[i][1] * nd[1] + M[i][2] * nd[2] + M[i][3] * nd[3]
                  + M[i][4] * nd[4];
 }
 
+void ppc_inverse_inertia(const PpcCore *C, const double eta[5], const double nu[5],
+                         const double U[5], double tau[5]) {
+    const PpcTrig g = trig_of(eta);
+    inverse_inertia_t(C, &g, nu, U, tau);
+}
+
 /* Vehicle.applied_U: J nu_dot + J_dot nu with nu_dot from Vehicle.derivatives (dist = 0) */
-void ppc_applied_U(const PpcCore *C, const double eta[5], const double nu[5],
-                   const double tau[5], double speed, double dir, double U[5]) {
+static void applied_U_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+                        const double tau[5], double speed, double dir, double U[5]) {
     double c[6], nr[5], F[5], rhs[5], nd[5], a[5], jd[5];
-    current_body(eta, nu, speed, dir, c);
+    current_body(g, nu, speed, dir, c);
     nr[0] = nu[0] - c[0]; nr[1] = nu[1] - c[1]; nr[2] = nu[2] - c[2]; nr[3] = nu[3];
     nr[4] = nu[4];
-    forces(C->cfg.nom, C->mass, nr, eta[3], F);
+    forces(C->cfg.nom, C->mass, nr, g->st, g->ct, F);
     for (int i = 0; i < 5; ++i) rhs[i] = tau[i] + F[i];
     const double (*Mi)[5] = C->Minv;
     for (int i = 0; i < 5; ++i)
@@ -1063,21 +1091,33 @@ void ppc_applied_U(const PpcCore *C, const double eta[5], const double nu[5],
     nd[0] += c[3];
     nd[1] += c[4];
     nd[2] += c[5];
-    ppc_j_apply(eta, nd, a);
-    jdot_nu(eta, nu, jd);
+    j_apply_t(g, nd, a);
+    jdot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) U[i] = a[i] + jd[i];
 }
 
-void ppc_applied_U_inertia(const PpcCore *C, const double eta[5], const double nu[5],
-                           const double tau[5], double U[5]) {
+void ppc_applied_U(const PpcCore *C, const double eta[5], const double nu[5],
+                   const double tau[5], double speed, double dir, double U[5]) {
+    const PpcTrig g = trig_of(eta);
+    applied_U_t(C, &g, nu, tau, speed, dir, U);
+}
+
+static void applied_U_inertia_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+                                const double tau[5], double U[5]) {
     double nd[5], a[5], jd[5];
     const double (*Mi)[5] = C->Minv;
     for (int i = 0; i < 5; ++i)
         nd[i] = Mi[i][0] * tau[0] + Mi[i][1] * tau[1] + Mi[i][2] * tau[2] + Mi[i][3] * tau[3]
                 + Mi[i][4] * tau[4];
-    ppc_j_apply(eta, nd, a);
-    jdot_nu(eta, nu, jd);
+    j_apply_t(g, nd, a);
+    jdot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) U[i] = a[i] + jd[i];
+}
+
+void ppc_applied_U_inertia(const PpcCore *C, const double eta[5], const double nu[5],
+                           const double tau[5], double U[5]) {
+    const PpcTrig g = trig_of(eta);
+    applied_U_inertia_t(C, &g, nu, tau, U);
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -1384,7 +1424,8 @@ int ppc_control(PpcCore *C, double t, const double eta[5], const double nu[5],
         return -1;
     }
     double z2[5], e_dot[5];
-    ppc_j_apply(eta, nu, z2);
+    const PpcTrig trig = trig_of(eta);     /* shared by every kinematic function of this step */
+    j_apply_t(&trig, nu, z2);
     ppc_tracking_errors(eta, z2, z1d, z2d, out->e, e_dot);
     if (ppc_core_step(C, t, out->e, e_dot, z1d_ddot, z2, out->U, out->Ud_hat, out->rho, out->eps,
                       out->s, msg, n))
@@ -1405,8 +1446,8 @@ int ppc_control(PpcCore *C, double t, const double eta[5], const double nu[5],
     double cs = 0.0, cd = 0.0;
     if (g->current_known) { cs = g->nom_current_speed; cd = g->nom_current_direction; }
     int inertia = C->inverse == PPC_INV_INERTIA;
-    if (inertia) ppc_inverse_inertia(C, eta, nu, U, out->tau);
-    else ppc_inverse(C, eta, nu, U, cs, cd, out->tau);
+    if (inertia) inverse_inertia_t(C, &trig, nu, U, out->tau);
+    else inverse_t(C, &trig, nu, U, cs, cd, out->tau);
     int sat = 0;
     for (int i = 0; i < 5; ++i) {
         double lim = g->tau_max[i];
@@ -1415,8 +1456,8 @@ int ppc_control(PpcCore *C, double t, const double eta[5], const double nu[5],
     }
     out->saturated = sat;
     if (sat) {
-        if (inertia) ppc_applied_U_inertia(C, eta, nu, out->tau, out->U_applied);
-        else ppc_applied_U(C, eta, nu, out->tau, cs, cd, out->U_applied);
+        if (inertia) applied_U_inertia_t(C, &trig, nu, out->tau, out->U_applied);
+        else applied_U_t(C, &trig, nu, out->tau, cs, cd, out->U_applied);
     } else {
         for (int i = 0; i < 5; ++i) out->U_applied[i] = U[i];
     }
