@@ -386,12 +386,26 @@ static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
  * repr() on millions of values. */
 __extension__ typedef unsigned __int128 u128;   /* gcc and clang on 64-bit targets */
 
+/* 10^k for 0 <= k <= 38 (the callers need k <= 30), a table instead of k multiplications (the
+ * search below asks for a power per candidate exponent: this was most of fast_repr's time) */
+#define CL_E19 10000000000000000000ULL
+static const u128 POW10[39] = {
+    1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL, 100000000ULL,
+    1000000000ULL, 10000000000ULL, 100000000000ULL, 1000000000000ULL, 10000000000000ULL,
+    100000000000000ULL, 1000000000000000ULL, 10000000000000000ULL, 100000000000000000ULL,
+    1000000000000000000ULL, CL_E19,
+    (u128)CL_E19 * 10ULL, (u128)CL_E19 * 100ULL, (u128)CL_E19 * 1000ULL,
+    (u128)CL_E19 * 10000ULL, (u128)CL_E19 * 100000ULL, (u128)CL_E19 * 1000000ULL,
+    (u128)CL_E19 * 10000000ULL, (u128)CL_E19 * 100000000ULL, (u128)CL_E19 * 1000000000ULL,
+    (u128)CL_E19 * 10000000000ULL, (u128)CL_E19 * 100000000000ULL,
+    (u128)CL_E19 * 1000000000000ULL, (u128)CL_E19 * 10000000000000ULL,
+    (u128)CL_E19 * 100000000000000ULL, (u128)CL_E19 * 1000000000000000ULL,
+    (u128)CL_E19 * 10000000000000000ULL, (u128)CL_E19 * 100000000000000000ULL,
+    (u128)CL_E19 * 1000000000000000000ULL, (u128)CL_E19 * CL_E19};
+
 static u128 pow10_u128(int k)
 {
-    u128 r = 1;
-    while (k-- > 0)
-        r *= 10u;
-    return r;
+    return POW10[k];
 }
 
 /* the multiples k 10^P in the interval: k in [*klo, *khi] (non-empty: return 1) */
