@@ -380,6 +380,7 @@ static int macro_step(cl_ctx *C, long long m, double t, cl_result *r)
  * exact integer arithmetic, for normal x with 2^-16 <= |x| < 2^50 (most recorded values); -1
  * for any other x and for the rare cases it does not decide itself (a tie, a nearest candidate
  * outside the round-trip interval): then CPython's own PyOS_double_to_string formats it.
+ * Zeros are formatted here too ("0.0", "-0.0").
  * x = m 2^e; the values that read back as x are the interval [L, U] 2^-s around X 2^-s, X = 4m,
  * s = 2 - e (L, U inclusive when m is even: round-half-even). The digits are the k of the
  * largest P such that some k 10^P lies in the interval. tests/test_cloop.py compares it with
@@ -408,9 +409,12 @@ static u128 pow10_u128(int k)
     return POW10[k];
 }
 
-/* the multiples k 10^P in the interval: k in [*klo, *khi] (non-empty: return 1) */
-static int multiples(int P, int s, unsigned long long L, unsigned long long U, int incl,
-                     u128 *klo, u128 *khi)
+/* the multiples k 10^P in the interval: k in [*klo, *khi] (non-empty: return 1); always inlined
+ * (gcc and clang): called out of line, its two 128-bit results went through memory and every
+ * read-back stalled (a store-to-load forwarding failure, a third of fast_repr's time) */
+static inline __attribute__((always_inline)) int
+multiples(int P, int s, unsigned long long L, unsigned long long U, int incl, u128 *klo,
+          u128 *khi)
 {
     u128 lo, hi;
     if (P >= 0) {
@@ -439,6 +443,10 @@ static int fast_repr(double x, char *out)
     int neg = (int)(bits >> 63);
     int be = (int)((bits >> 52) & 0x7ff);
     unsigned long long f = bits & ((1ULL << 52) - 1);
+    if (be == 0 && f == 0) {                      /* repr(0.0), repr(-0.0): a fifth of the */
+        memcpy(out, neg ? "-0.0" : "0.0", neg ? 5 : 4);   /* formation's recorded values */
+        return neg ? 4 : 3;
+    }
     if (be == 0 || be == 0x7ff)
         return -1;
     int e = be - 1075;
@@ -479,18 +487,32 @@ static int fast_repr(double x, char *out)
         k += 1;
     if (k < klo || k > khi)
         return -1;                                /* the nearest is outside: CPython decides */
-    char dig[24];
-    int n = 0;
+    /* the digits of k, two at a time from the right (a division by 100 per pair) */
+    static const char DIG2[] = "00010203040506070809101112131415161718192021222324252627282930"
+                               "31323334353637383940414243444546474849505152535455565758596061"
+                               "6263646566676869707172737475767778798081828384858687888990919293"
+                               "949596979899";
+    char dbuf[24];
+    int pos = 24;
     unsigned long long kk = (unsigned long long)k;
-    char tmp[24];
-    while (kk) {
-        tmp[n++] = (char)('0' + kk % 10);
-        kk /= 10;
+    while (kk >= 100) {
+        unsigned d = (unsigned)(kk % 100);
+        kk /= 100;
+        pos -= 2;
+        dbuf[pos] = DIG2[2 * d];
+        dbuf[pos + 1] = DIG2[2 * d + 1];
     }
+    if (kk >= 10) {
+        pos -= 2;
+        dbuf[pos] = DIG2[2 * kk];
+        dbuf[pos + 1] = DIG2[2 * kk + 1];
+    } else if (kk) {
+        dbuf[--pos] = (char)('0' + kk);
+    }
+    int n = 24 - pos;
     if (n == 0 || n > 17)
         return -1;
-    for (int i = 0; i < n; i++)
-        dig[i] = tmp[n - 1 - i];
+    const char *dig = dbuf + pos;
     int decpt = n + P;                            /* x = 0.d1d2..dn 10^decpt */
     char *p = out;
     if (neg)
