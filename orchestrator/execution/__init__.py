@@ -2,6 +2,7 @@
 
 * :mod:`.heartbeat` -- what the master is doing now (shared with a supervisor);
 * :mod:`.slots` -- one FMU instance at run time (extraction cache, callbacks, prebuilt calls);
+  :mod:`.fmu_slaves` -- fmpy's FMU2Slave with its function table's signatures read once;
 * :mod:`.algorithms` -- :class:`~.algorithms.GaussSeidel`, :class:`~.algorithms.Jacobi`;
   :mod:`.fastloop` -- the same macro step compiled per system;
   :mod:`.cloop` -- the whole loop in C (cloop.c; ``simulation.master``), the default when it

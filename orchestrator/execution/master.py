@@ -210,7 +210,7 @@ class Master:
                                      None if trivial else offs))
 
     def _instantiate(self):
-        from fmpy.fmi2 import FMU2Slave
+        from .fmu_slaves import FMU2Slave    # fmpy's, its function table built once per process
 
         cb = self._make_callbacks()
         stop = self.t0 + self.n_steps * self.h
