@@ -864,8 +864,9 @@ fmi2Status fmi2DoStep(fmi2Component s_, fmi2Real currentCommunicationPoint,
         return fmi2Error;
     }
     for (unsigned k = 0; k < M->n_real; ++k) {
-        const Fmi2Var *v = fmi2_real_var(s, k);
-        if (v->causality == FMI2_INPUT && !isfinite(s->r[k]))
+        if (isfinite(s->r[k])) continue;     /* the values first, the variable table only for a */
+        const Fmi2Var *v = fmi2_real_var(s, k);    /* non-finite one (same check, same order) */
+        if (v->causality == FMI2_INPUT)
             return fmi2_fail(s, "input '%s' = %s is not finite at t = %s", v->name,
                              fmi2_fmtnum(s->r[k], b1), fmi2_fmtnum(t, b2));
     }
