@@ -52,3 +52,17 @@ def test_a_new_distribution_on_sys_path_is_seen(tmp_path, monkeypatch):
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: pppauv-fake-dist\nVersion: 1.2.3\n")
     assert versions.installed_versions(pk)["pppauv-fake-dist"] == "1.2.3"
     assert versions.package_versions(pk)["pppauv-fake-dist"] == "1.2.3"
+
+
+def test_other_changes_of_a_path_folder_do_not_count(tmp_path, monkeypatch):
+    """A run folder made in the current directory (sys.path[0] of `python -m`) keeps the stamp."""
+    monkeypatch.setattr(stamps, "RACY_NS", 0)
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "a-1.0.dist-info").mkdir()
+    before, ok = versions.distribution_signature([str(site)])
+    (site / "runs").mkdir()
+    (site / "notes.txt").write_text("x")
+    assert versions.distribution_signature([str(site)]) == (before, ok) and ok
+    (site / "b-2.0.dist-info").mkdir()
+    assert versions.distribution_signature([str(site)])[0] != before

@@ -6,10 +6,13 @@ every package on every run, without its fixed cost (~20-30 ms: importing importl
 scanning every ``sys.path`` folder for each package):
 
 * a package already imported reports its own ``__version__`` (as before);
-* the others' versions come from ``importlib.metadata``, remembered across runs by
-  :func:`pppauv_cosim.fmus.stamps.remembered` under the stat stamps of the interpreter and of every
-  ``sys.path`` folder: installing, upgrading or removing a distribution adds or removes a
-  ``*.dist-info`` entry, which changes the folder's mtime, and the versions are looked up again.
+* the others' versions come from ``importlib.metadata``, remembered across runs
+  (:func:`pppauv_cosim.fmus.stamps.remembered_by`) under a signature of the interpreter and of
+  the distributions on ``sys.path`` (:func:`distribution_signature`: every ``*.dist-info``,
+  ``*.egg-info`` and ``*.egg`` entry of every path folder, with inode and times): installing,
+  upgrading or removing a distribution adds, replaces or removes one, and the versions are
+  looked up again; other changes of a folder (a run folder made in the current directory) do
+  not count.
 
 May import: the standard library, fmus.stamps.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 
 #: the distributions named in metadata.json "packages", in this order
 PACKAGES = ("pppauv-cosim", "fmpy", "pythonfmu", "numpy", "scipy", "tqdm", "pyarrow",
@@ -39,15 +43,52 @@ def _path_entries() -> list[str]:
     return [p or os.getcwd() for p in sys.path]
 
 
+_DIST_SUFFIXES = (".dist-info", ".egg-info", ".egg")
+
+
+def distribution_signature(entries) -> tuple[list, bool]:
+    """(signature, stampable) of what ``importlib.metadata`` can find on the path ``entries``:
+    per entry its distribution folders and files (``*.dist-info``, ``*.egg-info``, ``*.egg``:
+    name, inode, mtime_ns, ctime_ns) for a folder, its stat for a file, None if missing. Other
+    entries of a folder (a run folder made in the current directory) do not count; installing,
+    upgrading or removing a distribution adds, replaces or removes one of these. Not stampable
+    while one of them changed in the last :data:`pppauv_cosim.fmus.stamps.RACY_NS`."""
+    from ..fmus import stamps
+
+    limit = time.time_ns() - stamps.RACY_NS
+    sig, ok = [], True
+    for p in entries:
+        try:
+            if not os.path.isdir(p):
+                st = os.stat(p)
+                sig.append([p, "file", st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino])
+                ok = ok and st.st_mtime_ns < limit and st.st_ctime_ns < limit
+                continue
+            found = []
+            with os.scandir(p) as it:
+                for e in it:
+                    if e.name.lower().endswith(_DIST_SUFFIXES):
+                        st = e.stat()
+                        found.append([e.name, st.st_ino, st.st_mtime_ns, st.st_ctime_ns])
+                        ok = ok and st.st_mtime_ns < limit and st.st_ctime_ns < limit
+        except OSError:
+            sig.append([p, None])
+            continue
+        sig.append([p, "dir", sorted(found)])
+    return sig, ok
+
+
 def installed_versions(packages=PACKAGES) -> dict:
     """{distribution: version or None} per ``importlib.metadata.version``, remembered while the
-    interpreter and the ``sys.path`` folders are unchanged."""
+    interpreter and the distributions on ``sys.path`` are unchanged."""
     from ..fmus import stamps
 
     entries = _path_entries()
-    key = "\0".join([sys.executable, *entries])
-    return stamps.remembered("versions", key, [sys.executable, *entries],
-                             lambda: _lookup(packages), extra="\n".join(packages))
+    sig, ok = distribution_signature(entries)
+    exe = stamps.signature([sys.executable])
+    return stamps.remembered_by("versions", "\0".join([sys.executable, *entries]), exe + sig,
+                                lambda: _lookup(packages), extra="\n".join(packages),
+                                stampable=ok)
 
 
 def package_versions(packages=PACKAGES) -> dict:

@@ -102,13 +102,19 @@ def remembered(kind: str, key: str, files, compute, extra: str = ""):
     fixed order). The value must be JSON-serializable (a tuple comes back as a list); None is
     returned but never stored (a computation that could not tell is repeated next time)."""
     sig = signature(files)
+    return remembered_by(kind, key, sig, compute, extra, stampable=_stampable(sig))
+
+
+def remembered_by(kind: str, key: str, sig, compute, extra: str = "", stampable: bool = True):
+    """:func:`remembered` with a signature the caller made (any JSON value that changes whenever
+    an input does); ``stampable=False``: compute and do not store (racy inputs)."""
     path = _path(kind, key)
     rec = _load(path)
     if (isinstance(rec, dict) and rec.get("format") == _FORMAT and rec.get("key") == key
             and rec.get("extra") == extra and rec.get("files") == sig and "value" in rec):
         return rec["value"]
     value = compute()
-    if value is not None and _stampable(sig):
+    if value is not None and stampable:
         _store(path, {"format": _FORMAT, "key": key, "extra": extra, "files": sig,
                       "value": value})
     return value
