@@ -314,3 +314,28 @@ def test_the_default_cache_is_private_to_the_user(monkeypatch, tmp_path):
 
     p = private_dir(root)
     assert stat.S_IMODE(os.stat(p).st_mode) == 0o700
+
+
+def test_extraction_of_selected_members_checks_every_member(tmp_path):
+    """safe_extract(members=...) writes only the accepted members; every member is still checked
+    (issue 10 item 5: a run extracts what it needs on this platform, slots.runtime_member)."""
+    import zipfile as _zf
+
+    from pppauv_cosim.execution.slots import runtime_member
+    from pppauv_cosim.setup.archives import UnsafeArchive, safe_extract
+
+    fmu = tmp_path / "x.fmu"
+    with _zf.ZipFile(fmu, "w") as z:
+        for n in ("modelDescription.xml", "binaries/linux64/x.so", "binaries/win64/x.dll",
+                  "resources/data.txt", "sources/x.c", "documentation/index.html"):
+            z.writestr(n, n)
+    out = safe_extract(fmu, tmp_path / "out", members=lambda n: runtime_member(n, "linux64"))
+    got = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    assert got == ["binaries/linux64/x.so", "modelDescription.xml", "resources/data.txt"]
+    bad = tmp_path / "bad.fmu"
+    with _zf.ZipFile(bad, "w") as z:
+        z.writestr("modelDescription.xml", "x")
+        z.writestr("sources/../../evil.c", "x")      # not extracted, still refused
+    with pytest.raises(UnsafeArchive):
+        safe_extract(bad, tmp_path / "out2", members=lambda n: runtime_member(n, "linux64"))
+    assert not (tmp_path / "out2").exists()

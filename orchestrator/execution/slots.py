@@ -25,12 +25,23 @@ def _cleanup_extracted():
         shutil.rmtree(d, ignore_errors=True)
 
 
+def runtime_member(name: str, platform: str) -> bool:
+    """Whether an FMU member is needed to run it on ``platform`` (fmpy's, e.g. ``linux64``):
+    modelDescription.xml, ``resources/`` and ``binaries/<platform>/``; not the binaries of other
+    platforms, ``sources/`` or ``documentation/`` (for the native FMUs two thirds of the bytes)."""
+    return (name == "modelDescription.xml" or name.startswith("resources/")
+            or name.startswith(f"binaries/{platform}/"))
+
+
 def extracted_dir(fmu) -> str:
     """Folder with the extracted FMU (one per FMU file content, kept for the process), extracted
-    by :func:`pppauv_cosim.setup.archives.safe_extract` (unsafe members refused)."""
+    by :func:`pppauv_cosim.setup.archives.safe_extract` (every member checked, unsafe ones
+    refused; the members a run on this platform needs written, :func:`runtime_member`)."""
     d = _EXTRACTED.get(fmu.sha256)
     if d is not None and os.path.isdir(d):
         return d
+    import fmpy
+
     from ..setup.archives import safe_extract
 
     if not _EXTRACT_ROOT:      # private to this process (mkdtemp: 0700), never shared
@@ -38,7 +49,8 @@ def extracted_dir(fmu) -> str:
         atexit.register(_cleanup_extracted)
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        safe_extract(fmu.path, d)     # the members are checked again (the file may have changed)
+        plat = fmpy.platform          # the members are checked again (the file may have changed)
+        safe_extract(fmu.path, d, members=lambda n: runtime_member(n, plat))
     _EXTRACTED[fmu.sha256] = d
     return d
 

@@ -132,9 +132,11 @@ def _mode(info) -> int:
     return 0o700 if mode & 0o111 else 0o600
 
 
-def safe_extract(path, dest) -> Path:
+def safe_extract(path, dest, members=None) -> Path:
     """Extract the archive ``path`` into the new folder ``dest`` (created 0700; must not exist)
-    after :func:`check_zip`. On any error the partly written folder is removed."""
+    after :func:`check_zip` (of every member). ``members``: a predicate on the member name
+    (``"binaries/linux64/x.so"``); only the members it accepts are written (None: all). On any
+    error the partly written folder is removed."""
     dest = Path(dest)
     os.mkdir(dest, 0o700)
     try:
@@ -142,7 +144,7 @@ def safe_extract(path, dest) -> Path:
             infos = check_zip(zf)
             for info in infos:
                 parts = [p for p in info.filename.split("/") if p not in ("", ".")]
-                if not parts:
+                if not parts or (members is not None and not members("/".join(parts))):
                     continue
                 target = dest.joinpath(*parts)
                 parent = dest
