@@ -34,20 +34,25 @@ def _versions() -> dict:
 
 
 def _git_commit() -> str | None:
+    """The checkout's commit, + "-dirty" when orchestrator/ or fmu_src/ differ from it (None
+    outside a git checkout, e.g. an installed wheel). One ``git status`` call (~5 ms)."""
     try:
         import subprocess
 
-        root = Path(__file__).resolve().parent.parent
-        if not (root / ".git").exists():
+        root = Path(__file__).resolve().parents[2]       # orchestrator/execution/run.py
+        if not (root / ".git").exists() or not (root / "orchestrator").is_dir():
             return None
-        r = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                           text=True, timeout=5)
+        r = subprocess.run(["git", "-C", str(root), "status", "--porcelain=v2", "--branch",
+                            "--", "orchestrator", "fmu_src"], capture_output=True, text=True,
+                           timeout=5)
         if r.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--",
-                                "orchestrator", "fmu_src"], capture_output=True, text=True,
-                               timeout=5).stdout.strip()
-        return r.stdout.strip() + ("-dirty" if dirty else "")
+        lines = r.stdout.splitlines()
+        oid = next((x.split()[2] for x in lines if x.startswith("# branch.oid ")), None)
+        if oid is None or oid == "(initial)":
+            return None
+        dirty = any(not x.startswith("#") for x in lines)
+        return oid + ("-dirty" if dirty else "")
     except Exception:
         return None
 
