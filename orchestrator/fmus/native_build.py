@@ -407,8 +407,8 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
             z.writestr("modelDescription.xml", md)
             for plat, lib in libs.items():
                 z.write(lib, f"binaries/{plat}/{lib.name}")
-            for f in [COMMON / "fmi2_slave.c", COMMON / "fmi2_slave.h", *spec.source_files,
-                      *sorted(spec.dir.glob("*.h")), COMMON / "pymath.h", COMMON / "linalg5.h"]:
+            for f in [COMMON / "fmi2_slave.c", *spec.source_files, *sorted(spec.dir.glob("*.h")),
+                      *sorted(COMMON.glob("*.h"))]:     # every shared header (fmi2_slave.h, ...)
                 z.write(f, f"sources/{f.name}")
             z.writestr(f"sources/{spec.header_name}", header)
             readme = spec.dir / "README.md"

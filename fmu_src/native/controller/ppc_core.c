@@ -12,6 +12,7 @@
 #include <math.h>
 
 #include "linalg5.h"    /* inv5, sym_positive_definite (fmu_src/native/common) */
+#include "kinematics5.h" /* Trig5, J, J^-1, J_dot nu, the current in the body frame (common) */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -896,66 +897,17 @@ int ppc_vehicle_problems(const PpcConfig *c, char *msg, size_t n) {
     return M.count;
 }
 
-/* cos and sin of theta and psi of one control step, computed once and shared by the kinematics
- * below (the Python twin computes them anew in each function: same values, so the same results
- * bit for bit, with 4 libm calls per step instead of 10, or 26 when tau saturates) */
-typedef struct {
-    double ct, st, cp, sp;
-} PpcTrig;
-
-static PpcTrig trig_of(const double eta[5]) {
-    PpcTrig g;
-    g.ct = cos(eta[3]);
-    g.st = sin(eta[3]);
-    g.cp = cos(eta[4]);
-    g.sp = sin(eta[4]);
-    return g;
-}
-
-static void j_apply_t(const PpcTrig *g, const double nu[5], double out[5]) {
-    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
-    out[0] = cp * ct * u - sp * v + cp * st * w;
-    out[1] = sp * ct * u + cp * v + sp * st * w;
-    out[2] = -st * u + ct * w;
-    out[3] = q;
-    out[4] = r / ct;
-}
-
 void ppc_j_apply(const double eta[5], const double nu[5], double out[5]) {
-    const PpcTrig g = trig_of(eta);
-    j_apply_t(&g, nu, out);
+    const Trig5 g = trig5_of(eta);
+    j5_apply(&g, nu, out);
 }
 
-static void jinv_apply(const PpcTrig *g, const double a[5], double out[5]) {
-    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    out[0] = cp * ct * a[0] + sp * ct * a[1] - st * a[2];
-    out[1] = -sp * a[0] + cp * a[1];
-    out[2] = cp * st * a[0] + sp * st * a[1] + ct * a[2];
-    out[3] = a[3];
-    out[4] = ct * a[4];
-}
-
-static void jdot_nu(const PpcTrig *g, const double nu[5], double out[5]) {
-    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
-    double ox = -r * st / ct, oy = q, oz = r;
-    double cx = oy * w - oz * v;
-    double cy = oz * u - ox * w;
-    double cz = ox * v - oy * u;
-    out[0] = cp * ct * cx - sp * cy + cp * st * cz;
-    out[1] = sp * ct * cx + cp * cy + sp * st * cz;
-    out[2] = -st * cx + ct * cz;
-    out[3] = 0.0;
-    out[4] = q * r * st / (ct * ct);
-}
-
-static void nu_dot_desired(const PpcTrig *g, const double nu[5], const double U[5],
+static void nu_dot_desired(const Trig5 *g, const double nu[5], const double U[5],
                            double out[5]) {
     double jd[5], a[5];
-    jdot_nu(g, nu, jd);
+    j5dot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) a[i] = U[i] - jd[i];
-    jinv_apply(g, a, out);
+    j5inv_apply(g, a, out);
 }
 
 /* Vehicle.forces (readable form); st, ct: sin and cos of theta */
@@ -976,24 +928,8 @@ static void forces(const double *P, double m, const double nr[5], double st, dou
            + P[V_N_uv] * u * v;
 }
 
-static void current_body(const PpcTrig *g, const double nu[5], double speed, double dir,
-                         double c[6]) {
-    if (speed == 0.0) { for (int i = 0; i < 6; ++i) c[i] = 0.0; return; }
-    double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    double vn = speed * cos(dir), ve = speed * sin(dir);
-    double uc = cp * ct * vn + sp * ct * ve;
-    double vc = -sp * vn + cp * ve;
-    double wc = cp * st * vn + sp * st * ve;
-    double q = nu[3], r = nu[4];
-    double ox = -r * st / ct, oy = q, oz = r;
-    c[0] = uc; c[1] = vc; c[2] = wc;
-    c[3] = -(oy * wc - oz * vc);
-    c[4] = -(oz * uc - ox * wc);
-    c[5] = -(ox * vc - oy * uc);
-}
-
 /* Vehicle.inverse (the scalar closure _make_inverse; same expressions as inverse_reference) */
-static void inverse_t(const PpcCore *C, const PpcTrig *g, const double nu[5], const double U[5],
+static void inverse_t(const PpcCore *C, const Trig5 *g, const double nu[5], const double U[5],
                       double speed, double direction, double tau[5]) {
     const double *P = C->cfg.nom;
     const double m = C->mass;
@@ -1055,11 +991,11 @@ static void inverse_t(const PpcCore *C, const PpcTrig *g, const double nu[5], co
 
 void ppc_inverse(const PpcCore *C, const double eta[5], const double nu[5], const double U[5],
                  double speed, double direction, double tau[5]) {
-    const PpcTrig g = trig_of(eta);
+    const Trig5 g = trig5_of(eta);
     inverse_t(C, &g, nu, U, speed, direction, tau);
 }
 
-static void inverse_inertia_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+static void inverse_inertia_t(const PpcCore *C, const Trig5 *g, const double nu[5],
                               const double U[5], double tau[5]) {
     double nd[5];
     nu_dot_desired(g, nu, U, nd);
@@ -1071,15 +1007,16 @@ static void inverse_inertia_t(const PpcCore *C, const PpcTrig *g, const double n
 
 void ppc_inverse_inertia(const PpcCore *C, const double eta[5], const double nu[5],
                          const double U[5], double tau[5]) {
-    const PpcTrig g = trig_of(eta);
+    const Trig5 g = trig5_of(eta);
     inverse_inertia_t(C, &g, nu, U, tau);
 }
 
 /* Vehicle.applied_U: J nu_dot + J_dot nu with nu_dot from Vehicle.derivatives (dist = 0) */
-static void applied_U_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+static void applied_U_t(const PpcCore *C, const Trig5 *g, const double nu[5],
                         const double tau[5], double speed, double dir, double U[5]) {
     double c[6], nr[5], F[5], rhs[5], nd[5], a[5], jd[5];
-    current_body(g, nu, speed, dir, c);
+    const Current5 cur = current5_of(speed, dir);
+    current5_body(g, nu, &cur, c);
     nr[0] = nu[0] - c[0]; nr[1] = nu[1] - c[1]; nr[2] = nu[2] - c[2]; nr[3] = nu[3];
     nr[4] = nu[4];
     forces(C->cfg.nom, C->mass, nr, g->st, g->ct, F);
@@ -1091,32 +1028,32 @@ static void applied_U_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
     nd[0] += c[3];
     nd[1] += c[4];
     nd[2] += c[5];
-    j_apply_t(g, nd, a);
-    jdot_nu(g, nu, jd);
+    j5_apply(g, nd, a);
+    j5dot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) U[i] = a[i] + jd[i];
 }
 
 void ppc_applied_U(const PpcCore *C, const double eta[5], const double nu[5],
                    const double tau[5], double speed, double dir, double U[5]) {
-    const PpcTrig g = trig_of(eta);
+    const Trig5 g = trig5_of(eta);
     applied_U_t(C, &g, nu, tau, speed, dir, U);
 }
 
-static void applied_U_inertia_t(const PpcCore *C, const PpcTrig *g, const double nu[5],
+static void applied_U_inertia_t(const PpcCore *C, const Trig5 *g, const double nu[5],
                                 const double tau[5], double U[5]) {
     double nd[5], a[5], jd[5];
     const double (*Mi)[5] = C->Minv;
     for (int i = 0; i < 5; ++i)
         nd[i] = Mi[i][0] * tau[0] + Mi[i][1] * tau[1] + Mi[i][2] * tau[2] + Mi[i][3] * tau[3]
                 + Mi[i][4] * tau[4];
-    j_apply_t(g, nd, a);
-    jdot_nu(g, nu, jd);
+    j5_apply(g, nd, a);
+    j5dot_nu(g, nu, jd);
     for (int i = 0; i < 5; ++i) U[i] = a[i] + jd[i];
 }
 
 void ppc_applied_U_inertia(const PpcCore *C, const double eta[5], const double nu[5],
                            const double tau[5], double U[5]) {
-    const PpcTrig g = trig_of(eta);
+    const Trig5 g = trig5_of(eta);
     applied_U_inertia_t(C, &g, nu, tau, U);
 }
 
@@ -1424,8 +1361,8 @@ int ppc_control(PpcCore *C, double t, const double eta[5], const double nu[5],
         return -1;
     }
     double z2[5], e_dot[5];
-    const PpcTrig trig = trig_of(eta);     /* shared by every kinematic function of this step */
-    j_apply_t(&trig, nu, z2);
+    const Trig5 trig = trig5_of(eta);     /* shared by every kinematic function of this step */
+    j5_apply(&trig, nu, z2);
     ppc_tracking_errors(eta, z2, z1d, z2d, out->e, e_dot);
     if (ppc_core_step(C, t, out->e, e_dot, z1d_ddot, z2, out->U, out->Ud_hat, out->rho, out->eps,
                       out->s, msg, n))

@@ -35,6 +35,7 @@
 #include <math.h>
 
 #include "linalg5.h"    /* inv5, sym_positive_definite (fmu_src/native/common) */
+#include "kinematics5.h" /* Trig5, J, J^-1, the current in the body frame (common) */
 #include <string.h>
 
 #include "fmi2_slave.h"
@@ -58,80 +59,6 @@ typedef struct {
 
 #define P(name) (s->r[IR_##name])
 
-/* cos and sin of theta and psi, computed once per RK4 stage and shared by every function of the
- * stage below (vehicle.py computes them anew in each; the values are the same: one libm call
- * per angle instead of four, bit-identical results) */
-typedef struct {
-    double ct, st, cp, sp;
-} Trig;
-
-static Trig trig_of(const double eta[5]) {
-    Trig g;
-    g.ct = cos(eta[3]);
-    g.st = sin(eta[3]);
-    g.cp = cos(eta[4]);
-    g.sp = sin(eta[4]);
-    return g;
-}
-
-/* eta_dot = J(eta) nu (vehicle.j_apply) */
-static void j_apply(const Trig *g, const double nu[5], double out[5]) {
-    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    const double u = nu[0], v = nu[1], w = nu[2], q = nu[3], r = nu[4];
-    out[0] = cp * ct * u - sp * v + cp * st * w;
-    out[1] = sp * ct * u + cp * v + sp * st * w;
-    out[2] = -st * u + ct * w;
-    out[3] = q;
-    out[4] = r / ct;
-}
-
-/* J(eta)^-1 a (vehicle.jinv_apply) */
-static void jinv_apply(const Trig *g, const double a[5], double out[5]) {
-    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    const double a1 = a[0], a2 = a[1], a3 = a[2], a4 = a[3], a5 = a[4];
-    out[0] = cp * ct * a1 + sp * ct * a2 - st * a3;
-    out[1] = -sp * a1 + cp * a2;
-    out[2] = cp * st * a1 + sp * st * a2 + ct * a3;
-    out[3] = a4;
-    out[4] = ct * a5;
-}
-
-/* the current's north and east components speed cos(direction), speed sin(direction): constant
- * over a doStep, computed once per doStep (vehicle.current_body computes them per call) */
-typedef struct {
-    double speed, vn, ve;
-} Current;
-
-static Current current_of(double speed, double direction) {
-    Current c = {speed, 0.0, 0.0};
-    if (speed != 0.0) {
-        c.vn = speed * cos(direction);
-        c.ve = speed * sin(direction);
-    }
-    return c;
-}
-
-/* nu_c and nu_c_dot (vehicle.current_body): c = (uc, vc, wc, ucd, vcd, wcd) */
-static void current_body(const Trig *g, const double nu[5], const Current *cur, double c[6]) {
-    if (cur->speed == 0.0) {
-        c[0] = c[1] = c[2] = c[3] = c[4] = c[5] = 0.0;
-        return;
-    }
-    const double ct = g->ct, st = g->st, cp = g->cp, sp = g->sp;
-    const double vn = cur->vn, ve = cur->ve;
-    const double uc = cp * ct * vn + sp * ct * ve;
-    const double vc = -sp * vn + cp * ve;
-    const double wc = cp * st * vn + sp * st * ve;
-    const double q = nu[3], r = nu[4];
-    const double ox = -r * st / ct, oy = q, oz = r;
-    c[0] = uc;
-    c[1] = vc;
-    c[2] = wc;
-    c[3] = -(oy * wc - oz * vc);
-    c[4] = -(oz * uc - ox * wc);
-    c[5] = -(ox * vc - oy * uc);
-}
-
 /* F(nu_r, theta) (vehicle.Vehicle.forces); st, ct: sin and cos of theta */
 static void forces(const Fmi2Slave *s, const double nu_r[5], double st, double ct, double F[5]) {
     const double m = ((const PlantData *)s->data)->m;
@@ -150,11 +77,11 @@ static void forces(const Fmi2Slave *s, const double nu_r[5], double st, double c
 
 /* right-hand side (vehicle.Vehicle.derivatives) */
 static void derivatives(const Fmi2Slave *s, const double eta[5], const double nu[5],
-                        const double tau[5], const double dist[5], const Current *cur,
+                        const double tau[5], const double dist[5], const Current5 *cur,
                         double eta_dot[5], double nu_dot[5]) {
     double c[6], nu_r[5], F[5], rhs[5];
-    const Trig g = trig_of(eta);
-    current_body(&g, nu, cur, c);
+    const Trig5 g = trig5_of(eta);
+    current5_body(&g, nu, cur, c);
     nu_r[0] = nu[0] - c[0];
     nu_r[1] = nu[1] - c[1];
     nu_r[2] = nu[2] - c[2];
@@ -172,10 +99,10 @@ static void derivatives(const Fmi2Slave *s, const double eta[5], const double nu
     nu_dot[2] += c[5];
     if (dist[0] != 0.0 || dist[1] != 0.0 || dist[2] != 0.0 || dist[3] != 0.0 || dist[4] != 0.0) {
         double jd[5];
-        jinv_apply(&g, dist, jd);
+        j5inv_apply(&g, dist, jd);
         for (int i = 0; i < 5; ++i) nu_dot[i] += jd[i];
     }
-    j_apply(&g, nu, eta_dot);
+    j5_apply(&g, nu, eta_dot);
 }
 
 /* one classical RK4 step of length h (vehicle.Vehicle.rk4_step), in place; the disturbance is
@@ -183,7 +110,7 @@ static void derivatives(const Fmi2Slave *s, const double eta[5], const double nu
  * input derivatives: then the operations are exactly those of vehicle.py) */
 static void rk4_step(const Fmi2Slave *s, double eta[5], double nu[5], const double tau[5],
                      const double d1[5], const double d2[5], const double d4[5],
-                     const Current *cur, double h) {
+                     const Current5 *cur, double h) {
     double k1e[5], k1n[5], k2e[5], k2n[5], k3e[5], k3n[5], k4e[5], k4n[5];
     double e[5], n[5];
     const double h2 = 0.5 * h;
@@ -227,8 +154,8 @@ static void publish(Fmi2Slave *s) {
     static const int IR_ETA_DOT[5] = {IR_x_dot, IR_y_dot, IR_z_dot, IR_theta_dot, IR_psi_dot};
     const PlantData *d = (const PlantData *)s->data;
     double ed[5];
-    const Trig g = trig_of(d->eta);
-    j_apply(&g, d->nu, ed);
+    const Trig5 g = trig5_of(d->eta);
+    j5_apply(&g, d->nu, ed);
     for (int i = 0; i < 5; ++i) {
         s->r[IR_ETA[i]] = d->eta[i];
         s->r[IR_NU[i]] = d->nu[i];
@@ -355,7 +282,7 @@ static fmi2Status plant_step(Fmi2Slave *s, double t, double h) {
         ddot[i] = s->rder[IR_DIST[i]];
         if (ddot[i] != 0.0) ramp = 1;
     }
-    const Current cur = current_of(P(current_speed), P(current_direction));
+    const Current5 cur = current5_of(P(current_speed), P(current_direction));
     double nsub_d = ceil(ratio);
     if (nsub_d < 1.0) nsub_d = 1.0;
     const long nsub = (long)nsub_d;
