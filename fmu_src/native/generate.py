@@ -177,7 +177,10 @@ def model_description(spec, tw: Twin, guid: str, generation_time: str = "") -> s
         "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": "true",
         "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
     files = ET.SubElement(cs, "SourceFiles")
-    for f in ["fmi2_slave.c", *[Path(p).name for p in spec.sources]]:
+    # the file names (FMI 2.0 §4.3.1: names relative to sources/, no patterns): spec.sources
+    # may hold glob patterns ("*.c"), source_names the files they resolve to
+    names = getattr(spec, "source_names", None) or [Path(p).name for p in spec.sources]
+    for f in ["fmi2_slave.c", *names]:
         ET.SubElement(files, "File", {"name": f})
     ud = src.find("UnitDefinitions")
     if ud is not None:
