@@ -66,3 +66,27 @@ def test_other_changes_of_a_path_folder_do_not_count(tmp_path, monkeypatch):
     assert versions.distribution_signature([str(site)]) == (before, ok) and ok
     (site / "b-2.0.dist-info").mkdir()
     assert versions.distribution_signature([str(site)])[0] != before
+
+
+def test_an_unreadable_distribution_entry_is_not_stamped(tmp_path, monkeypatch):
+    """A dangling *.dist-info link makes the folder's signature unknown: looked up every time
+    (a stamp over it would hide later installs in that folder)."""
+    monkeypatch.setattr(stamps, "RACY_NS", 0)
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "broken-1.0.dist-info").symlink_to(tmp_path / "nowhere")
+    sig, ok = versions.distribution_signature([str(site)])
+    assert not ok
+    sig2, ok2 = versions.distribution_signature([str(tmp_path / "missing")])
+    assert ok2 and sig2 == [[str(tmp_path / "missing"), None]]
+
+
+def test_one_record_per_interpreter_whatever_the_current_directory(tmp_path, monkeypatch):
+    monkeypatch.setenv("PPPAUV_STAMP_DIR", str(tmp_path / "stamps"))
+    monkeypatch.setattr(stamps, "RACY_NS", 0)
+    for d in ("a", "b", "c"):
+        (tmp_path / d).mkdir()
+        monkeypatch.chdir(tmp_path / d)
+        monkeypatch.setattr(sys, "path", [""] + [p for p in sys.path if p])
+        versions.installed_versions()
+    assert len(list((tmp_path / "stamps").glob("versions-*.json"))) == 1

@@ -68,11 +68,20 @@ def distribution_signature(entries) -> tuple[list, bool]:
             with os.scandir(p) as it:
                 for e in it:
                     if e.name.lower().endswith(_DIST_SUFFIXES):
-                        st = e.stat()
+                        try:
+                            st = e.stat()
+                        except OSError:       # e.g. a dangling link: not stampable
+                            found.append([e.name, None])
+                            ok = False
+                            continue
                         found.append([e.name, st.st_ino, st.st_mtime_ns, st.st_ctime_ns])
                         ok = ok and st.st_mtime_ns < limit and st.st_ctime_ns < limit
+        except FileNotFoundError:             # a missing entry (python311.zip): stays missing
+            sig.append([p, None])
+            continue
         except OSError:
             sig.append([p, None])
+            ok = False                        # an unreadable folder: look the versions up
             continue
         sig.append([p, "dir", sorted(found)])
     return sig, ok
@@ -86,7 +95,9 @@ def installed_versions(packages=PACKAGES) -> dict:
     entries = _path_entries()
     sig, ok = distribution_signature(entries)
     exe = stamps.signature([sys.executable])
-    return stamps.remembered_by("versions", "\0".join([sys.executable, *entries]), exe + sig,
+    # one record per interpreter (the path entries, the current directory among them, are part
+    # of the signature: another folder replaces the record instead of adding one)
+    return stamps.remembered_by("versions", sys.executable, exe + sig,
                                 lambda: _lookup(packages), extra="\n".join(packages),
                                 stampable=ok)
 
