@@ -39,7 +39,8 @@ can be compared with the measured band); :func:`floor` gives the floor of an ins
 setup check (with the configured ``Ud_dot_max``).
 
 Top-level (like defaults and errors): the setup check (setup.feasibility) and the metrics
-(results.metrics) both use it. May import: fmu_src.pppmath, the standard library.
+(results.metrics) both use it. May import: fmu_src.pppmath, fmus.sources, numpy (inside the
+functions that take arrays), the standard library.
 """
 from __future__ import annotations
 
@@ -122,6 +123,21 @@ def plant_vehicle(system, plant: str | None):
     return Vehicle(VehicleParams(**vals))
 
 
+def plant_tau_limits(system, plant: str | None):
+    """The plant's clamp |τ_i| ≤ ``tau_*_max`` (numpy array of 5, inf where not set)."""
+    import numpy as np
+
+    inst = (getattr(system, "instances", None) or {}).get(plant) if plant else None
+    out = []
+    for n in ("tau_X", "tau_Y", "tau_Z", "tau_M", "tau_N"):
+        v = _val(inst, f"{n}_max", None) if inst is not None else None
+        try:
+            out.append(float(v) if v is not None else np.inf)
+        except (TypeError, ValueError):
+            out.append(np.inf)
+    return np.array(out)
+
+
 def hold_rates(system, vehicle: str, samples: dict | None):
     """Ṁ (n, 5) [unit/s³] of the τ-hold term at the hold samples of one vehicle (the online
     metrics' ``hold_samples``: η, ν, τ, U_d, current per row), with the plant's own model; None
@@ -132,7 +148,9 @@ def hold_rates(system, vehicle: str, samples: dict | None):
     veh = plant_vehicle(system, v.plant) if v is not None else None
     if veh is None or samples is None:
         return None
-    eta, nu, tau = samples["eta"].tolist(), samples["nu"].tolist(), samples["tau"].tolist()
+    lim = plant_tau_limits(system, v.plant)
+    tau = np.clip(samples["tau"], -lim, lim)       # what the plant applies (its own clamp)
+    eta, nu, tau = samples["eta"].tolist(), samples["nu"].tolist(), tau.tolist()
     ud, cur = samples["ud"].tolist(), samples["current"].tolist()
     out = np.empty((len(eta), 5))
     for i in range(len(eta)):
@@ -153,8 +171,11 @@ def _controller_params(inst):
 def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold=None):
     """(predicted half-band of Ud − Ûd [unit/s²], model text) of one vehicle's channel, or
     (None, reason). ``ud_dot``/``ud_max``: sup|U̇d|, sup|Ud| measured over the residual window.
-    ``hold``: (U̇d(t), Ṁ(t)) of the channel on the hold grid of that window (arrays), or None;
-    with it the band is max|c·U̇d − ½h·Ṁ| + k (the τ-hold term, module docstring)."""
+    ``hold``: (min U̇d, max U̇d, Ṁ) of the channel per interval of the hold grid of that
+    window (the extremes of U̇d over every step of the interval, Ṁ at its start; arrays), or
+    (U̇d, Ṁ) at the grid points, or None; with it the band is max|c·U̇d − ½h·Ṁ| + k over the
+    intervals' corners (Ṁ between the interval's two grid points; the τ-hold term, module
+    docstring)."""
     v = next((x for x in getattr(system, "vehicles", []) or [] if x.name == vehicle), None)
     if v is None or not v.controller:
         return None, None
@@ -173,10 +194,18 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold
     if c is not None and hold is not None:
         import numpy as np
 
-        udot, mdot = (np.asarray(x, dtype=float) for x in hold)
-        ok = np.isfinite(udot) & np.isfinite(mdot)
+        if len(hold) == 2:                 # (U̇d, Ṁ) at the grid points only
+            lo = hi = np.asarray(hold[0], dtype=float)
+        else:                              # (min U̇d, max U̇d over each grid interval, Ṁ)
+            lo, hi = (np.asarray(x, dtype=float) for x in hold[:2])
+        mdot = np.asarray(hold[-1], dtype=float)
+        # Ṁ over an interval: between its value at the interval's start and at the next one
+        k0 = 0.5 * h * mdot
+        k1 = np.r_[k0[1:], k0[-1:]] if k0.size else k0
+        cand = [np.abs(c * u - kk) for u in (lo, hi) for kk in (k0, k1)]
+        ok = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(k0) & np.isfinite(k1)
         if np.any(ok):
-            val = float(np.max(np.abs(c * udot[ok] - 0.5 * h * mdot[ok]))) + k
+            val = float(max(np.max(x[ok]) for x in cand)) + k
             return val, (f"{p['observer']}, U_d {tr}, tau held: max|{text.replace('sup|dUd|', 'dUd')}"
                          f" - h/2*dM|")
     val = k if c is None else c * float(ud_dot) + k

@@ -16,8 +16,11 @@ dominated by what happens before the first step. Two costs there are not the pro
   far are moved to the permanent generation (``gc.freeze()``: later collections, and the forked
   worker, skip them) and the collector runs as usual for the run itself.
 
-Neither changes a result or a file; both are used by :mod:`pppauv_cosim.cli` only (the Python API
-leaves the process as the caller set it up).
+Neither changes a result or a file of ours; both are used by :mod:`pppauv_cosim.cli` only (the
+Python API leaves the process as the caller set it up). ``OPENBLAS_NUM_THREADS=1`` is an
+environment variable, so the worker and every child process of the command inherit it: a
+third-party pythonfmu FMU doing large numpy linear algebra runs its BLAS on one thread under
+the command (set ``OPENBLAS_NUM_THREADS`` yourself to choose; README "Start-up cost").
 
 May import: the standard library.
 """

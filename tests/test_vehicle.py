@@ -87,7 +87,7 @@ def test_rk4_converges_fourth_order():
 
 @pytest.mark.parametrize("current", [0.0, 0.5])
 def test_held_input_rate_is_the_slope_of_applied_U_under_a_held_tau(current):
-    """SPEC §12.1 τ-hold term: integrate the plant with τ held over h and compare the change of
+    """The τ-hold term (floor_model): integrate the plant with τ held over h and compare the change of
     applied_U(x(t), τ) with h·Ṁ (first order in h: the quotient converges as h -> 0)."""
     veh = V.Vehicle()
     tau, dist = [40.0, 8.0, -5.0, 1.5, -2.0], [0.2, -0.1, 0.05, 0.01, 0.02]

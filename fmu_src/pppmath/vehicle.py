@@ -418,7 +418,8 @@ class Vehicle:
                 [nu[i] + h6 * (k1n[i] + 2.0 * k2n[i] + 2.0 * k3n[i] + k4n[i]) for i in range(5)])
 
     def held_input_rate(self, eta, nu, tau, dist, cur_speed=0.0, cur_dir=0.0, dt=1e-3):
-        """Ṁ = d/dt applied_U(x(t), τ) with τ held [m/s³, rad/s³] (SPEC §12.1, the τ-hold term).
+        """Ṁ = d/dt applied_U(x(t), τ) with τ held [m/s³, rad/s³]: the τ-hold term of the band
+        prediction (orchestrator/floor_model.py; an addition to SPEC §12.1, which has U_d only).
 
         The controller's inverse makes applied_U(x_k, τ_k) = U_k at the sample; inside the step
         the plant's state moves while τ_k stays, so η̈(t) − U_d(t) = U_k + (t − t_k)·Ṁ + O(h²):

@@ -336,13 +336,17 @@ def true_disturbance_status(system, vehicle, settings=None) -> tuple[bool, str]:
 
 #: controller variables whose change by an event alters the inverse (what the observer sees)
 _INVERSE_VARS = ("current_known", "inverse_model")
+#: the controller's measured-state inputs (FMU-CONTRACT §2): an event on one changes what the
+#: observer sees; one on a reference input (x_d, ...) does not
+_MEASURED = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
 
 
 def ud_valid_until(system, vehicle) -> tuple[float | None, str | None]:
     """(t [s], reason) from which the plant's ``dist_*`` stop being the U_d the observer sees:
     the first scenario event acting on the vehicle's plant (current, τ scale, coefficients,
-    ...) or on its controller's inputs, ``nom_*`` or ``current_known``/``inverse_model``; (None,
-    None) without such an event. The residual band is taken over controller times before t."""
+    ...) or on its controller's measured-state inputs, ``nom_*`` or
+    ``current_known``/``inverse_model``; (None, None) without such an event. The residual band
+    is taken over controller times before t (the event's own macro step excluded)."""
     sim = getattr(system, "simulation", None)
     best = (None, None)
     for e in getattr(system, "events", None) or []:
@@ -350,8 +354,8 @@ def ud_valid_until(system, vehicle) -> tuple[float | None, str | None]:
         name = getattr(var, "name", "")
         hit = inst == vehicle.plant or (
             inst == vehicle.controller and inst is not None
-            and (getattr(var, "causality", "") == "input" or name.startswith("nom_")
-                 or name in _INVERSE_VARS))
+            and ((getattr(var, "causality", "") == "input" and name in _MEASURED)
+                 or name.startswith("nom_") or name in _INVERSE_VARS))
         if not hit or sim is None:
             continue
         t = float(sim.start) + int(e.step) * float(sim.step)
@@ -486,7 +490,8 @@ def vehicle_signals(series: Mapping[str, Any], system, vehicle, settings=None) -
         elif info["ud_known"]:
             residual = Ud - Ud_hat
             if info["ud_until"] is not None:       # an event changed what the observer sees
-                residual = np.where(tc < info["ud_until"], residual, np.nan)
+                h = float(getattr(getattr(system, "simulation", None), "step", 0.0) or 0.0)
+                residual = np.where(tc < info["ud_until"] - 0.5 * h, residual, np.nan)
         out["channels"][c] = {"meas": meas, "des": des, "e": e, "e_t": e_t, "err_src": err_src,
                               "e_ctrl": e_ctrl, "rho": rho, "U": U, "Ud_hat": Ud_hat, "tau": tau,
                               "Ud": Ud, "residual": residual, "ud_source": ud_source,
@@ -841,11 +846,17 @@ def apply_band_prediction(rows: list, system) -> None:
     ob = getattr(system, "online_metrics", None)
     hold = {}                  # vehicle -> (samples, Ṁ) of the τ-hold term, or None
 
+    failed = {}
+
     def hold_of(vehicle, channel, t_from):
         if vehicle not in hold:
-            smp = ob.hold_samples(vehicle) if ob is not None and hasattr(ob, "hold_samples") \
-                else None
-            md = floor_model.hold_rates(system, vehicle, smp) if smp is not None else None
+            try:
+                smp = (ob.hold_samples(vehicle) if ob is not None
+                       and hasattr(ob, "hold_samples") else None)
+                md = floor_model.hold_rates(system, vehicle, smp) if smp is not None else None
+            except Exception as exc:      # the lag-only prediction then, never a lost metrics.csv
+                failed[vehicle] = f"{type(exc).__name__}: {exc}"
+                smp = md = None
             hold[vehicle] = (smp, md) if md is not None else None
         if hold[vehicle] is None:
             return None, None
@@ -855,8 +866,8 @@ def apply_band_prediction(rows: list, system) -> None:
         if not np.any(m):
             return None, None
         mj = md[m, j]
-        sup = float(np.max(np.abs(mj))) if np.any(np.isfinite(mj)) else None
-        return (smp["ud_dot"][m, j], mj), sup
+        sup = float(np.nanmax(np.abs(mj))) if np.any(np.isfinite(mj)) else None
+        return (smp["ud_dot_lo"][m, j], smp["ud_dot_hi"][m, j], mj), sup
 
     for r in rows:
         r.setdefault("sup_Ud_dot", None)
@@ -872,6 +883,8 @@ def apply_band_prediction(rows: list, system) -> None:
                                  if udd is not None and t_from is not None else (None, None))
         pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm,
                                                  hold=hs)
+        if r["vehicle"] in failed and model:
+            model += f" (tau-hold term failed: {failed[r['vehicle']]})"
         r["residual_pred"], r["residual_model"] = pred, model
         r["residual_pred_ratio"] = (band / pred if pred and band is not None else None)
 

@@ -341,7 +341,7 @@ class OnlineMetrics:
             except Exception:
                 v = 0.0
             cur.append(("const", v))
-        return {"state": st, "cur": cur, "chunks": []}
+        return {"state": st, "cur": cur, "chunks": [], "lohi": []}
 
     def sample(self, t, row):      # the recorder's samples are not needed
         pass
@@ -506,7 +506,7 @@ class OnlineMetrics:
         RD = (ud_s - ud_p) / self.h
         for v, vi in enumerate(self.vinfo):
             if vi["until"] is not None:
-                late = TC[:, v * C] >= vi["until"]
+                late = TC[:, v * C] >= vi["until"] - 0.5 * self.h   # the event's own step too
                 if np.any(late):
                     sl = slice(v * C, (v + 1) * C)
                     R[late, sl] = RD[late, sl] = ud_s[late, sl] = np.nan
@@ -519,46 +519,71 @@ class OnlineMetrics:
                          R[:, sl], RD[:, sl], ud_s[:, sl])
 
     def _keep_hold(self, X, t, TV, UD, RD, n, C):
-        """Keep the rows of the hold grid (every ``metrics.hold_grid`` s of the residual window,
-        controller time) for the τ-hold term: per vehicle (tc, η|ν, τ, U_d, U̇_d, current)."""
+        """Keep, for the τ-hold term of the band prediction, per vehicle: the rows of the hold
+        grid (every ``metrics.hold_grid`` s of row time; controller time tc ≥ the earlier of
+        the residual and the "after" window's start, before the residual window's end) with
+        (tc, η|ν, τ, U_d, U̇_d, current, interval), and per grid interval [g, g + grid) the min
+        and max of U̇_d over **every** step in it (so a U̇_d faster than the grid is not missed)."""
         k = max(1, int(round(self.hold_grid / self.h)))
-        grid = (np.rint((t - self.t0) / self.h).astype(np.int64) % k) == 0
+        step = np.rint((t - self.t0) / self.h).astype(np.int64)
+        iid = step // k
+        grid = (step % k) == 0
         nh = self._hold_hist.shape[0]
         XU = np.vstack((self._hold_hist, np.hstack((X, UD))))   # rows before this block first
         self._hold_hist = XU[-nh:].copy()
         ncol = X.shape[1]
+        t_from = min(self.t_res, self.t_after)
         for v, vi in enumerate(self.vinfo):
             hp = vi.get("hold")
             if hp is None:
                 continue
             lag = vi["lag"]
             tc = t - lag * self.h
-            m = grid & (tc >= self.t_res)
+            win = tc >= t_from
             if vi["until"] is not None:
-                m &= tc < vi["until"]
+                win &= tc < vi["until"] - 0.5 * self.h
+            if not np.any(win):
+                continue
+            sl = slice(v * C, (v + 1) * C)
+            # min/max of U̇_d per grid interval (rows are in time order: runs of equal ids)
+            ids = iid[win]
+            rd = RD[win, sl]
+            first = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+            hp["lohi"].append(np.column_stack((ids[first], np.fmin.reduceat(rd, first, axis=0),
+                                               np.fmax.reduceat(rd, first, axis=0))))
+            m = grid & win
             if not np.any(m):
                 continue
             # τ of row g was computed from the state of row g - lag and held from then on:
             # pair them (and the U_d that fed the plant then), at the controller's time tc
             rows = np.flatnonzero(m) + nh - lag
             past = XU[rows]
-            sl = slice(v * C, (v + 1) * C)
             cur = np.column_stack([past[:, j] if kind == "col" else np.full(rows.size, j)
                                    for kind, j in hp["cur"]])
             hp["chunks"].append(np.column_stack((tc[m], past[:, hp["state"]], TV[m, sl],
                                                  past[:, ncol + v * C:ncol + (v + 1) * C],
-                                                 RD[m, sl], cur)))
+                                                 RD[m, sl], cur, iid[m])))
 
     def hold_samples(self, vehicle: str) -> dict | None:
         """The hold-grid rows of ``vehicle`` (see :meth:`_keep_hold`) as arrays: ``tc`` (n,),
         ``eta``, ``nu``, ``tau``, ``ud``, ``ud_dot`` (n, 5), ``current`` (n, 2) [speed m/s,
-        direction rad]; None when the observer did not collect them."""
+        direction rad], ``ud_dot_lo``/``ud_dot_hi`` (n, 5): min/max of U̇_d over every step of
+        the grid interval a row starts [unit/s³]; None when the observer did not collect them."""
         vi = next((x for x in getattr(self, "vinfo", []) if x["name"] == vehicle), None)
         if not self.ok or vi is None or vi.get("hold") is None or not vi["hold"]["chunks"]:
             return None
         a = np.vstack(vi["hold"]["chunks"])
+        lh = np.vstack(vi["hold"]["lohi"])        # an interval split by a block: merge its rows
+        first = np.flatnonzero(np.r_[True, lh[1:, 0] != lh[:-1, 0]])
+        ids = lh[first, 0]
+        lo = np.fmin.reduceat(lh[:, 1:6], first, axis=0)
+        hi = np.fmax.reduceat(lh[:, 6:11], first, axis=0)
+        pos = np.clip(np.searchsorted(ids, a[:, 28]), 0, len(ids) - 1)
+        found = (ids[pos] == a[:, 28])[:, None]
         return {"tc": a[:, 0], "eta": a[:, 1:6], "nu": a[:, 6:11], "tau": a[:, 11:16],
-                "ud": a[:, 16:21], "ud_dot": a[:, 21:26], "current": a[:, 26:28]}
+                "ud": a[:, 16:21], "ud_dot": a[:, 21:26], "current": a[:, 26:28],
+                "ud_dot_lo": np.where(found, lo[pos], a[:, 21:26]),
+                "ud_dot_hi": np.where(found, hi[pos], a[:, 21:26])}
 
     def finish(self, status):
         self.finished = status
