@@ -138,3 +138,29 @@ def test_up_to_date_fmus_are_returned_without_the_build_lock(fmus, monkeypatch):
         build.ensure_built(["AuvPlant"], force=True, log=None)
     with pytest.raises(AssertionError, match="build lock"):   # unknown: the locked way says so
         build.ensure_built(["NoSuchFmu"], log=None)
+
+
+def test_a_compiler_cache_wrappers_target_is_asked_every_time(tmp_path, monkeypatch):
+    """`cc -dumpmachine` is remembered under the compiler's file; a wrapper such as ccache is not
+    the compiler (the one it runs can change or go), so its answer is not remembered."""
+    from pppauv_cosim.fmus import platforms
+
+    monkeypatch.setenv("PPPAUV_STAMP_DIR", str(tmp_path / "stamps"))
+    monkeypatch.setattr(stamps, "RACY_NS", 0)
+    answer = tmp_path / "target.txt"
+    answer.write_text("x86_64-w64-mingw32\n")
+    for name in ("ccache", "realcc"):
+        exe = tmp_path / name
+        exe.write_text(f"#!/bin/sh\ncat {answer}\n")
+        exe.chmod(0o755)
+        os.utime(exe, ns=(1, 1))                      # old enough to be stamped
+        (tmp_path / f"x86_64-w64-mingw32-gcc-{name}").symlink_to(exe)
+    wrapped = str(tmp_path / "x86_64-w64-mingw32-gcc-ccache")
+    real = str(tmp_path / "x86_64-w64-mingw32-gcc-realcc")
+    monkeypatch.setattr(platforms, "_TARGETS", {})
+    assert platforms._dumpmachine(wrapped) == "x86_64-w64-mingw32"
+    assert platforms._dumpmachine(real) == "x86_64-w64-mingw32"
+    answer.write_text("i686-w64-mingw32\n")           # the compiler behind the wrapper changed
+    monkeypatch.setattr(platforms, "_TARGETS", {})     # a new process
+    assert platforms._dumpmachine(wrapped) == "i686-w64-mingw32"
+    assert platforms._dumpmachine(real) == "x86_64-w64-mingw32"      # remembered: same file

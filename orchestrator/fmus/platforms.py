@@ -158,9 +158,18 @@ def _dumpmachine(cc: str) -> str:
         from . import stamps
 
         real = os.path.realpath(cc)
-        _TARGETS[cc] = stamps.remembered("dumpmachine", f"{cc}\0{real}", [real],
-                                         lambda: _run_dumpmachine(cc)) or ""
+        if os.path.basename(real).lower().split(".")[0] in _WRAPPERS:
+            # a compiler cache in front of the compiler: its file says nothing about the
+            # compiler it runs, so ask every time
+            _TARGETS[cc] = _run_dumpmachine(cc) or ""
+        else:
+            _TARGETS[cc] = stamps.remembered("dumpmachine", f"{cc}\0{real}", [real],
+                                             lambda: _run_dumpmachine(cc)) or ""
     return _TARGETS[cc]
+
+
+#: compiler wrappers whose file is not the compiler (the -dumpmachine answer is not remembered)
+_WRAPPERS = ("ccache", "sccache", "distcc", "icecc")
 
 
 def _run_dumpmachine(cc: str) -> str | None:
