@@ -217,14 +217,15 @@ static void copy_links(const cl_link *L, int a, int b)
     }
 }
 
-static int set_inputs(cl_ctx *C, int si, double t, cl_result *r)
+/* the setter or getter calls io[a..b) of slot si; the first one failing (status > fmi2Warning)
+ * fills r with the call kind and returns 1 */
+static int call_io(cl_ctx *C, int si, int a, int b, int call, double t, cl_result *r)
 {
-    const cl_slot *s = &C->slots[si];
-    for (int i = s->in0; i < s->in1; i++) {
+    for (int i = a; i < b; i++) {
         const cl_io *io = &C->io[i];
         int st = io->fn(io->comp, io->vr, io->n, io->buf);
         if (st > 1) {
-            r->code = CL_FMI; r->slot = si; r->call = CALL_SET; r->kind = io->kind;
+            r->code = CL_FMI; r->slot = si; r->call = call; r->kind = io->kind;
             r->status = st; r->t = t;
             return 1;
         }
@@ -232,18 +233,17 @@ static int set_inputs(cl_ctx *C, int si, double t, cl_result *r)
     return 0;
 }
 
+static int set_inputs(cl_ctx *C, int si, double t, cl_result *r)
+{
+    const cl_slot *s = &C->slots[si];
+    return call_io(C, si, s->in0, s->in1, CALL_SET, t, r);
+}
+
 static int read_outputs(cl_ctx *C, int si, double t, cl_result *r)
 {
     const cl_slot *s = &C->slots[si];
-    for (int i = s->out0; i < s->out1; i++) {
-        const cl_io *io = &C->io[i];
-        int st = io->fn(io->comp, io->vr, io->n, io->buf);
-        if (st > 1) {
-            r->code = CL_FMI; r->slot = si; r->call = CALL_GET; r->kind = io->kind;
-            r->status = st; r->t = t;
-            return 1;
-        }
-    }
+    if (call_io(C, si, s->out0, s->out1, CALL_GET, t, r))
+        return 1;
     if (s->rbuf != NULL) {
         for (int i = 0; i < s->rn; i++) {
             double v = s->rbuf[i];
