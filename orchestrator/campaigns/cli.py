@@ -62,7 +62,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["--run-one"]:
         if len(argv) != 2:
-            print(f"usage: python -m pppauv_cosim.campaigns --run-one REQUEST.json", file=sys.stderr)
+            print("usage: python -m pppauv_cosim.campaigns --run-one REQUEST.json", file=sys.stderr)
             return EXIT_SETUP
         return run_one(argv[1])
     try:

@@ -66,7 +66,7 @@ def headline_from_rows(rows: list, followers: list) -> dict:
             out[f"max_abs_e_{grp}{suffix}"] = _worst(_f(r.get(col)) for r in fr
                                                      if r.get("channel") in chans)
     for col in ("violations", "rearms"):
-        seen, tot = {}, 0
+        seen = {}
         for r in fr:
             x = _f(r.get(col))
             if x is not None:

@@ -6,6 +6,8 @@ May import: the standard library only."""
 from __future__ import annotations
 
 import ctypes
+import signal
+import threading
 
 
 
@@ -37,3 +39,31 @@ def new_heartbeat(buffer=None):
     return hb
 
 
+class SignalScope:
+    """A context that routes ``signals`` to :meth:`_handler` while it is open (main thread only:
+    elsewhere, or where a signal cannot be caught, nothing changes) and puts the previous
+    handlers back on exit. The master's stop request and the supervisor's counter subclass it."""
+
+    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM)):
+        self._signals = tuple(signals)
+        self._old = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in self._signals:
+                try:
+                    self._old[sig] = signal.signal(sig, self._handler)
+                except (ValueError, OSError):
+                    pass
+        return self
+
+    def _handler(self, signum, frame):
+        raise NotImplementedError
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            try:
+                signal.signal(sig, old)
+            except (ValueError, OSError):
+                pass
+        return False

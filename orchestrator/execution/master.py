@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import threading
 import time
 import traceback
 from operator import itemgetter
@@ -34,7 +33,7 @@ from ..errors import RunFailure
 from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
-from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, new_heartbeat
+from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
 from . import derivatives
 from .observers import Observer
 from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status,
@@ -44,24 +43,14 @@ from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_call
 # master
 
 
-class _Interrupt:
+class _Interrupt(SignalScope):
     """SIGINT/SIGTERM -> a stop request in the heartbeat, checked once per macro step (never
     interrupts an FMU call). A second SIGINT raises KeyboardInterrupt (in-process only)."""
 
     def __init__(self, beat=None, signals=(signal.SIGINT, signal.SIGTERM)):
+        super().__init__(signals)
         self.flag = beat if beat is not None else new_heartbeat()
         self.signame = None
-        self._old = {}
-        self._signals = signals
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in self._signals:
-                try:
-                    self._old[sig] = signal.signal(sig, self._handler)
-                except (ValueError, OSError):
-                    pass
-        return self
 
     def _handler(self, signum, frame):
         if self.flag[HB_STOP] and signum == signal.SIGINT:
@@ -69,14 +58,6 @@ class _Interrupt:
         self.signame = signal.Signals(signum).name
         self.flag[HB_STOP_SIG] = signum
         self.flag[HB_STOP] = STOP_SIGNAL
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            try:
-                signal.signal(sig, old)
-            except (ValueError, OSError):
-                pass
-        return False
 
 
 class _PythonWarningsToLog:

@@ -49,6 +49,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..errors import RunFailure
+from .heartbeat import SignalScope
 
 CRASH_LOG = "worker_crash.log"   # Python stack of a worker killed by SIGSEGV/SIGABRT/... (faulthandler)
 _CRASH_TMP = ".worker_crash.log"  # written by the worker; renamed by the supervisor if not empty
@@ -237,34 +238,17 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
 # supervisor side
 
 
-class _Signals:
+class _Signals(SignalScope):
     """SIGINT/SIGTERM to the supervisor: counted, handled by the watch loop."""
 
     def __init__(self):
+        super().__init__()
         self.count = 0
         self.last = None
-        self._old = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                try:
-                    self._old[sig] = signal.signal(sig, self._handler)
-                except (ValueError, OSError):
-                    pass
-        return self
 
     def _handler(self, signum, frame):
         self.count += 1
         self.last = signum
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            try:
-                signal.signal(sig, old)
-            except (ValueError, OSError):
-                pass
-        return False
 
 
 def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, postprocess=True,
@@ -273,7 +257,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
 
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
     import the run layer)."""
-    from . import heartbeat as HB, result as R, slots as S
+    from . import heartbeat as HB, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
@@ -441,7 +425,7 @@ def _exit_how(wstatus) -> dict:
 
 
 def _finish(system, run_dir, meta, wstatus, killed, snap, messages, wall, pid):
-    from . import heartbeat as HB, result as R, slots as S
+    from . import heartbeat as HB, result as R
     from ..results import recording, runfolder
 
     run_dir = Path(run_dir)
@@ -582,7 +566,7 @@ def _fmu_log_tail(run_dir: Path, instance: str | None, n: int = 5) -> list:
 
 
 def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last_t, run_dir):
-    from . import heartbeat as HB, result as R, slots as S
+    from . import heartbeat as HB
 
     sim = system.simulation
     code = int(snap["phase"])
