@@ -42,6 +42,7 @@ import zipfile
 from pathlib import Path
 
 from ..errors import EXIT_OK, EXIT_SETUP, ScenarioError
+from ..setup.events import event_table
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -138,17 +139,8 @@ def _scenario_annotation(system) -> dict:
         "source_scenario": str(sc.path) if sc.path is not None else None,
         # scenario events (SSP 1.0 has no timed events): every one, targets resolved; also as an
         # OSP scenario file beside the .ssp (interop.osp_scenario)
-        **({"events": [_event_table(e) for e in system.events]} if system.events else {}),
+        **({"events": [event_table(e) for e in system.events]} if system.events else {}),
     }
-
-
-def _event_table(ev) -> dict:
-    d = {"time": ev.time, "target": ev.target, "action": ev.action}
-    if ev.value is not None:
-        d["value"] = ev.value
-    if ev.action == "ramp":
-        d["duration"] = ev.duration
-    return d
 
 
 def build_ssd(system, resources: dict, ssv: bool):

@@ -58,12 +58,18 @@ class EventSpec:
     key: str = ""             # "events[i]"
 
     def as_dict(self) -> dict:
-        d = {"time": self.time, "target": self.target, "action": self.action}
-        if self.value is not None:
-            d["value"] = self.value
-        if self.action == "ramp":
-            d["duration"] = self.duration
-        return d
+        return event_table(self)
+
+
+def event_table(ev) -> dict:
+    """An ``[[events]]`` table of ``ev`` (an EventSpec as written, or a checked Event with its
+    target resolved): time, target, action, value (not for reset), duration (ramp only)."""
+    d = {"time": ev.time, "target": ev.target, "action": ev.action}
+    if ev.value is not None:
+        d["value"] = ev.value
+    if ev.action == "ramp":
+        d["duration"] = ev.duration
+    return d
 
 
 @dataclass
