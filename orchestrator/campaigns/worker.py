@@ -190,14 +190,9 @@ def _arm_parent_death(ppid: int | None):
     elsewhere (and as a backstop)."""
     import threading
 
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
+    from ..execution.heartbeat import parent_death_signal
 
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)   # PR_SET_PDEATHSIG
-        except Exception:
-            pass
+    parent_death_signal(signal.SIGKILL)
     if ppid and os.getppid() != ppid:
         os._exit(EXIT_ORPHAN)
 

@@ -67,3 +67,18 @@ class SignalScope:
             except (ValueError, OSError):
                 pass
         return False
+
+
+def parent_death_signal(sig) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux
+    ``prctl(PR_SET_PDEATHSIG)``); False where that is not available (the callers then rely on
+    their watchdog thread alone)."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(1, int(sig), 0, 0, 0) == 0          # 1 = PR_SET_PDEATHSIG
+    except Exception:
+        return False

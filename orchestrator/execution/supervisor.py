@@ -125,16 +125,9 @@ def _send(fd, obj) -> None:
 def _arm_parent_death(ppid, beat) -> None:
     """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread ends the worker if it
     is still inside the simulation a while after that (e.g. stuck in an FMU call)."""
-    from .heartbeat import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL
+    from .heartbeat import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL, parent_death_signal
 
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)   # PR_SET_PDEATHSIG
-        except Exception:
-            pass
+    parent_death_signal(signal.SIGTERM)
     run_code = PHASES.index("run")
 
     def watch():
