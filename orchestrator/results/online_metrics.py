@@ -207,8 +207,7 @@ class OnlineMetrics:
         try:
             self._start(master)
         except Exception as exc:
-            self.ok = False
-            self.error = f"{type(exc).__name__}: {exc}"
+            self._stop(exc)
 
     def _start(self, master):
         sysm = self.system
@@ -369,12 +368,14 @@ class OnlineMetrics:
             return
         try:
             self._read_row(t)
-            if (self._next_edge < len(self._edges)
-                    and t >= self._edges[self._next_edge] - 0.5 * self.h):
-                self._counts_edge(t)
+            self._counts_edge(t)
         except Exception as exc:
-            self.ok = False
-            self.error = f"{type(exc).__name__}: {exc}"
+            self._stop(exc)
+
+    def _stop(self, exc):
+        """A problem in the observer disables it (the metrics then come from the samples)."""
+        self.ok = False
+        self.error = f"{type(exc).__name__}: {exc}"
 
     # -- the same per step, the rows filled by a compiled master loop (execution.cloop) -----
     def step_tap(self):
@@ -414,12 +415,9 @@ class OnlineMetrics:
         try:
             if self.nrow >= self.chunk:
                 self._flush()
-            if (self._next_edge < len(self._edges)
-                    and t >= self._edges[self._next_edge] - 0.5 * self.h):
-                self._counts_edge(t)
+            self._counts_edge(t)
         except Exception as exc:
-            self.ok = False
-            self.error = f"{type(exc).__name__}: {exc}"
+            self._stop(exc)
             return None
         return self.nrow
 
@@ -429,6 +427,7 @@ class OnlineMetrics:
         self.error = f"RuntimeError: online metrics: fmi2GetReal of {slot_name} returned {status}"
 
     def _counts_edge(self, t, initial=False):
+        """The counters at every window edge reached by row time t (edge - h/2)."""
         while (self._next_edge < len(self._edges)
                and t >= self._edges[self._next_edge] - 0.5 * self.h):
             self.counts_at[self._edges[self._next_edge]] = self._read_counts()
@@ -548,7 +547,7 @@ class OnlineMetrics:
             # min/max of U̇_d per grid interval (rows are in time order: runs of equal ids)
             ids = iid[win]
             rd = RD[win, sl]
-            first = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+            first = _run_starts(ids)
             hp["lohi"].append(np.column_stack((ids[first], np.fmin.reduceat(rd, first, axis=0),
                                                np.fmax.reduceat(rd, first, axis=0))))
             m = grid & win
@@ -574,7 +573,7 @@ class OnlineMetrics:
             return None
         a = np.vstack(vi["hold"]["chunks"])
         lh = np.vstack(vi["hold"]["lohi"])        # an interval split by a block: merge its rows
-        first = np.flatnonzero(np.r_[True, lh[1:, 0] != lh[:-1, 0]])
+        first = _run_starts(lh[:, 0])
         ids = lh[first, 0]
         lo = np.fmin.reduceat(lh[:, 1:6], first, axis=0)
         hi = np.fmax.reduceat(lh[:, 6:11], first, axis=0)
@@ -650,6 +649,11 @@ class OnlineMetrics:
                 r = {"window_start": a, "window_end": b, **r}
                 out.append(r)
         return out
+
+
+def _run_starts(ids):
+    """Indexes where a run of equal values of the sorted ``ids`` starts (for ``reduceat``)."""
+    return np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
 
 
 def _diff(a, b):
