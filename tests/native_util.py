@@ -60,7 +60,7 @@ class Inst:
         self.log: list[tuple[int, str]] = []
 
         def logger(env, inst, status, category, message):
-            self.log.append((status, message.decode(errors="replace")))
+            self.log.append((status, (message or b"").decode("utf-8", "replace")))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)

@@ -53,11 +53,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import native_util
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi1 import FMICallException
 
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "fmi_conformance_driver.py"
@@ -117,31 +115,12 @@ def five():
 
 # ---------------------------------------------------------------------------------- helpers
 
-_EXTRACTED: dict = {}
-
-
-class Inst:
-    """One instance, not yet set up, with a recording logger."""
+class Inst(native_util.Inst):
+    """One instance, not yet set up, with a recording logger (native_util.Inst); ``inputs`` /
+    ``outputs`` here are the value references of its Real inputs and outputs."""
 
     def __init__(self, path, name="inst", logging=True):
-        path = str(path)
-        if path not in _EXTRACTED:
-            _EXTRACTED[path] = (read_model_description(path), extract(path))
-        self.md, d = _EXTRACTED[path]
-        self.log = []
-
-        def logger(env, inst, status, category, message):
-            self.log.append((status, (message or b"").decode("utf-8", "replace")))
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._cb = cb
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=d,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
-                             instanceName=name)
-        self.fmu.instantiate(callbacks=cb, loggingOn=logging)
+        super().__init__(path, name, logging)
         real = [v for v in self.md.modelVariables if v.type == "Real"]
         self.inputs = [v.valueReference for v in real if v.causality == "input"]
         self.outputs = [v.valueReference for v in real if v.causality == "output"]
