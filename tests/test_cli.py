@@ -84,7 +84,7 @@ def test_out_refuses_existing_folder_unless_overwrite(tmp_path, loop, capsys):
     other.mkdir()
     (other / "precious.txt").write_text("keep me")
     assert main([str(loop), "-q", "--out", str(other), "--overwrite"]) == 2
-    assert "does not look like a pppauv-cosim run folder" in capsys.readouterr().err
+    assert "is not a pppauv-cosim run folder" in capsys.readouterr().err
     assert (other / "precious.txt").read_text() == "keep me"
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -16,7 +16,9 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
 * ``status.json`` -- ``running`` while the run goes on, then ``ok`` | ``failed`` | ``interrupted``
   with message, instance, variable, time and steps done.
 * ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
-* ``.pppauv-run.lock`` -- the run's exclusive lock (:mod:`pppauv_cosim.results.runlock`);
+* ``.pppauv-run`` -- the marker of a folder this tool made (one line with a format tag;
+  ``--overwrite`` empties nothing else, :mod:`pppauv_cosim.results.runfolder`);
+  ``.pppauv-run.lock`` -- the run's exclusive lock (:mod:`pppauv_cosim.results.runlock`);
   ``.status.reserve`` -- room for the final status while the run goes on
   (:mod:`pppauv_cosim.results.runfolder`).
 
@@ -37,12 +39,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScenarioError
-from . import runlock
+from . import runfolder, runlock
 
 PARTIAL_NAME = "timeseries.partial.csv"
 CSV_NAME = "timeseries.csv"
 PARQUET_NAME = "timeseries.parquet"
-RUN_MARKERS = ("status.json", "metadata.json")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -52,7 +53,7 @@ RUN_MARKERS = ("status.json", "metadata.json")
 def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Path:
     """Create the run folder and take its lock (:func:`pppauv_cosim.results.runlock.claim`;
     released by :func:`~pppauv_cosim.results.runlock.release`). ``out``: exact folder (refused
-    if it exists and is not empty, unless ``overwrite`` and it looks like a run folder; refused
+    if it exists and is not empty, unless ``overwrite`` and this tool made it; refused
     if another run holds it). Else a fresh ``directory/<stem>-<YYYYmmdd-HHMMSS>[-N]`` -- an
     existing folder is never reused."""
     if out is not None:
@@ -77,6 +78,11 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
         try:
             p.mkdir(exist_ok=False)
             runlock.claim(p, label="outputs.directory")
+            try:
+                runfolder.write_marker(p)
+            except BaseException:
+                runlock.release(p)
+                raise
             return p
         except FileExistsError:
             n += 1
@@ -85,32 +91,57 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
                                 key="outputs.directory", hint="pick a writable folder") from None
 
 
+def _found(entries) -> str:
+    """``a, b/, c and 4 more`` (a folder with a trailing slash)."""
+    names = sorted(e.name + ("/" if e.is_dir() and not e.is_symlink() else "") for e in entries)
+    text = ", ".join(names[:6])
+    return text + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+
+
+def _contents(p: Path) -> list:
+    return [e for e in p.iterdir() if e.name not in (runlock.LOCK_NAME, runfolder.MARKER_NAME)]
+
+
 def _make_out_dir(p: Path, overwrite: bool) -> Path:
-    """``--out DIR``: refused if it exists and is not empty, unless ``overwrite`` and it looks like
-    a run folder (status.json or metadata.json in it); refused if another run holds it (its
-    lock, :mod:`pppauv_cosim.results.runlock`, taken before anything is deleted)."""
+    """``--out DIR`` (also a symlink to a folder): refused if it exists and holds anything,
+    unless ``overwrite`` and this tool made it (its marker, :func:`runfolder.marker_problem`);
+    refused if another run holds it (its lock, :mod:`pppauv_cosim.results.runlock`, taken
+    before anything is deleted). Nothing is written into a refused folder."""
     if p.exists() and not p.is_dir():
         raise ScenarioError(f"'{p}' exists and is not a folder", file="--out",
                             hint="pick another folder")
+    lock = p / runlock.LOCK_NAME
+    if lock.is_symlink():
+        raise ScenarioError(f"'{lock}' is a symbolic link", file="--out",
+                            hint="refusing to use it; pick another folder")
+
+    def check(entries):
+        if not entries:
+            return
+        if not overwrite:
+            raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
+                                hint="pick another folder or add --overwrite")
+        why = runfolder.marker_problem(p)
+        if why is not None:
+            raise ScenarioError(f"'{p}' is not a pppauv-cosim run folder ({why}); it holds "
+                                f"{_found(entries)}", file="--out",
+                                hint="refusing to delete it; pick another folder")
+
+    if p.is_dir() and not runfolder.is_run_folder(p):
+        check(_contents(p))          # before a lock file is written into a folder not ours
     p.mkdir(parents=True, exist_ok=True)
     runlock.claim(p)
     try:
-        entries = [e for e in p.iterdir() if e.name != runlock.LOCK_NAME]
-        if entries:
-            if not overwrite:
-                raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
-                                    hint="pick another folder or add --overwrite")
-            if not any((p / m).exists() for m in RUN_MARKERS):
-                raise ScenarioError(f"'{p}' is not empty and does not look like a "
-                                    "pppauv-cosim run folder (no status.json)", file="--out",
-                                    hint="refusing to delete it; pick another folder")
-            import shutil
+        entries = _contents(p)
+        check(entries)               # again under the lock: it may have changed meanwhile
+        import shutil
 
-            for e in entries:       # the folder itself (and its lock) stays
-                if e.is_dir() and not e.is_symlink():
-                    shutil.rmtree(e)
-                else:
-                    e.unlink()
+        for e in entries:            # the folder itself (its lock and marker) stays
+            if e.is_dir() and not e.is_symlink():
+                shutil.rmtree(e)
+            else:
+                e.unlink()
+        runfolder.write_marker(p)
     except BaseException:
         runlock.release(p)
         raise

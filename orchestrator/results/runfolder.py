@@ -5,6 +5,9 @@
   run starts. If writing ``status.json`` fails because the disk is full (ENOSPC/EDQUOT), the
   reserve is freed and the write retried; as a last resort a short status is written over the
   old file in place. :func:`finish` removes it.
+* **the marker** (:func:`write_marker`, :func:`marker_problem`): ``.pppauv-run``, one line with
+  the format tag, written into every run folder when it is made. ``--overwrite`` empties only a
+  folder with this marker (a regular file with a known format); anything else is refused.
 * **final status on every path** (:func:`finalize`): a status still ``running`` is replaced by
   ``error`` (the exception's one-line message) or ``interrupted``; the CLI calls
   :func:`finalize_all` on its internal-error path.
@@ -18,10 +21,51 @@ import os
 from pathlib import Path
 
 
+MARKER_NAME = ".pppauv-run"
+MARKER_FORMAT = 1
+MARKER_TEXT = f"pppauv-cosim run folder, format {MARKER_FORMAT}\n"
 RESERVE_NAME = ".status.reserve"
 RESERVE_BYTES = 256 << 10
 FULL_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG}
 FINAL = ("ok", "failed", "interrupted", "error")
+
+def write_marker(run_dir) -> None:
+    """Mark ``run_dir`` as a run folder made by this tool (see :func:`marker_problem`)."""
+    p = Path(run_dir) / MARKER_NAME
+    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:
+        os.write(fd, MARKER_TEXT.encode("ascii"))
+    finally:
+        os.close(fd)
+
+
+def marker_problem(run_dir) -> str | None:
+    """None if ``run_dir`` carries this tool's marker, else what is wrong with it (one phrase)."""
+    import stat
+
+    p = Path(run_dir) / MARKER_NAME
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return f"no {MARKER_NAME} marker"
+    except OSError as exc:
+        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
+    if not stat.S_ISREG(st.st_mode):
+        return f"its {MARKER_NAME} marker is not a regular file"
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(200).decode("ascii", "replace")
+    except OSError as exc:
+        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
+    if head == MARKER_TEXT:
+        return None
+    first = " ".join(head.split())[:80]
+    return f"its {MARKER_NAME} marker says '{first}', not '{MARKER_TEXT.strip()}'"
+
+
+def is_run_folder(run_dir) -> bool:
+    return marker_problem(run_dir) is None
+
 
 def reserve(run_dir) -> None:
     """Allocate the room for the final status (best effort)."""
