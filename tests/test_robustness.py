@@ -3,18 +3,23 @@
 
 * ``--out DIR --overwrite`` removes only a folder this tool made (its marker file with the format
   tag), also through a symlink; anything else is refused naming what was found, and no lock file
-  is left in a refused folder."""
+  is left in a refused folder;
+* an FMU that forks a child (in its process group, its own group, or a session of its own) does
+  not keep the command waiting or the folder locked: every descendant ends with the run."""
 from __future__ import annotations
 
 import contextlib
 import io
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from cosim_util import fixture_fmus, loop_toml, write  # noqa: F401
+from cosim_util import ROOT_DIR, fixture_fmus, loop_toml, write  # noqa: F401
+from hostile_util import hostile_fmu, hostile_toml, needs_cc
 from pppauv_cosim.cli import main
 from pppauv_cosim.results import runfolder, runlock
 
@@ -132,3 +137,46 @@ def test_a_non_empty_folder_without_overwrite_gets_no_lock_file(tmp_path, loop):
     rc, _, err = cli(loop, "-q", "--out", d)
     assert rc == 2 and "exists and is not empty" in err, err
     assert sorted(p.name for p in d.iterdir()) == ["notes.txt"]
+
+
+# ----------------------------------------------------------------------------------------------
+# processes an FMU starts
+
+linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork-based worker, /proc")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            data = fh.read()
+    except OSError:
+        return False
+    return data[data.rfind(b")") + 2:][:1] not in (b"Z", b"X")
+
+
+def run_cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", *map(str, args)],
+                          cwd=ROOT_DIR, capture_output=True, text=True, timeout=timeout)
+
+
+@needs_cc
+@linux
+@pytest.mark.parametrize("mode", [1, 2, 3])
+def test_a_forked_child_of_an_fmu_ends_with_the_run(tmp_path, fixture_fmus, mode):
+    from pppauv_cosim.results.recording import read_timeseries
+
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"fork_mode": mode, "fork_time": 0.3}))
+    out = tmp_path / "run"
+    # the child holds the CLI's stdout and stderr: run() returns only once it has ended
+    r = run_cli(p, "-q", "--no-postprocess", "--out", out)
+    assert r.returncode == 0, r.stderr
+    child = int(read_timeseries(out)["bad.child_pid"][-1])
+    assert child > 0
+    assert not _alive(child), f"the FMU's child {child} outlived the run"
+    assert status(out)["status"] == "ok"
+    r = run_cli(p, "-q", "--no-postprocess", "--out", out, "--overwrite")   # not locked
+    assert r.returncode == 0, r.stderr
+    child = int(read_timeseries(out)["bad.child_pid"][-1])
+    assert not _alive(child)

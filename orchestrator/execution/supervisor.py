@@ -25,8 +25,12 @@ Design:
   killed (SIGKILL); ``simulation.timeout`` -- a stop request first (the worker stops cleanly at
   the next macro step and writes its results itself), SIGKILL after ``grace`` seconds if it is
   stuck; Ctrl-C / SIGTERM to the supervisor -- the same (a second Ctrl-C kills at once). The
-  worker is in its own process group (terminal signals reach only the supervisor) and gets
+  worker is in its own session (terminal signals reach only the supervisor) and gets
   SIGTERM if the supervisor dies (Linux ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread).
+* **descendants** (:mod:`pppauv_cosim.execution.reaper`): processes an FMU starts end with the
+  run -- the worker ends its process tree before it exits, the supervisor kills the tree with
+  the worker and then whatever is left in the worker's session; the supervisor never waits on
+  the pipe (a descendant may hold it), only on the worker's exit.
 * **after a death or a kill**: ``timeseries.partial.csv`` (the worker hands every row to the OS
   at once) is cut after its last complete row and renamed to ``timeseries.csv``; ``status.json``
   is written atomically naming the block (instance and model), the phase, the macro step and
@@ -154,9 +158,15 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
     from .heartbeat import HB_PID
 
     try:
-        os.setpgid(0, 0)     # terminal signals go to the supervisor only
+        os.setsid()          # terminal signals go to the supervisor only; the session is the run's
     except OSError:
-        pass
+        try:
+            os.setpgid(0, 0)
+        except OSError:
+            pass
+    from .reaper import become_subreaper
+
+    become_subreaper()       # an FMU's orphaned children stay in this process's tree
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
     from .heartbeat import HB_STOP, HB_STOP_SIG, STOP_SIGNAL
 
@@ -224,6 +234,13 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
                 f.flush()
             except Exception:
                 pass
+        try:                 # what the FMUs started ends with the run
+            from .reaper import kill_tree, reap
+
+            kill_tree(os.getpid())
+            reap()
+        except BaseException:
+            pass
         os._exit(code)   # no interpreter finalization (pythonfmu: use-after-free at exit)
 
 
@@ -250,7 +267,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
 
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
     import the run layer)."""
-    from . import heartbeat as HB, slots as S
+    from . import heartbeat as HB, reaper, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
@@ -315,26 +332,23 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 else:
                     messages.append(obj)
 
+        reading = True         # until EOF: the worker (or a descendant) may close its end
         try:
             while True:
                 try:
-                    ready, _, _ = select.select([rfd], [], [], poll)
+                    ready, _, _ = select.select([rfd] if reading else [], [], [], poll)
                 except InterruptedError:
                     ready = []
-                eof = False
                 if ready:
                     chunk = os.read(rfd, 1 << 16)
                     if chunk:
                         buf += chunk
                         handle_lines()
                     else:
-                        eof = True
+                        reading = False
                 done_pid, st = os.waitpid(pid, os.WNOHANG)
                 if done_pid == pid:
                     wstatus = st
-                    break
-                if eof:
-                    _, wstatus = os.waitpid(pid, 0)
                     break
                 now = time.monotonic()
                 phase = int(beat[HB.HB_PHASE])
@@ -372,25 +386,24 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                         and now - stop_at > grace:
                     kind, how = stop_kind
                     killed = (kind, dict(how, forced=True, grace_s=grace), None)
-                if killed is not None:
-                    try:
-                        os.kill(pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
+                if killed is not None:      # the worker and everything it started
+                    reaper.kill_tree(pid, include_self=True)
         finally:
             if wstatus is None:        # an exception here: never leave the worker behind
+                reaper.kill_tree(pid, include_self=True)
                 try:
-                    os.kill(pid, signal.SIGKILL)
                     _, wstatus = os.waitpid(pid, 0)
-                except (ProcessLookupError, ChildProcessError):
+                except ChildProcessError:
                     wstatus = 0
+            reaper.kill_session(pid)   # descendants left by a worker that was killed
             if bar is not None:
                 try:
                     bar.close()
                 except Exception:
                     pass
-            try:
-                while True:            # what the worker wrote before it ended
+            try:                       # what the worker wrote before it ended (never waits:
+                os.set_blocking(rfd, False)    # a descendant may still hold the pipe)
+                while True:
                     chunk = os.read(rfd, 1 << 16)
                     if not chunk:
                         break
