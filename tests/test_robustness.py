@@ -180,3 +180,71 @@ def test_a_forked_child_of_an_fmu_ends_with_the_run(tmp_path, fixture_fmus, mode
     assert r.returncode == 0, r.stderr
     child = int(read_timeseries(out)["bad.child_pid"][-1])
     assert not _alive(child)
+
+
+def _wait_for(pred, what, timeout=90.0, proc=None):
+    """Wait for an event (a file's content, a process's end); the timeout only ends a broken
+    test, it measures nothing."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = pred()
+        if got:
+            return got
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"{what}: the command ended ({proc.returncode}): "
+                                 f"{proc.stderr.read() if proc.stderr else ''}")
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _rows_reach(d: Path, t: float):
+    def pred():
+        try:
+            text = (d / "timeseries.partial.csv").read_text()
+        except OSError:
+            return False
+        lines = [ln for ln in text.split("\n")[1:-1] if ln]
+        return bool(lines) and float(lines[-1].split(",")[0]) >= t - 1e-9
+    return pred
+
+
+def _status_field(d: Path, key):
+    def pred():
+        try:
+            return json.loads((d / "status.json").read_text()).get(key)
+        except (OSError, ValueError):
+            return None
+    return pred
+
+
+@needs_cc
+@linux
+def test_kill_9_of_the_command_while_an_fmu_hangs_finalizes_the_run(tmp_path, fixture_fmus):
+    import signal
+
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"hang_time": 0.3}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "-q",
+                             "--no-postprocess", "--out", str(out)], cwd=ROOT_DIR,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wpid = _wait_for(_status_field(out, "worker_pid"), "the worker", proc=proc)
+        _wait_for(_rows_reach(out, 0.3), "the row before the hang", proc=proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        _wait_for(lambda: not _alive(wpid), "the orphaned worker to end")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    st = status(out)
+    assert st["status"] == "interrupted", st
+    assert st["instance"] == "bad" and st["time"] == pytest.approx(0.3), st
+    assert "supervising process ended" in st["message"], st["message"]
+    assert not (out / "timeseries.partial.csv").exists()
+    from pppauv_cosim.results.recording import read_timeseries
+
+    assert read_timeseries(out / "timeseries.csv")["time"][-1] == pytest.approx(0.3)

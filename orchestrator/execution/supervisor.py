@@ -126,32 +126,64 @@ def _send(fd, obj) -> None:
         pass   # the supervisor is gone
 
 
-def _arm_parent_death(ppid, beat) -> None:
-    """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread ends the worker if it
-    is still inside the simulation a while after that (e.g. stuck in an FMU call)."""
-    from .heartbeat import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL, parent_death_signal
+def _arm_parent_death(ppid, beat, on_orphan=None, grace: float = GRACE) -> None:
+    """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread sees the supervisor
+    gone too (also where the signal cannot be asked for) and, if the simulation does not move
+    on for ``grace`` seconds after that (e.g. stuck in an FMU call, where no signal handler
+    runs), calls ``on_orphan`` -- which writes the run's final files -- and ends the worker."""
+    from .heartbeat import (HB_INST, HB_PHASE, HB_STEP, HB_STOP, HB_STOP_SIG, PHASES,
+                            STOP_SIGNAL, parent_death_signal)
 
     parent_death_signal(signal.SIGTERM)
     run_code = PHASES.index("run")
 
+    def key():
+        return (int(beat[HB_PHASE]), int(beat[HB_STEP]), int(beat[HB_INST]))
+
     def watch():
-        gone_at = None
+        gone = False
+        last, still = None, 0
+        tick = 0.1
         while True:
-            time.sleep(0.5)
-            if os.getppid() == ppid:
-                continue
-            if gone_at is None:
-                gone_at = time.monotonic()
+            time.sleep(tick if gone else 0.25)
+            if not gone:
+                if os.getppid() == ppid:
+                    continue
+                gone = True
                 if not beat[HB_STOP]:
                     beat[HB_STOP_SIG] = int(signal.SIGTERM)
                     beat[HB_STOP] = STOP_SIGNAL
-            elif time.monotonic() - gone_at > 10.0 and beat[HB_PHASE] <= run_code:
-                os._exit(EXIT_ORPHAN)
+            if int(beat[HB_PHASE]) > run_code:
+                return           # the worker is writing the results itself
+            k = key()
+            last, still = (k, 0) if k != last else (last, still + 1)
+            # counted in polls, not clock time: a stopped (SIGSTOP) worker gets its chance again
+            if still * tick > grace:
+                try:
+                    if on_orphan is not None:
+                        on_orphan()
+                finally:
+                    os._exit(EXIT_ORPHAN)
 
     threading.Thread(target=watch, daemon=True, name="pppauv-parent-watch").start()
     if os.getppid() != ppid:    # died before prctl took effect
         beat[HB_STOP_SIG] = int(signal.SIGTERM)
         beat[HB_STOP] = STOP_SIGNAL
+
+
+def _orphan_finish(system, run_dir, meta, beat, wall0):
+    """The worker's own last word when its supervisor died and the run is stuck: the partial
+    time series cut and renamed, ``status.json`` ``interrupted`` naming the block and time."""
+    from . import heartbeat as HB
+
+    snapshot = {k: beat[i] for k, i in (("phase", HB.HB_PHASE), ("step", HB.HB_STEP),
+                                        ("time", HB.HB_TIME), ("inst", HB.HB_INST),
+                                        ("rows", HB.HB_ROWS))}
+    text = (f"interrupted: the supervising process ended and the worker did not stop within "
+            f"{GRACE} s")
+    killed = ("interrupted", {"signal": "SIGTERM", "supervisor_died": True}, text)
+    _finish(system, run_dir, meta, EXIT_ORPHAN << 8, killed, snapshot, [],
+            time.perf_counter() - wall0, os.getpid())
 
 
 def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int:
@@ -177,7 +209,8 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
     signal.signal(signal.SIGTERM, on_term)
     crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
-    _arm_parent_death(ppid, beat)
+    wall0 = time.perf_counter()
+    _arm_parent_death(ppid, beat, lambda: _orphan_finish(system, run_dir, meta, beat, wall0))
     try:    # for operators and tests: which process runs the FMUs (only the worker writes now)
         from ..results.recording import read_json, write_json_atomic
 
@@ -602,7 +635,8 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
             text = f"{_ended_text(how_exit)} {doing}{where}"
     else:
         kind, how, text = killed
-        how = dict(how, killed_by_supervisor="SIGKILL")
+        if not how.get("supervisor_died"):
+            how = dict(how, killed_by_supervisor="SIGKILL")
         if kind == "step_timeout":
             text = (f"step_timeout: no progress for more than simulation.step_timeout = "
                     f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")
