@@ -23,7 +23,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 import os
+import signal
 import sys
+import threading
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
@@ -312,8 +314,31 @@ def _cmd_lazy(name, rest) -> int:
     return int(rc or 0)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP outside a run (a run turns them into a clean stop itself)."""
+
+
+def _terminate(signum, frame):
+    raise _Terminated(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
-    """Entry point; returns the exit status (never raises for user errors)."""
+    """Entry point; returns the exit status (never raises for user errors). SIGTERM and SIGHUP
+    end it like Ctrl-C (run folders finalized, temporary folders removed, exit 130)."""
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) in (signal.SIG_DFL, None):
+                old[sig] = signal.signal(sig, _terminate)
+    try:
+        return _main(argv)
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def _main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from .startup import single_threaded_blas
 
@@ -349,9 +374,11 @@ def main(argv=None) -> int:
     except ScenarioError as exc:
         _err(str(exc))
         return EXIT_SETUP
-    except KeyboardInterrupt:
-        _finalize_runs("interrupted", "interrupted (Ctrl-C)")
-        print(f"{PROG}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        how = f"interrupted ({exc.args[0]})" if isinstance(exc, _Terminated) and exc.args \
+            else "interrupted (Ctrl-C)"
+        _finalize_runs("interrupted", how)
+        print(f"{PROG}: {how}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except RecursionError:     # hostile nesting that slipped past the limits
         _finalize_runs("error", "RecursionError: input nested too deeply")

@@ -248,3 +248,107 @@ def test_kill_9_of_the_command_while_an_fmu_hangs_finalizes_the_run(tmp_path, fi
     from pppauv_cosim.results.recording import read_timeseries
 
     assert read_timeseries(out / "timeseries.csv")["time"][-1] == pytest.approx(0.3)
+
+
+# ----------------------------------------------------------------------------------------------
+# signals: from the first write on; SIGHUP like SIGTERM; what dead runs leave behind
+
+EARLY = """
+import os, signal, sys
+from pppauv_cosim.execution import run
+orig = run.write_metadata
+def write_then_signal(*a, **k):       # the first status.json comes right after this
+    orig(*a, **k)
+    os.kill(os.getpid(), signal.SIGTERM)
+run.write_metadata = write_then_signal
+r = run.run_scenario(sys.argv[1], out_dir=sys.argv[2], isolate=sys.argv[3] == "worker",
+                     postprocess=False)
+print(r.status)
+"""
+
+
+@linux
+@pytest.mark.parametrize("mode", ["worker", "in-process"])
+def test_a_sigterm_right_after_the_first_status_is_a_clean_stop(tmp_path, loop, mode):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-c", EARLY, str(loop), str(out), mode], cwd=ROOT_DIR,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "interrupted", (r.returncode, r.stderr)
+    st = status(out)
+    assert st["status"] == "interrupted" and "SIGTERM" in st["message"], st
+    assert (out / "timeseries.csv").exists() and not (out / "timeseries.partial.csv").exists()
+
+
+LONG = ["--set", "simulation.stop=1e5", "--set", "simulation.step=0.001",
+        "--set", "simulation.output_interval=0.001"]
+
+
+def _start(p, out, *extra, env=None):
+    return subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
+                             "-q", "--no-postprocess", *LONG, *extra], cwd=ROOT_DIR,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=env)
+
+
+@linux
+@pytest.mark.parametrize("mode", ["worker", "in-process"])
+def test_sighup_ends_a_run_like_sigterm(tmp_path, loop, mode):
+    import signal
+
+    out = tmp_path / "run"
+    proc = _start(loop, out, *(["--in-process"] if mode == "in-process" else []))
+    try:
+        _wait_for(_rows_reach(out, 0.05), "rows", proc=proc)
+        proc.send_signal(signal.SIGHUP)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, (proc.returncode, err)
+    st = status(out)
+    assert st["status"] == "interrupted" and "SIGHUP" in st["message"], st
+    assert "run interrupted" in err and "SIGHUP" in err, err
+    assert not (out / "timeseries.partial.csv").exists()
+    assert not (out / runfolder.RESERVE_NAME).exists()
+
+
+@linux
+def test_the_next_start_cleans_up_after_a_run_killed_with_all_its_processes(tmp_path, loop):
+    import signal
+
+    from pppauv_cosim import scratch
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp))
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(loop), "-q",
+                             "--no-postprocess", *LONG], cwd=ROOT_DIR, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        dead = _wait_for(lambda: next(iter(runs.glob("loop-*")), None), "the run folder",
+                         proc=proc)
+        wpid = _wait_for(_status_field(dead, "worker_pid"), "the worker", proc=proc)
+        _wait_for(_rows_reach(dead, 0.05), "rows", proc=proc)
+        os.kill(wpid, signal.SIGSTOP)       # no process of the run gets to clean up
+        proc.kill()
+        proc.wait(timeout=30)
+        os.kill(wpid, signal.SIGKILL)
+        _wait_for(lambda: not _alive(wpid), "the worker to end")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    (left,) = tmp.glob("pppauv-cosim-fmus-*")
+    assert status(dead)["status"] == "running" and (dead / runfolder.RESERVE_NAME).exists()
+    old = left.stat().st_mtime - scratch.MIN_AGE - 1
+    os.utime(left, (old, old))
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(loop), "-q",
+                        "--no-postprocess"], cwd=ROOT_DIR, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert not left.exists()
+    assert list(tmp.glob("pppauv-cosim-fmus-*")) == []     # the new run's own is gone too
+    st = status(dead)
+    assert st["status"] == "interrupted" and "without writing a final status" in st["message"]
+    assert not (dead / runfolder.RESERVE_NAME).exists()
+    assert (dead / "timeseries.csv").exists() and not (dead / "timeseries.partial.csv").exists()

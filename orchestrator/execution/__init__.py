@@ -15,7 +15,7 @@
   the run metadata (remembered across runs);
 * :mod:`.supervisor` -- the worker process and its supervisor (crash, hang, timeout).
 
-May import: errors, defaults, limits, setup, results (recording; metrics and plots as hooks), fmus
+May import: errors, defaults, limits, scratch, setup, results (recording; metrics and plots as hooks), fmus
 (platforms and sources: the compiler and build folder of cloop.c; stamps: cheap stale checks);
 never campaigns, interop or the CLI.
 """

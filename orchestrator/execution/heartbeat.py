@@ -39,12 +39,17 @@ def new_heartbeat(buffer=None):
     return hb
 
 
+#: the signals that stop a run cleanly (a terminal's hangup like a kill)
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, n))
+
+
 class SignalScope:
     """A context that routes ``signals`` to :meth:`_handler` while it is open (main thread only:
     elsewhere, or where a signal cannot be caught, nothing changes) and puts the previous
     handlers back on exit. The master's stop request and the supervisor's counter subclass it."""
 
-    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM)):
+    def __init__(self, signals=STOP_SIGNALS):
         self._signals = tuple(signals)
         self._old = {}
 

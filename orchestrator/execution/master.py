@@ -33,7 +33,7 @@ from ..errors import RunFailure
 from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
-from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
+from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_SIGNALS, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
 from . import derivatives
 from .observers import Observer
 from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status,
@@ -44,10 +44,10 @@ from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_call
 
 
 class _Interrupt(SignalScope):
-    """SIGINT/SIGTERM -> a stop request in the heartbeat, checked once per macro step (never
+    """SIGINT/SIGTERM/SIGHUP -> a stop request in the heartbeat, checked once per macro step (never
     interrupts an FMU call). A second SIGINT raises KeyboardInterrupt (in-process only)."""
 
-    def __init__(self, beat=None, signals=(signal.SIGINT, signal.SIGTERM)):
+    def __init__(self, beat=None, signals=STOP_SIGNALS):
         super().__init__(signals)
         self.flag = beat if beat is not None else new_heartbeat()
         self.signame = None

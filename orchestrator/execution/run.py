@@ -17,7 +17,7 @@ from ..setup.scenario import Scenario, load_scenario
 from ..setup.system import System, build_system
 from .result import RunResult, failure_fields
 
-from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
+from .heartbeat import HB_PHASE, STOP_SIGNALS, _PHASE_CODE, new_heartbeat
 from .master import Master, _Interrupt, _PythonWarningsToLog
 from . import derivatives
 from .observers import ProgressBar, TextProgress
@@ -118,15 +118,29 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
     process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
     names the block, the time and how it failed. ``False``: everything in this process."""
+    emit = log or (lambda msg: None)
+    # the stop signals are caught from before the first write into the run folder: one that
+    # arrives before the run proper starts stops it at its first step (status interrupted)
+    beat = new_heartbeat()
+    with _Interrupt(beat) as early:
+        return _run_system(system, out_dir, overwrite, emit, quiet=quiet, postprocess=postprocess,
+                           progress=progress, argv=argv, isolate=isolate, early=early)
+
+
+def _run_system(system, out_dir, overwrite, emit, *, quiet, postprocess, progress, argv, isolate,
+                early):
     from ..results import recording, runfolder
 
-    emit = log or (lambda msg: None)
     sc = system.scenario
+    if out_dir is None:         # runs that died without a final status: settled first
+        runfolder.settle_dead(sc.outputs["directory"])
+    else:
+        runfolder.settle_if_dead(out_dir)
     run_dir = recording.make_run_dir(sc.outputs["directory"], sc.stem, out=out_dir,
                                      overwrite=overwrite)
     try:
         return _run_in(system, run_dir, emit, quiet=quiet, postprocess=postprocess,
-                       progress=progress, argv=argv, isolate=isolate)
+                       progress=progress, argv=argv, isolate=isolate, early=early)
     except OSError as exc:      # a write error outside the run proper (e.g. extracting the FMUs)
         msg = runfolder.describe_write_error(exc, "the run's files")
         runfolder.finalize(run_dir, "error", msg, kind="write_error",
@@ -144,7 +158,7 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
         runfolder.finish(run_dir)
 
 
-def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolate):
+def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolate, early):
     from ..results import recording, runfolder
 
     runfolder.reserve(run_dir)
@@ -175,10 +189,10 @@ def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolat
     if use_worker:
         return supervisor.run_supervised(system, run_dir, meta, execute=execute, emit=emit,
                                          postprocess=postprocess, show_bar=show_bar,
-                                         show_text=show_text)
+                                         show_text=show_text, early=early.flag)
     observers = [ProgressBar()] if show_bar else [TextProgress()] if show_text else []
     return execute(system, run_dir, meta, emit=emit, postprocess=postprocess,
-                   observers=observers)
+                   observers=observers, beat=early.flag)
 
 
 def write_metadata(run_dir, meta: dict) -> None:
@@ -218,7 +232,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     rename the time series, write status.json, then terminate/free the instances, then the
     metrics/plots hooks (status.json updated with their errors). ``beat``: the heartbeat array
     (shared with a supervisor); ``flush_seconds``: see TimeseriesRecorder; ``signals``: those
-    turned into a clean stop (default SIGINT and SIGTERM)."""
+    turned into a clean stop (default SIGINT, SIGTERM and SIGHUP)."""
     from ..results import recording, runfolder
     from .messagelog import MessageLog
     from .slots import warning_summary
@@ -248,7 +262,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     write_error = None
     warnings = list(system.warnings)
     wall0 = time.perf_counter()
-    sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
+    sig = STOP_SIGNALS if signals is None else signals
     with _Interrupt(beat, signals=sig) as intr, _PythonWarningsToLog(sink) as pyw:
         try:
             try:

@@ -2,13 +2,10 @@
 files, the one FMI callback structure of the process, the prebuilt ctypes call lists of the hot
 loop and the failures a call can raise (:class:`_StepFail`, :class:`_NonFinite`).
 
-May import: errors, setup (the checked system), execution.heartbeat; fmpy."""
+May import: errors, scratch, setup (the checked system), execution.heartbeat; fmpy."""
 from __future__ import annotations
 
-import atexit
 import os
-import shutil
-import tempfile
 from collections import deque
 
 
@@ -18,11 +15,7 @@ from collections import deque
 
 _EXTRACTED: dict = {}   # sha256 -> folder
 _EXTRACT_ROOT: list = []
-
-
-def _cleanup_extracted():
-    for d in _EXTRACT_ROOT:
-        shutil.rmtree(d, ignore_errors=True)
+EXTRACT_PREFIX = "pppauv-cosim-fmus-"
 
 
 def runtime_member(name: str, platform: str) -> bool:
@@ -44,9 +37,10 @@ def extracted_dir(fmu) -> str:
 
     from ..setup.archives import safe_extract
 
-    if not _EXTRACT_ROOT:      # private to this process (mkdtemp: 0700), never shared
-        _EXTRACT_ROOT.append(tempfile.mkdtemp(prefix="pppauv-cosim-fmus-"))
-        atexit.register(_cleanup_extracted)
+    if not _EXTRACT_ROOT:      # private to this process (mkdtemp: 0700), never shared; the
+        from ..scratch import private_dir     # folders of processes that were killed go
+
+        _EXTRACT_ROOT.append(private_dir(EXTRACT_PREFIX))
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
         plat = fmpy.platform          # the members are checked again (the file may have changed)

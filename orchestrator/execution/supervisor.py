@@ -187,6 +187,7 @@ def _orphan_finish(system, run_dir, meta, beat, wall0):
 
 
 def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int:
+    from . import heartbeat as HB
     from .heartbeat import HB_PID
 
     try:
@@ -206,7 +207,9 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         beat[HB_STOP_SIG] = signum
         beat[HB_STOP] = STOP_SIGNAL
 
-    signal.signal(signal.SIGTERM, on_term)
+    for sig in HB.STOP_SIGNALS:
+        if sig != signal.SIGINT:
+            signal.signal(sig, on_term)
     crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
     wall0 = time.perf_counter()
@@ -221,7 +224,7 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         pass
     res = execute(system, run_dir, meta, emit=lambda msg="": _send(wfd, {"emit": str(msg)}),
                   postprocess=postprocess, beat=beat, flush_seconds=0.0,
-                  signals=(signal.SIGTERM,))
+                  signals=tuple(x for x in HB.STOP_SIGNALS if x != signal.SIGINT))
     _send(wfd, {"result": {"status": res.status, "message": res.message,
                            "steps_done": res.steps_done, "wall_time": res.wall_time,
                            "warnings": list(res.warnings)}})
@@ -282,7 +285,7 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
 
 
 class _Signals(SignalScope):
-    """SIGINT/SIGTERM to the supervisor: counted, handled by the watch loop."""
+    """SIGINT/SIGTERM/SIGHUP to the supervisor: counted, handled by the watch loop."""
 
     def __init__(self):
         super().__init__()
@@ -295,11 +298,13 @@ class _Signals(SignalScope):
 
 
 def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, postprocess=True,
-                   show_bar=False, grace: float = GRACE, poll: float = 0.05, show_text=False):
+                   show_bar=False, grace: float = GRACE, poll: float = 0.05, show_text=False,
+                   early=None):
     """Run ``system`` in a forked worker (see the module docstring); returns a RunResult.
 
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
-    import the run layer)."""
+    import the run layer); ``early``: the heartbeat of the signal handler that was in place
+    before (a stop signal it caught is handled as one that arrives now)."""
     from . import heartbeat as HB, reaper, slots as S
 
     emit = emit or (lambda msg="": None)
@@ -317,6 +322,8 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
     # the handlers are in place before the fork: no signal is lost in between (the worker
     # replaces them: SIGINT ignored, SIGTERM a clean stop)
     with _Signals() as sigs:
+        if early is not None and early[HB.HB_STOP]:
+            sigs.count, sigs.last = 1, int(early[HB.HB_STOP_SIG]) or int(signal.SIGTERM)
         wall0 = time.perf_counter()
         ppid = os.getpid()
         pid = os.fork()

@@ -17,7 +17,7 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
   with message, instance, variable, time and steps done.
 * ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
 * ``.pppauv-run`` -- the marker of a folder this tool made (one line with a format tag;
-  ``--overwrite`` empties nothing else, :mod:`pppauv_cosim.results.runfolder`);
+  ``--overwrite`` empties nothing else, :mod:`pppauv_cosim.results.runlock`);
   ``.pppauv-run.lock`` -- the run's exclusive lock (:mod:`pppauv_cosim.results.runlock`);
   ``.status.reserve`` -- room for the final status while the run goes on
   (:mod:`pppauv_cosim.results.runfolder`).
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ScenarioError
-from . import runfolder, runlock
+from . import runlock
 
 PARTIAL_NAME = "timeseries.partial.csv"
 CSV_NAME = "timeseries.csv"
@@ -79,7 +79,7 @@ def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Pat
             p.mkdir(exist_ok=False)
             runlock.claim(p, label="outputs.directory")
             try:
-                runfolder.write_marker(p)
+                runlock.write_marker(p)
             except BaseException:
                 runlock.release(p)
                 raise
@@ -99,12 +99,12 @@ def _found(entries) -> str:
 
 
 def _contents(p: Path) -> list:
-    return [e for e in p.iterdir() if e.name not in (runlock.LOCK_NAME, runfolder.MARKER_NAME)]
+    return [e for e in p.iterdir() if e.name not in (runlock.LOCK_NAME, runlock.MARKER_NAME)]
 
 
 def _make_out_dir(p: Path, overwrite: bool) -> Path:
     """``--out DIR`` (also a symlink to a folder): refused if it exists and holds anything,
-    unless ``overwrite`` and this tool made it (its marker, :func:`runfolder.marker_problem`);
+    unless ``overwrite`` and this tool made it (its marker, :func:`runlock.marker_problem`);
     refused if another run holds it (its lock, :mod:`pppauv_cosim.results.runlock`, taken
     before anything is deleted). Nothing is written into a refused folder."""
     if p.exists() and not p.is_dir():
@@ -121,13 +121,13 @@ def _make_out_dir(p: Path, overwrite: bool) -> Path:
         if not overwrite:
             raise ScenarioError(f"'{p}' exists and is not empty", file="--out",
                                 hint="pick another folder or add --overwrite")
-        why = runfolder.marker_problem(p)
+        why = runlock.marker_problem(p)
         if why is not None:
             raise ScenarioError(f"'{p}' is not a pppauv-cosim run folder ({why}); it holds "
                                 f"{_found(entries)}", file="--out",
                                 hint="refusing to delete it; pick another folder")
 
-    if p.is_dir() and not runfolder.is_run_folder(p):
+    if p.is_dir() and not runlock.is_run_folder(p):
         check(_contents(p))          # before a lock file is written into a folder not ours
     p.mkdir(parents=True, exist_ok=True)
     runlock.claim(p)
@@ -141,7 +141,7 @@ def _make_out_dir(p: Path, overwrite: bool) -> Path:
                 shutil.rmtree(e)
             else:
                 e.unlink()
-        runfolder.write_marker(p)
+        runlock.write_marker(p)
     except BaseException:
         runlock.release(p)
         raise

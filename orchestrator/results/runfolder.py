@@ -5,9 +5,13 @@
   run starts. If writing ``status.json`` fails because the disk is full (ENOSPC/EDQUOT), the
   reserve is freed and the write retried; as a last resort a short status is written over the
   old file in place. :func:`finish` removes it.
-* **the marker** (:func:`write_marker`, :func:`marker_problem`): ``.pppauv-run``, one line with
-  the format tag, written into every run folder when it is made. ``--overwrite`` empties only a
-  folder with this marker (a regular file with a known format); anything else is refused.
+* **the marker** (:func:`~pppauv_cosim.results.runlock.write_marker`): ``.pppauv-run``, one line
+  with the format tag, written into every run folder when it is made. ``--overwrite`` empties
+  only a folder with this marker (a regular file with a known format); anything else is refused.
+* **runs that died** (:func:`settle_dead`): a run folder with its reserve still there and its
+  lock free belongs to a run whose processes all ended without a final status; the next run
+  made in the same ``outputs.directory`` (or with that ``--out``) settles it (``interrupted``,
+  the time series cut and renamed, the reserve dropped).
 * **final status on every path** (:func:`finalize`): a status still ``running`` is replaced by
   ``error`` (the exception's one-line message) or ``interrupted``; the CLI calls
   :func:`finalize_all` on its internal-error path.
@@ -20,52 +24,13 @@ import errno
 import os
 from pathlib import Path
 
+from .runlock import MARKER_NAME, is_run_folder, marker_problem, write_marker  # noqa: F401
 
-MARKER_NAME = ".pppauv-run"
-MARKER_FORMAT = 1
-MARKER_TEXT = f"pppauv-cosim run folder, format {MARKER_FORMAT}\n"
+
 RESERVE_NAME = ".status.reserve"
 RESERVE_BYTES = 256 << 10
 FULL_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG}
 FINAL = ("ok", "failed", "interrupted", "error")
-
-def write_marker(run_dir) -> None:
-    """Mark ``run_dir`` as a run folder made by this tool (see :func:`marker_problem`)."""
-    p = Path(run_dir) / MARKER_NAME
-    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o644)
-    try:
-        os.write(fd, MARKER_TEXT.encode("ascii"))
-    finally:
-        os.close(fd)
-
-
-def marker_problem(run_dir) -> str | None:
-    """None if ``run_dir`` carries this tool's marker, else what is wrong with it (one phrase)."""
-    import stat
-
-    p = Path(run_dir) / MARKER_NAME
-    try:
-        st = os.lstat(p)
-    except FileNotFoundError:
-        return f"no {MARKER_NAME} marker"
-    except OSError as exc:
-        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
-    if not stat.S_ISREG(st.st_mode):
-        return f"its {MARKER_NAME} marker is not a regular file"
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(200).decode("ascii", "replace")
-    except OSError as exc:
-        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
-    if head == MARKER_TEXT:
-        return None
-    first = " ".join(head.split())[:80]
-    return f"its {MARKER_NAME} marker says '{first}', not '{MARKER_TEXT.strip()}'"
-
-
-def is_run_folder(run_dir) -> bool:
-    return marker_problem(run_dir) is None
-
 
 def reserve(run_dir) -> None:
     """Allocate the room for the final status (best effort)."""
@@ -174,6 +139,60 @@ def finalize_all(status: str, message: str, **fields) -> list:
         if finalize(d, status, message, **fields):
             done.append(d)
     return done
+
+
+def settle(run_dir) -> bool:
+    """A run folder whose processes all ended without a final status (kill -9 of every
+    process, a power loss): its time series cut after the last complete row and renamed,
+    ``status.json`` ``interrupted``, the reserve dropped. The caller holds the folder's lock
+    (so no run is using it). Returns whether it changed anything."""
+    from .recording import CSV_NAME, recover_partial
+
+    cur = current_status(run_dir)
+    if cur is not None and cur.get("status") in FINAL:
+        return _drop_reserve(run_dir)
+    try:
+        path, rows = recover_partial(run_dir)
+    except OSError:
+        path, rows = None, 0
+    finalize(run_dir, "interrupted",
+             "interrupted: the run's processes ended without writing a final status (killed "
+             f"by SIGKILL, or the machine stopped); {rows} complete rows kept",
+             kind="interrupted", how={"settled_by": os.getpid()}, rows=rows,
+             timeseries=CSV_NAME if path is not None else None)
+    _drop_reserve(run_dir)
+    return True
+
+
+def settle_if_dead(d) -> bool:
+    """:func:`settle` the run folder ``d`` if it still has its reserve (a run going on, or one
+    that died) and its lock is free (it died)."""
+    from ..errors import ScenarioError
+    from .runlock import claim, release
+
+    d = Path(d)
+    try:
+        if d.is_symlink() or not d.is_dir() or not (d / RESERVE_NAME).exists() \
+                or not is_run_folder(d):
+            return False
+        claim(d)
+    except (OSError, ScenarioError):
+        return False             # in use by a live run, or unreadable
+    try:
+        return settle(d)
+    except OSError:
+        return False
+    finally:
+        release(d)
+
+
+def settle_dead(base, limit: int = 10000) -> list:
+    """:func:`settle_if_dead` every folder directly under ``base``. Returns the settled ones."""
+    try:
+        entries = [Path(e.path) for e in list(os.scandir(base))[:limit]]
+    except OSError:
+        return []
+    return [d for d in entries if settle_if_dead(d)]
 
 
 def finish(run_dir) -> None:

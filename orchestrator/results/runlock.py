@@ -8,6 +8,9 @@ second run with the same ``--out``, or an ``--overwrite`` of a folder in use, is
 setup error naming that pid. The lock file stays (hidden) after the run; the OS releases the
 lock when the holding process ends, however it ends.
 
+The marker ``.pppauv-run`` (:func:`write_marker`) says a folder is a run folder this tool made
+(one line with a format tag); only such a folder may be emptied by ``--overwrite``.
+
 May import: errors; filelock.
 """
 from __future__ import annotations
@@ -18,6 +21,9 @@ from pathlib import Path
 from ..errors import ScenarioError
 
 LOCK_NAME = ".pppauv-run.lock"
+MARKER_NAME = ".pppauv-run"
+MARKER_FORMAT = 1
+MARKER_TEXT = f"pppauv-cosim run folder, format {MARKER_FORMAT}\n"
 _HELD: dict = {}      # resolved folder -> FileLock
 
 
@@ -93,3 +99,41 @@ def release(path) -> None:
 def held() -> list:
     """The run folders this process holds now."""
     return [Path(k) for k in _HELD]
+
+
+def write_marker(run_dir) -> None:
+    """Mark ``run_dir`` as a run folder made by this tool (see :func:`marker_problem`)."""
+    p = Path(run_dir) / MARKER_NAME
+    fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:
+        os.write(fd, MARKER_TEXT.encode("ascii"))
+    finally:
+        os.close(fd)
+
+
+def marker_problem(run_dir) -> str | None:
+    """None if ``run_dir`` carries this tool's marker, else what is wrong with it (one phrase)."""
+    import stat
+
+    p = Path(run_dir) / MARKER_NAME
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return f"no {MARKER_NAME} marker"
+    except OSError as exc:
+        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
+    if not stat.S_ISREG(st.st_mode):
+        return f"its {MARKER_NAME} marker is not a regular file"
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(200).decode("ascii", "replace")
+    except OSError as exc:
+        return f"its {MARKER_NAME} marker cannot be read ({exc.strerror or exc})"
+    if head == MARKER_TEXT:
+        return None
+    first = " ".join(head.split())[:80]
+    return f"its {MARKER_NAME} marker says '{first}', not '{MARKER_TEXT.strip()}'"
+
+
+def is_run_folder(run_dir) -> bool:
+    return marker_problem(run_dir) is None

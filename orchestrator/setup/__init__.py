@@ -9,7 +9,7 @@
 * :mod:`.archives` -- safe checking and extraction of FMU and SSP zips, private caches;
   :mod:`.bounds` -- size and nesting bounds of scenario input (both issue 13).
 
-May import: errors, defaults, limits, fmus (to resolve ``builtin:`` FMUs), fmu_src.pppmath (feasibility);
+May import: errors, defaults, limits, scratch, fmus (to resolve ``builtin:`` FMUs), fmu_src.pppmath (feasibility);
 never execution, results, campaigns or interop.
 """
 import sys as _sys

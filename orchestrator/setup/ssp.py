@@ -80,11 +80,9 @@ _PRIVATE_FALLBACK: list = []      # a per-process folder when the cache cannot b
 
 def _fallback_root() -> Path:
     if not _PRIVATE_FALLBACK:
-        import atexit
+        from ..scratch import private_dir
 
-        d = tempfile.mkdtemp(prefix="pppauv-cosim-ssp-")
-        _PRIVATE_FALLBACK.append(d)
-        atexit.register(shutil.rmtree, d, True)
+        _PRIVATE_FALLBACK.append(private_dir("pppauv-cosim-ssp-"))
     return Path(_PRIVATE_FALLBACK[0])
 
 
