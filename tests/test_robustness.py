@@ -352,3 +352,47 @@ def test_the_next_start_cleans_up_after_a_run_killed_with_all_its_processes(tmp_
     assert st["status"] == "interrupted" and "without writing a final status" in st["message"]
     assert not (dead / runfolder.RESERVE_NAME).exists()
     assert (dead / "timeseries.csv").exists() and not (dead / "timeseries.partial.csv").exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# output nobody reads
+
+
+def _full_pipe():
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        while True:
+            os.write(w, b"x" * 65536)
+    except BlockingIOError:
+        pass
+    try:
+        while True:
+            os.write(w, b"x")
+    except BlockingIOError:
+        pass
+    os.set_blocking(w, True)
+    return r, w
+
+
+@needs_cc
+@linux
+def test_a_stalled_stderr_does_not_disable_the_step_timeout(tmp_path, fixture_fmus):
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"hang_time": 0.3}, sim="step_timeout = 0.5"))
+    out = tmp_path / "run"
+    r, w = _full_pipe()          # stdout and stderr: a pipe nobody reads, full already
+    env = dict(os.environ, PPPAUV_PROGRESS_SECONDS="0")    # a progress line at every poll
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--no-postprocess",
+                             "--out", str(out)], cwd=ROOT_DIR, stdout=w, stderr=w, env=env)
+    os.close(w)
+    try:
+        _wait_for(lambda: _status_field(out, "status")() == "failed", "the step_timeout",
+                  proc=proc)
+    finally:
+        proc.kill()              # it may block writing its last lines: that is allowed
+        proc.wait(timeout=30)
+        os.close(r)
+    st = status(out)
+    assert st["kind"] == "step_timeout" and st["instance"] == "bad", st

@@ -284,6 +284,50 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
 # supervisor side
 
 
+class _Output:
+    """The supervisor's terminal output (worker messages, the progress bar or lines) written by a
+    thread of its own from a bounded queue: a terminal or pipe that nobody reads blocks that
+    thread, never the watch loop (a full queue drops what does not fit, counted)."""
+
+    def __init__(self, size: int = 1000):
+        import queue
+
+        self.q = queue.Queue(maxsize=size)
+        self.dropped = 0
+        self.t = threading.Thread(target=self._run, daemon=True, name="pppauv-output")
+        self.t.start()
+
+    def _run(self):
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception:
+                pass
+
+    def post(self, fn, *args) -> None:
+        import queue
+
+        try:
+            self.q.put_nowait((fn, args))
+        except queue.Full:
+            self.dropped += 1
+
+    def close(self, timeout: float = 1.0) -> bool:
+        """Let the thread write what is queued (up to ``timeout`` s); whether it finished."""
+        import queue
+
+        try:
+            self.q.put(None, timeout=timeout)
+        except queue.Full:
+            return False
+        self.t.join(timeout)
+        return not self.t.is_alive()
+
+
 class _Signals(SignalScope):
     """SIGINT/SIGTERM/SIGHUP to the supervisor: counted, handled by the watch loop."""
 
@@ -330,6 +374,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
         if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
             _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execute)
         os.close(wfd)
+        out = _Output()
         bar = None
         if show_bar:
             try:
@@ -368,7 +413,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 except ValueError:
                     continue
                 if "emit" in obj:
-                    emit(obj["emit"])
+                    out.post(emit, obj["emit"])
                 else:
                     messages.append(obj)
 
@@ -397,10 +442,10 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 if key != last_key:
                     last_key, last_change = key, now
                 if bar is not None and step > bar_pos and phase <= run_code:
-                    bar.update(step - bar_pos)
+                    out.post(bar.update, step - bar_pos)
                     bar_pos = step
                 if lines is not None and phase == run_code:
-                    lines.update(step)
+                    out.post(lines.update, step)
                 if killed is not None:
                     continue
                 if sigs.count > handled and phase != writing_code:
@@ -436,11 +481,6 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 except ChildProcessError:
                     wstatus = 0
             reaper.kill_session(pid)   # descendants left by a worker that was killed
-            if bar is not None:
-                try:
-                    bar.close()
-                except Exception:
-                    pass
             try:                       # what the worker wrote before it ended (never waits:
                 os.set_blocking(rfd, False)    # a descendant may still hold the pipe)
                 while True:
@@ -452,6 +492,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 pass
             os.close(rfd)
     handle_lines()
+    if bar is not None:
+        out.post(bar.close)
+    out.close()                # a blocked terminal: the thread is left to it
     wall = time.perf_counter() - wall0
     snapshot = {k: beat[i] for k, i in (("phase", HB.HB_PHASE), ("step", HB.HB_STEP),
                                         ("time", HB.HB_TIME), ("inst", HB.HB_INST),
