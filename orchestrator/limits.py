@@ -27,7 +27,12 @@ LIMITS: dict[str, tuple[int, str, str]] = {
     "MAX_COMPRESSION_RATIO": (200, "x", "uncompressed/compressed size of one archive member "
                                         "(members above 1 MiB)"),
     "MAX_FMU_LOG_BYTES": (16 << 20, "bytes", "fmu_messages.log of one run (then a truncation note)"),
+    "MAX_FMU_OUTPUT_BYTES": (16 << 20, "bytes", "fmu_output.log: what the FMUs write to stdout "
+                                                "and stderr in a worker (then a truncation note)"),
+    "MAX_MESSAGE_CHARS": (4000, "characters", "one FMU log message as kept (fmu_messages.log, "
+                                              "status.json; then a note)"),
     "MAX_METADATA_BYTES": (8 << 20, "bytes", "metadata.json (bigger fields are summarized)"),
+    "MAX_STATUS_BYTES": (1 << 20, "bytes", "status.json (longer fields are cut, with a note)"),
     "MAX_WARNINGS_SHOWN": (20, "lines", "setup warnings printed (then a count)"),
 }
 
@@ -101,3 +106,11 @@ def table_markdown() -> str:
             f"{default} {unit}"
         rows.append(f"| `{name}` | {shown} | `{env_name(name)}` | {what} |")
     return "\n".join(rows)
+
+
+def cut(text: str, name: str = "MAX_MESSAGE_CHARS") -> str:
+    """``text`` within the limit ``name`` (characters), else its start and a note."""
+    n = get(name)
+    if not n or len(text) <= n or " [... cut: " in text[n - 64:n + 64]:    # (cut already)
+        return text
+    return (f"{text[:n]} [... cut: {len(text)} characters in all; {describe(name)}]")

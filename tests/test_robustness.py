@@ -396,3 +396,60 @@ def test_a_stalled_stderr_does_not_disable_the_step_timeout(tmp_path, fixture_fm
         os.close(r)
     st = status(out)
     assert st["kind"] == "step_timeout" and st["instance"] == "bad", st
+
+
+# ----------------------------------------------------------------------------------------------
+# bounded files and messages; FMU output
+
+
+@needs_cc
+@linux
+def test_fmu_stdout_and_stderr_go_to_the_run_folder_bounded(tmp_path, fixture_fmus):
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"spam_bytes": 1_000_000}))
+    out = tmp_path / "run"
+    env = dict(os.environ, PPPAUV_MAX_FMU_OUTPUT_BYTES=str(1 << 20))
+    r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--no-postprocess",
+                        "--out", str(out)], cwd=ROOT_DIR, capture_output=True, timeout=120,
+                       env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert len(r.stdout) + len(r.stderr) < 10_000, (len(r.stdout), len(r.stderr))
+    log = (out / "fmu_output.log").read_bytes()
+    assert (1 << 20) - 70_000 < len(log) < (1 << 20) + 1000
+    lines = log.split(b"\n")[:-1]
+    assert all(ln.startswith(b"bad: ") for ln in lines[:-1]), lines[0][:40]
+    assert b"truncated here" in lines[-1] and b"MAX_FMU_OUTPUT_BYTES" in lines[-1]
+
+
+@needs_cc
+@linux
+def test_huge_fmu_messages_are_cut_and_status_json_stays_bounded(tmp_path, fixture_fmus):
+    from pppauv_cosim import limits
+
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"log_bytes": 3_000_000, "hang_time": 0.5},
+                                     sim="step_timeout = 0.5"))
+    out = tmp_path / "run"
+    r = run_cli(p, "-q", "--no-postprocess", "--out", out)
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert (out / "status.json").stat().st_size < limits.get("MAX_STATUS_BYTES")
+    st = status(out)
+    assert st["kind"] == "step_timeout" and st["log"], st["message"][:300]
+    n = limits.get("MAX_MESSAGE_CHARS")
+    for line in st["log"]:
+        assert len(line) < n + 300 and "cut: 3000000 bytes in all" in line, line[-200:]
+    biggest = max(len(x) for x in (out / "fmu_messages.log").read_text().splitlines())
+    assert biggest < n + 300
+    # the same bound on any status, whatever field is big
+    from pppauv_cosim.results import runfolder as rf
+
+    d = tmp_path / "big"
+    d.mkdir()
+    rf.write_status(d, {"status": "failed", "message": "m" * 5_000_000,
+                        "log": ["x" * 1_000_000] * 30, "traceback": "t" * 3_000_000})
+    assert (d / "status.json").stat().st_size <= limits.get("MAX_STATUS_BYTES")
+    st = status(d)
+    assert st["status"] == "failed" and "MAX_STATUS_BYTES" in st["truncated"]
+    assert st["message"].startswith("mmmm") and "5000000 characters in all" in st["message"]

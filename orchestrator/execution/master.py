@@ -19,7 +19,7 @@
 The hot loop calls the FMI functions through fmpy's ctypes function pointers with value-reference
 and value arrays built once (no per-step dict lookups or ctypes allocations).
 
-May import: errors, setup, execution.{slots,heartbeat,algorithms,observers}."""
+May import: errors, limits, setup, execution.{slots,heartbeat,algorithms,observers}."""
 from __future__ import annotations
 
 import math
@@ -58,6 +58,20 @@ class _Interrupt(SignalScope):
         self.signame = signal.Signals(signum).name
         self.flag[HB_STOP_SIG] = signum
         self.flag[HB_STOP] = STOP_SIGNAL
+
+
+def _bounded_text(raw) -> str:
+    """An FMU's message (bytes) as text within ``MAX_MESSAGE_CHARS`` (then a note)."""
+    from .. import limits
+
+    if not raw:
+        return ""
+    n = limits.get("MAX_MESSAGE_CHARS")
+    if n and len(raw) > n:
+        head = raw[:n].decode("utf-8", "replace")[:n]
+        return head + (f" [... cut: {len(raw)} bytes in all; "
+                       f"{limits.describe('MAX_MESSAGE_CHARS')}]")
+    return raw.decode("utf-8", "replace")
 
 
 class _PythonWarningsToLog:
@@ -149,8 +163,8 @@ class Master:
     # setup ----------------------------------------------------------------------------------
     def _logger(self, env, name, status, category, message):
         try:
-            n = name.decode("utf-8", "replace") if name else "?"
-            msg = message.decode("utf-8", "replace") if message else ""
+            n = name[:200].decode("utf-8", "replace") if name else "?"
+            msg = _bounded_text(message)
             label = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"][status] \
                 if 0 <= status < 6 else str(status)
             s = self.slots.get(n)

@@ -1,6 +1,7 @@
 """Execution: ``fmu_messages.log`` of a run -- one line per FMU message (and per Python warning or
 FMI Warning status), line-buffered so a crash right after a message keeps it, capped at
-``MAX_FMU_LOG_BYTES`` (:mod:`pppauv_cosim.limits`): past the cap one truncation note is written
+``MAX_FMU_LOG_BYTES`` (:mod:`pppauv_cosim.limits`), each message within ``MAX_MESSAGE_CHARS``
+(then a note): past the cap one truncation note is written
 and later messages are only counted (``status.json`` ``fmu_messages_dropped``). A write error
 (a full disk) stops the log, never the run.
 
@@ -27,7 +28,7 @@ class MessageLog:
         self.error = None
 
     def __call__(self, inst, line) -> None:
-        text = f"{inst}: {' '.join(str(line).splitlines())}\n"
+        text = f"{inst}: {' '.join(limits.cut(str(line)).splitlines())}\n"
         if self.dropped or self.error is not None:
             self.dropped += 1
             return

@@ -36,6 +36,9 @@ Design:
   is written atomically naming the block (instance and model), the phase, the macro step and
   time, and how it ended (``kind`` = ``worker_died`` with the signal or exit code, ``step_timeout``,
   ``timeout`` or ``interrupted``), with the FMU's last log lines.
+* **FMU output**: what the FMUs write to stdout/stderr in the worker goes to ``fmu_output.log``
+  in the run folder (lines tagged with the instance being called, bounded by
+  ``MAX_FMU_OUTPUT_BYTES``), never to the command's own output.
 * if the worker finished the run (final ``status.json``) and died later -- e.g. in
   ``fmi2FreeInstance`` or a plot -- the results stand; ``status.json`` gets ``worker_exit``.
 """
@@ -60,6 +63,7 @@ _CRASH_TMP = ".worker_crash.log"  # written by the worker; renamed by the superv
 EXIT_INTERNAL = 70     # the worker caught an internal error (reported in its summary)
 EXIT_ORPHAN = 71       # the worker ended itself after its supervisor died
 GRACE = 2.0            # seconds between a stop request and SIGKILL
+_PUMP = None           # the worker's thread copying FMU stdout/stderr into the run folder
 
 
 def available() -> bool:
@@ -212,6 +216,11 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
             signal.signal(sig, on_term)
     crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
+    global _PUMP
+    try:
+        _PUMP = _capture_output(run_dir, beat, list(system.order))
+    except OSError:
+        _PUMP = None
     wall0 = time.perf_counter()
     _arm_parent_death(ppid, beat, lambda: _orphan_finish(system, run_dir, meta, beat, wall0))
     try:    # for operators and tests: which process runs the FMUs (only the worker writes now)
@@ -238,6 +247,91 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         except Exception:
             pass
     return res.exit_code
+
+
+OUTPUT_LOG = "fmu_output.log"  # what the FMUs write to stdout/stderr in the worker
+
+
+def _capture_output(run_dir, beat, order):
+    """The worker's stdout and stderr (only FMUs write there) into ``fmu_output.log``: each line
+    prefixed with the instance being called when it was read (``-`` between calls), up to
+    ``MAX_FMU_OUTPUT_BYTES`` (then one note; the rest is read and dropped, so a writer never
+    blocks). Returns the pump thread."""
+    from .. import limits
+    from .heartbeat import HB_INST
+
+    r, w = os.pipe()
+    os.dup2(w, 1)
+    os.dup2(w, 2)
+    os.close(w)
+    cap = limits.get("MAX_FMU_OUTPUT_BYTES")
+    path = Path(run_dir) / OUTPUT_LOG
+    state = {"fh": None, "bytes": 0, "dropped": 0}
+
+    def put(data: bytes) -> None:
+        if state["dropped"] or (cap and state["bytes"] + len(data) > cap):
+            if not state["dropped"]:
+                put_raw(f"[pppauv-cosim] {OUTPUT_LOG} truncated here after {state['bytes']} "
+                        f"bytes ({limits.describe('MAX_FMU_OUTPUT_BYTES')})\n".encode())
+            state["dropped"] += len(data)
+            return
+        put_raw(data)
+        state["bytes"] += len(data)
+
+    def put_raw(data: bytes) -> None:
+        try:
+            if state["fh"] is None:
+                state["fh"] = open(path, "ab", buffering=0)
+            state["fh"].write(data)
+        except OSError:
+            state["dropped"] += len(data)
+
+    def pump():
+        pending = b""
+        while True:
+            try:
+                chunk = os.read(r, 1 << 16)
+            except InterruptedError:
+                continue
+            except OSError:
+                break
+            if not chunk:
+                break
+            idx = int(beat[HB_INST])
+            tag = (order[idx] if 0 <= idx < len(order) else "-").encode("utf-8", "replace")
+            lines = (pending + chunk).split(b"\n")
+            pending = lines.pop()
+            if len(pending) > 65536:       # a very long line: written in pieces
+                lines.append(pending)
+                pending = b""
+            if lines:
+                put(b"".join(tag + b": " + ln + b"\n" for ln in lines))
+        if pending:
+            put(b"-: " + pending + b"\n")
+        if state["fh"] is not None:
+            try:
+                state["fh"].close()
+            except OSError:
+                pass
+        os.close(r)
+
+    t = threading.Thread(target=pump, daemon=True, name="pppauv-fmu-output")
+    t.start()
+    return t
+
+
+def _end_capture(thread) -> None:
+    """Close this process's stdout/stderr (the pump then reads to the end) and let it finish."""
+    if thread is None:
+        return
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        os.close(null)
+    except OSError:
+        return
+    thread.join(2.0)
 
 
 def _crash_log(run_dir):
@@ -275,6 +369,7 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
 
             kill_tree(os.getpid())
             reap()
+            _end_capture(_PUMP)
         except BaseException:
             pass
         os._exit(code)   # no interpreter finalization (pythonfmu: use-after-free at exit)

@@ -15,7 +15,8 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
   python/platform.
 * ``status.json`` -- ``running`` while the run goes on, then ``ok`` | ``failed`` | ``interrupted``
   with message, instance, variable, time and steps done.
-* ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any).
+* ``fmu_messages.log`` -- messages the FMUs logged (only if they logged any);
+  ``fmu_output.log`` -- what they wrote to stdout/stderr in a worker process (only if any).
 * ``.pppauv-run`` -- the marker of a folder this tool made (one line with a format tag;
   ``--overwrite`` empties nothing else, :mod:`pppauv_cosim.results.runlock`);
   ``.pppauv-run.lock`` -- the run's exclusive lock (:mod:`pppauv_cosim.results.runlock`);

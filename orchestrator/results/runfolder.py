@@ -16,7 +16,7 @@
   ``error`` (the exception's one-line message) or ``interrupted``; the CLI calls
   :func:`finalize_all` on its internal-error path.
 
-May import: errors, results.recording, results.runlock.
+May import: errors, limits, results.recording, results.runlock.
 """
 from __future__ import annotations
 
@@ -71,11 +71,53 @@ def describe_write_error(exc: OSError, what: str) -> str:
     return " ".join(f"cannot write {what}{where}: {why}".split())
 
 
+def _shrink(v, n: int):
+    if isinstance(v, str) and len(v) > n:
+        return f"{v[:n]} [... cut: {len(v)} characters in all]"
+    if isinstance(v, (list, tuple)):
+        return [_shrink(x, n) for x in list(v)[-20:]]
+    if isinstance(v, dict):
+        return {k: _shrink(x, n) for k, x in list(v.items())[:200]}
+    return v
+
+
+SHORT_FIELDS = ("status", "message", "kind", "instance", "model", "variable", "time", "phase",
+                "step", "steps_done", "steps_total", "rows", "timeseries", "pid", "execution")
+
+
+def bounded_status(status: dict) -> dict:
+    """``status`` within ``MAX_STATUS_BYTES`` (:mod:`pppauv_cosim.limits`): if it is bigger,
+    every long text is cut (to 4000, then 500, then 100 characters; lists to their last 20
+    items) and ``truncated`` names the limit; at last only the short fields are kept."""
+    import json
+
+    from .. import limits
+
+    cap = limits.get("MAX_STATUS_BYTES")
+
+    def size(d):
+        return len(json.dumps(d, default=str, indent=2))
+
+    if not cap or size(status) <= cap:
+        return status
+    note = limits.describe("MAX_STATUS_BYTES")
+    for n in (4000, 500, 100):
+        st = {k: _shrink(v, n) for k, v in status.items()}
+        st["truncated"] = note
+        if size(st) <= cap:
+            return st
+    st = {k: _shrink(status.get(k), 100) for k in SHORT_FIELDS}
+    st["truncated"] = note
+    return st
+
+
 def write_status(run_dir, status: dict) -> None:
-    """Write ``status.json`` atomically; on a full disk free the reserve and retry, then write
-    a short status in place (raises only if even that fails)."""
+    """Write ``status.json`` atomically, within ``MAX_STATUS_BYTES`` (:func:`bounded_status`);
+    on a full disk free the reserve and retry, then write a short status in place (raises only
+    if even that fails)."""
     from .recording import write_json_atomic
 
+    status = bounded_status(status)
     path = Path(run_dir) / "status.json"
     try:
         write_json_atomic(path, status)
@@ -90,8 +132,7 @@ def write_status(run_dir, status: dict) -> None:
         return
     except OSError:
         pass
-    short = {k: status.get(k) for k in ("status", "message", "kind", "steps_done",
-                                          "steps_total", "time", "pid", "execution")}
+    short = {k: status.get(k) for k in SHORT_FIELDS}
     short["message"] = str(short.get("message") or "")[:500]
     short["disk_full"] = is_disk_full(first)
     import json

@@ -140,7 +140,7 @@ EXP int fmi2DoStep(void *c, double t, double h, int flag)
         if (m) {
             memset(m, 'L', n);
             m[n] = 0;
-            s->cb->logger(s->cb->env, s->name, 0, "logAll", "%s", m);
+            s->cb->logger(s->cb->env, s->name, 0, "logAll", m);   /* no %: the text itself */
             free(m);
         }
     }
