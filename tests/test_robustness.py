@@ -453,3 +453,36 @@ def test_huge_fmu_messages_are_cut_and_status_json_stays_bounded(tmp_path, fixtu
     st = status(d)
     assert st["status"] == "failed" and "MAX_STATUS_BYTES" in st["truncated"]
     assert st["message"].startswith("mmmm") and "5000000 characters in all" in st["message"]
+
+
+# ----------------------------------------------------------------------------------------------
+# memory
+
+
+@needs_cc
+@linux
+def test_the_memory_limit_ends_a_run_that_allocates_without_end(tmp_path, fixture_fmus):
+    from pppauv_cosim.results.recording import read_timeseries
+
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"alloc_mb": 16}, sim="memory_limit = 300",
+                                     stop=1.0, step=0.01))
+    out = tmp_path / "run"
+    r = run_cli(p, "-q", "--no-postprocess", "--out", out)
+    assert r.returncode == 1, r.stderr[-2000:]
+    st = status(out)
+    assert (st["status"], st["kind"], st["instance"]) == ("failed", "memory_limit", "bad"), st
+    assert "simulation.memory_limit = 300 MiB" in st["message"], st["message"]
+    assert st["how"]["rss_bytes"] > 300 << 20
+    t = read_timeseries(out / "timeseries.csv")["time"]
+    assert 0 < len(t) < 101 and st["rows"] == len(t)
+
+
+def test_memory_limit_is_checked_at_setup(tmp_path, loop):
+    rc, _, err = cli(loop, "--set", "simulation.memory_limit=-1")
+    assert rc == 2 and "simulation.memory_limit" in err and "must be a number of MiB" in err, err
+    from pppauv_cosim.execution import memory
+
+    assert memory.limit_bytes(None) == (memory.machine_ram() or 0) // 2
+    assert memory.limit_bytes(0) == 0 and memory.limit_bytes(2) == 2 << 20

@@ -20,7 +20,9 @@ Design:
   worker a few ctypes stores per instance and step.
 * **pipe**: the worker sends JSON lines -- messages to print (``emit``) and its final summary;
   EOF on the pipe wakes the supervisor at once when the worker ends.
-* **watching** (every ``poll`` seconds): ``simulation.step_timeout`` -- the macro step counter
+* **watching** (every ``poll`` seconds): ``simulation.memory_limit`` -- the worker's resident
+  memory is over it (:mod:`pppauv_cosim.execution.memory`): the worker is killed;
+  ``simulation.step_timeout`` -- the macro step counter
   (or, before the loop, the phase/instance pair) has not moved for that long: the worker is
   killed (SIGKILL); ``simulation.timeout`` -- a stop request first (the worker stops cleanly at
   the next macro step and writes its results itself), SIGKILL after ``grace`` seconds if it is
@@ -444,7 +446,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
     import the run layer); ``early``: the heartbeat of the signal handler that was in place
     before (a stop signal it caught is handled as one that arrives now)."""
-    from . import heartbeat as HB, reaper, slots as S
+    from . import heartbeat as HB, memory, reaper, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
@@ -484,6 +486,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
             from .observers import ProgressLines
 
             lines = ProgressLines(system.scenario.stem, sim.start, sim.step, sim.n_steps)
+        mem_limit = memory.limit_bytes(getattr(sim, "memory_limit", None))
         run_code = HB.PHASES.index("run")
         shut_code = HB.PHASES.index("shutdown")
         writing_code = HB.PHASES.index("writing results")
@@ -554,6 +557,12 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                                   f"interrupted ({name}{' twice' if handled else ''}): the "
                                   "worker was killed")
                     handled = sigs.count
+                if killed is None and mem_limit:
+                    rss = memory.rss_bytes(pid)
+                    if rss is not None and rss > mem_limit:
+                        killed = ("memory_limit", {"limit_bytes": mem_limit, "rss_bytes": rss,
+                                                   "limit": memory.describe(sim.memory_limit)},
+                                  None)
                 if killed is None and sim.step_timeout and phase in watched \
                         and now - last_change > sim.step_timeout:
                     killed = ("step_timeout", {"limit_s": sim.step_timeout,
@@ -785,6 +794,9 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
         if kind == "step_timeout":
             text = (f"step_timeout: no progress for more than simulation.step_timeout = "
                     f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")
+        elif kind == "memory_limit":
+            text = (f"memory_limit: the worker process used {how['rss_bytes'] / (1 << 20):.0f} "
+                    f"MiB, more than {how['limit']} {doing}{where}; the worker was killed")
         elif kind == "timeout":
             text = (f"timeout: the run took longer than simulation.timeout = {how['limit_s']} s "
                     f"of wall time and did not stop within {how['grace_s']} s ({doing}{where}); "

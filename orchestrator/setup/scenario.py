@@ -77,6 +77,8 @@ SIMULATION = {
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
     "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
                                          "of an instance) [s], 0 = none"),
+    "memory_limit": Field("number", None, "resident memory of the worker process [MiB], 0 = "
+                                          "none (default: half the machine's RAM)"),
     "real_time": Field("number", 0.0, "pace the run: simulated time advances at real_time x "
                                       "wall-clock time (0 = as fast as possible)"),
     "input_derivatives": Field("str", "auto", "first-order FMI input derivatives where the source "
@@ -182,6 +184,7 @@ class SimulationSpec:
     real_time: float = 0.0          # pacing factor, 0 = none (execution.pacing)
     input_derivatives: str = "auto"
     master: str = "auto"
+    memory_limit: float | None = None   # MiB; None = half the RAM (execution.memory)
 
 
 @dataclass
@@ -218,7 +221,7 @@ class Scenario:
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
                            "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
                            "step_timeout": sim.step_timeout, "n_steps": sim.n_steps,
-                           "master": sim.master},
+                           "master": sim.master, "memory_limit": sim.memory_limit},
             "fmus": dict(self.fmus),
             "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
                               "start": dict(i.start)} for n, i in self.instances.items()},
@@ -824,12 +827,17 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
         if sim[k] < 0:
             raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
                           f"write e.g. {k} = 60")
+    ml = sim["memory_limit"]
+    if ml is not None and not (math.isfinite(ml) and 0 <= ml <= 1 << 40):
+        raise ctx.err("simulation.memory_limit", f"must be a number of MiB >= 0 (0 = none), got "
+                      f"{ml}", "write e.g. memory_limit = 4096")
     oi = sim["output_interval"]
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
                        step_timeout=sim["step_timeout"], real_time=sim["real_time"],
-                       input_derivatives=sim["input_derivatives"], master=sim["master"])
+                       input_derivatives=sim["input_derivatives"], master=sim["master"],
+                       memory_limit=ml)
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 
