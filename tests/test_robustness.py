@@ -486,3 +486,94 @@ def test_memory_limit_is_checked_at_setup(tmp_path, loop):
 
     assert memory.limit_bytes(None) == (memory.machine_ram() or 0) // 2
     assert memory.limit_bytes(0) == 0 and memory.limit_bytes(2) == 2 << 20
+
+
+# ----------------------------------------------------------------------------------------------
+# wrong data
+
+
+@needs_cc
+def test_a_model_description_with_two_variables_of_one_name_is_refused(tmp_path, fixture_fmus):
+    fmu = hostile_fmu(tmp_path / "fmu", duplicate="y")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    for sub in (["check"], []):
+        rc, _, err = cli(*sub, p, "-q") if not sub else cli(*sub, p)
+        assert rc == 2, err
+        (line,) = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+        assert "declares the variable 'y' twice" in line and "unique" in line, line
+    assert not (tmp_path / "runs").exists()
+
+
+def _overflow_toml(fx, runs, extra=""):
+    """plant.u = 1e308 * ctrl.y: a finite gain on a finite output gives -inf."""
+    return f"""
+[simulation]
+stop = 1.0
+step = 0.1
+[fmus]
+gain = "{fx['FixtureGain']}"
+integ = "{fx['FixtureIntegrator']}"
+[instances.ctrl]
+fmu = "gain"
+parameters = {{ k = -2.0 }}
+[instances.plant]
+fmu = "integ"
+parameters = {{ x0 = 1.0 }}
+[[connections]]
+from = "plant.x"
+to = "ctrl.u"
+[[connections]]
+from = "ctrl.y"
+to = "plant.u"
+{extra}
+[outputs]
+directory = "{runs}"
+"""
+
+
+@pytest.mark.parametrize("master", ["python", "compiled"])
+def test_a_gain_that_overflows_an_input_is_named_as_that_input(tmp_path, fixture_fmus, master):
+    extra = "gain = 1e308\n"         # goes into the second connection (ctrl.y -> plant.u)
+    p = write(tmp_path, _overflow_toml(fixture_fmus, tmp_path / "runs", extra))
+    for x0, t_fail in ((1.0, 0.0), (1e-10, 0.1)):     # in the initialization, in the loop
+        out = tmp_path / f"o-{x0}"
+        rc, _, err = cli(p, "-q", "--in-process", "--no-postprocess", "--out", out,
+                         "--set", f'simulation.master="{master}"',
+                         "--set", f"instances.plant.parameters.x0={x0}")
+        assert rc == 1, err
+        st = status(out)
+        assert (st["kind"], st["instance"], st["variable"]) == ("non_finite", "plant", "u"), st
+        assert "non-finite input" in st["message"], st["message"]
+        assert st["time"] == pytest.approx(t_fail) and st["how"]["direction"] == "input"
+        if t_fail:
+            assert st["master"] == master, st
+
+
+def test_a_scale_event_that_overflows_an_input_is_named_as_that_input(tmp_path, fixture_fmus):
+    extra = ('\n[[events]]\ntime = 0.3\ntarget = "plant.u"\naction = "scale"\n'
+             'value = 1e308\n')
+    p = write(tmp_path, _overflow_toml(fixture_fmus, tmp_path / "runs", extra))
+    rc, _, err = cli(p, "-q", "--in-process", "--no-postprocess", "--out", tmp_path / "o")
+    assert rc == 1, err
+    st = status(tmp_path / "o")
+    assert (st["kind"], st["instance"], st["variable"]) == ("non_finite", "plant", "u"), st
+    assert "non-finite input" in st["message"] and st["time"] >= 0.3 - 1e-9
+
+
+@needs_cc
+def test_a_truncated_shared_library_is_refused_at_check(tmp_path, fixture_fmus):
+    import zipfile
+
+    good = hostile_fmu(tmp_path / "fmu")
+    bad = tmp_path / "truncated.fmu"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename.endswith(".so"):
+                data = data[: len(data) // 2]
+            dst.writestr(info.filename, data)
+    p = write(tmp_path, hostile_toml(bad, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    rc, _, err = cli("check", p)
+    assert rc == 2 and "a truncated ELF file" in err, err

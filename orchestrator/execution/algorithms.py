@@ -63,6 +63,11 @@ def _set_inputs(s, t):
     scenario events first lets their manipulator rewrite the buffers (execution.events)."""
     if s.manip is not None:
         s.manip(s, t)
+    rb = s.ribuf
+    if rb is not None:
+        x = sum(rb[:])
+        if x - x != 0.0:
+            raise_nonfinite_input(s, t)
     comp = s.comp
     for fn, vr, n, buf in s.ins:
         st = fn(comp, vr, n, buf)
@@ -93,6 +98,13 @@ def _read_outputs(s, t):
         x = sum(rb[:])
         if x - x != 0.0:
             raise_nonfinite(s, rb, t)
+
+
+def raise_nonfinite_input(s, t):
+    """Name the first non-finite Real input of ``s`` about to be set at ``t``."""
+    for i, v in enumerate(s.ribuf):
+        if not math.isfinite(v):
+            raise _NonFinite(s, s.rinames[i], v, t, what="input")
 
 
 def raise_nonfinite(s, rb, t):

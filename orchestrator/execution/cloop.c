@@ -167,7 +167,7 @@ typedef struct {
 #define CL_TEXT_W 32
 
 enum { CL_OK = 0, CL_STOP = 1, CL_FMI = 2, CL_NONFINITE = 3, CL_NONFINITE_REC = 4,
-       CL_STEP_TIMEOUT = 5, CL_TEXT_FULL = 6 };
+       CL_STEP_TIMEOUT = 5, CL_TEXT_FULL = 6, CL_NONFINITE_IN = 7 };
 enum { CALL_SET = 0, CALL_DOSTEP = 1, CALL_GET = 2, CALL_GET_REC = 3, CALL_DGET = 4,
        CALL_DSET = 5 };
 
@@ -233,9 +233,24 @@ static int call_io(cl_ctx *C, int si, int a, int b, int call, double t, cl_resul
     return 0;
 }
 
+/* the Real inputs (io kind 0) must be finite before they are set (a gain or offset can
+ * overflow a finite output); the first one that is not fills r (CL_NONFINITE_IN) */
 static int set_inputs(cl_ctx *C, int si, double t, cl_result *r)
 {
     const cl_slot *s = &C->slots[si];
+    for (int i = s->in0; i < s->in1; i++) {
+        const cl_io *io = &C->io[i];
+        if (io->kind != 0)
+            continue;
+        const double *b = (const double *)io->buf;
+        for (size_t j = 0; j < io->n; j++) {
+            if (!isfinite(b[j])) {
+                r->code = CL_NONFINITE_IN; r->slot = si; r->var = (int)j; r->value = b[j];
+                r->t = t;
+                return 1;
+            }
+        }
+    }
     return call_io(C, si, s->in0, s->in1, CALL_SET, t, r);
 }
 

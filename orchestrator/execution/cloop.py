@@ -125,7 +125,8 @@ class _Result(ctypes.Structure):
                 ("pad", _c_int), ("text_len", _c_size_t)]
 
 
-CL_OK, CL_STOP, CL_FMI, CL_NONFINITE, CL_NONFINITE_REC, CL_STEP_TIMEOUT, CL_TEXT_FULL = range(7)
+(CL_OK, CL_STOP, CL_FMI, CL_NONFINITE, CL_NONFINITE_REC, CL_STEP_TIMEOUT, CL_TEXT_FULL,
+ CL_NONFINITE_IN) = range(8)
 _KIND = {"R": 0, "I": 1, "B": 2}
 _GET_OF_KIND = {code: _alg.GET_NAMES[k] for k, code in _KIND.items()}
 
@@ -322,9 +323,10 @@ class CompiledLoop:
             dv0 = len(dtgt)
             dtgt.extend(dv.get(id(s), []))
             in0 = len(ios)
-            for fn, vr, n, buf in s.ins:
+            for fn, vr, n, buf in s.ins:     # kind: the Real inputs are checked before the set
                 ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
-                               buf=ctypes.addressof(buf), kind=0, slot=i))
+                               buf=ctypes.addressof(buf), kind=0 if buf is s.ribuf else 1,
+                               slot=i))
             in1 = out0 = len(ios)
             for fn, vr, n, buf, k in s.outs:
                 ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
@@ -520,6 +522,9 @@ class CompiledLoop:
         if code == CL_NONFINITE:
             s = slots[r.slot]
             raise _NonFinite(s, s.rnames[r.var], r.value, r.t)
+        if code == CL_NONFINITE_IN:
+            s = slots[r.slot]
+            raise _NonFinite(s, s.rinames[r.var], r.value, r.t, what="input")
         if code == CL_NONFINITE_REC:
             j = m._rec_perm_index(r.var)
             raise _NonFinite(slots[r.slot], m.system.signals[j].var.name, r.value, r.t)
@@ -537,7 +542,8 @@ class CompiledLoop:
             m.steps_done = mm
             if mm > 0:
                 m.time = t0 + mm * h if (mm % rec == 0 or mm == n) else t0 + (mm - 1) * h
-        elif code == CL_NONFINITE or (code == CL_FMI and r.call != 3):   # inside step r.m
+        elif code in (CL_NONFINITE, CL_NONFINITE_IN) or (code == CL_FMI and r.call != 3):
+            # inside step r.m
             m.steps_done = r.m
             m.time = t0 + r.m * h
         else:       # a step completed (sampled or not), or the recording after it failed

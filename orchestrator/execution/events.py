@@ -27,7 +27,7 @@ May import: execution.slots.
 """
 from __future__ import annotations
 
-from .slots import _KIND_OF, _StepFail
+from .slots import _KIND_OF, _NonFinite, _StepFail
 
 #: the file in the run folder
 EVENTS_CSV = "events.csv"
@@ -130,6 +130,8 @@ class EventManipulator:
                 if mode is not None:
                     buf[tg.idx] = y
             elif y != tg.last and y is not None:
+                if tg.kind == "R" and y - y != 0.0:      # inf or nan: never set
+                    raise _NonFinite(s, tg.name, y, t, what="input")
                 tg.val_arr[0] = y
                 fn = s.set_fns[tg.kind]
                 st = fn(s.comp, tg.vr_arr, 1, tg.val_arr)

@@ -107,6 +107,11 @@ class _Compiled(_alg.Algorithm):
         return f"{self._names(ns, 'f', raw)}({c}, {v}, {n}, {b})"
 
     def _sets(self, ns, s, sk, ck, out, indent):
+        if s.ribuf is not None:
+            rb = self._names(ns, "b", s.ribuf)
+            out.append(f"{indent}x = sum({rb}[:])")
+            out.append(f"{indent}if x - x != 0.0:")
+            out.append(f"{indent}    nonfinite_in({sk}, t)")
         for fn, vr, nv, buf in s.ins:
             out.append(f"{indent}st = {self._call(ns, fn, s, vr, nv, buf)}")
             out.append(f"{indent}if st:")
@@ -137,7 +142,8 @@ class _Compiled(_alg.Algorithm):
 
     def _namespace(self, master):
         have_beat = getattr(master, "beat", None) is not None and hasattr(_hb, "HB_INST")
-        ns = {"StepFail": _slots.check_status, "nonfinite": _alg.raise_nonfinite, "__builtins__": __builtins__,
+        ns = {"StepFail": _slots.check_status, "nonfinite": _alg.raise_nonfinite,
+              "nonfinite_in": _alg.raise_nonfinite_input, "__builtins__": __builtins__,
               "c_double": ctypes.c_double, "fmi2True": ctypes.c_int(1)}
         if have_beat:
             ns["beat"] = master.beat

@@ -196,7 +196,7 @@ class Master:
             c0 = len(ds._in[k])
             for c in conns:
                 ss.add_out(k, c.src_var.vr, c.src_var.name)
-                ds.add_in(k, c.dst_var.vr)
+                ds.add_in(k, c.dst_var.vr, c.dst_var.name)
             b, c1 = a + len(conns), c0 + len(conns)
             gains = [c.gain for c in conns]
             offs = [c.offset for c in conns]
@@ -397,11 +397,13 @@ class Master:
                 how={"call": e.func, "fmi_status": _status_name(e.status)},
                 **self._slot_fields(e.slot))
         except _NonFinite as e:
+            te = self.t0 if e.t is None else e.t       # None: during initialization
             failure = RunFailure(
-                f"{e.slot.name}.{e.var} is {e.value!r} at t = {e.t!r} (non-finite output)",
-                variable=e.var, time=e.t, value=e.value, kind="non_finite",
+                f"{e.slot.name}.{e.var} is {e.value!r} at t = {te!r} (non-finite {e.what}"
+                + (", not set" if e.what == "input" else "") + ")",
+                variable=e.var, time=te, value=e.value, kind="non_finite",
                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
-                how={"value": repr(e.value)}, **self._slot_fields(e.slot))
+                how={"value": repr(e.value), "direction": e.what}, **self._slot_fields(e.slot))
         except RunFailure as e:
             failure = e
             if failure.phase is None:

@@ -148,8 +148,11 @@ def warning_summary(slots) -> tuple:
 
 
 class _NonFinite(Exception):
-    def __init__(self, slot, var, value, t):
-        self.slot, self.var, self.value, self.t = slot, var, value, t
+    """A non-finite Real ``var`` of ``slot`` at ``t``: an output read, or an ``input`` about to
+    be set (a connection's gain/offset or a scenario event made it overflow)."""
+
+    def __init__(self, slot, var, value, t, what="output"):
+        self.slot, self.var, self.value, self.t, self.what = slot, var, value, t, what
 
 
 def timeout_failure(limit, t):
@@ -191,12 +194,15 @@ class Slot:
         self._out = {"R": [], "I": [], "B": []}
         self._out_names = {"R": [], "I": [], "B": []}
         self._in = {"R": [], "I": [], "B": []}
+        self._in_names = {"R": [], "I": [], "B": []}
         self.links = []          # feedthrough links: (dst_buf, c, d, src_buf, a, b, gains, offsets)
         self.snap_links = []     # snapshot links (read at the start of the macro step)
         self.outs = []           # (fn, vr_arr, n, buf, kind)
         self.ins = []            # (fn, vr_arr, n, buf)
         self.rbuf = None         # Real output buffer (for the finite check)
         self.rnames = []
+        self.ribuf = None        # Real input buffer (checked before every set)
+        self.rinames = []
         self.out_bufs = {}
         self.in_bufs = {}
         self.do_step = None
@@ -209,8 +215,9 @@ class Slot:
         self._out_names[kind].append(name)
         return len(self._out[kind]) - 1
 
-    def add_in(self, kind, vr) -> int:
+    def add_in(self, kind, vr, name=None) -> int:
         self._in[kind].append(vr)
+        self._in_names[kind].append(name if name is not None else f"vr {vr}")
         return len(self._in[kind]) - 1
 
     def finalize(self, fmu):
@@ -238,6 +245,9 @@ class Slot:
         if self._out["R"]:
             self.rbuf = self.out_bufs["R"]
             self.rnames = list(self._out_names["R"])
+        if self._in["R"]:
+            self.ribuf = self.in_bufs["R"]
+            self.rinames = list(self._in_names["R"])
         # resolve link buffers now that every slot has buffers (done by the master)
 
     def make_getter(self, vars_):

@@ -134,9 +134,10 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                           f"({limits.describe('MAX_MODEL_DESCRIPTION_BYTES')})",
                           "check the FMU, or raise the limit if it is really that big")
             xml = zf.read("modelDescription.xml")
-            heads = {}
+            heads, sizes = {}, {}
             for n in names:     # the first bytes of every binary (checked below)
                 if n.startswith("binaries/") and not n.endswith("/"):
+                    sizes[n] = zf.getinfo(n).file_size
                     with zf.open(n) as fh:
                         heads[n] = fh.read(4096)
     except ScenarioError:
@@ -183,12 +184,17 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{have_txt})",
                   "compile it for " + plat + (" (it ships sources: fmpy compile)" if srcs else
                                               " or use an FMU built for this platform"))
-    problem = _binary_problem(heads.get(binary, b""), plat)
+    problem = _binary_problem(heads.get(binary, b""), plat, size=sizes.get(binary))
     if problem:
         raise err(f"{shown}: {binary} is not a shared library for {plat} ({problem})",
                   "re-export the FMU for this platform")
     variables = {}
     for v in md.modelVariables:
+        if v.name in variables:
+            raise err(f"{shown}: modelDescription.xml declares the variable '{v.name[:200]}' "
+                      f"twice (value references {variables[v.name].vr} and "
+                      f"{v.valueReference})", "variable names must be unique (FMI 2.0); fix or "
+                      "re-export the FMU")
         t = v.type
         dt = v.declaredType
         unit = getattr(v, "unit", None) or (getattr(dt, "unit", None) if dt is not None else None)
@@ -236,11 +242,13 @@ def _machine() -> str:
     return platform.machine().lower()
 
 
-def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str | None:
+def _binary_problem(head: bytes, plat: str, machine: str | None = None,
+                    size: int | None = None) -> str | None:
     """Why ``head`` (the first bytes of the FMU's binary) cannot be this platform's shared
     library, or None. Cheap magic-number and architecture checks (ELF ``e_machine``, Mach-O
     ``cputype``, PE ``Machine``), no loading. ``machine``: ``platform.machine()`` (default: this
-    one); an unknown machine skips the architecture check."""
+    one); an unknown machine skips the architecture check. ``size``: the binary's size (an ELF
+    file whose program or section header table lies past its end is truncated)."""
     import struct
 
     want = _ARCH.get((machine or _machine()).lower())
@@ -259,7 +267,7 @@ def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str |
             if em != want[0]:
                 return (f"an ELF shared object for {_ELF_NAMES.get(em, f'e_machine {em}')}, "
                         f"this machine is {_ELF_NAMES.get(want[0], machine or _machine())}")
-        return None
+        return _elf_truncated(head, bits, order, size)
     if plat.startswith("darwin"):
         magics = {b"\xcf\xfa\xed\xfe": "<", b"\xce\xfa\xed\xfe": "<",
                   b"\xfe\xed\xfa\xcf": ">", b"\xfe\xed\xfa\xce": ">"}
@@ -289,6 +297,27 @@ def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str |
                     return (f"a Windows DLL for {_PE_NAMES.get(mach, f'Machine {mach:#x}')}, "
                             f"this machine is {_PE_NAMES.get(want[2], machine or _machine())}")
         return None
+    return None
+
+
+def _elf_truncated(head: bytes, bits, order: str, size) -> str | None:
+    """The ELF header's program and section header tables must end within the file."""
+    import struct
+
+    if size is None:
+        return None
+    if bits == 64 and len(head) >= 64:
+        phoff, shoff = struct.unpack(order + "QQ", head[32:48])
+        phent, phnum, shent, shnum = struct.unpack(order + "HHHH", head[54:62])
+    elif bits == 32 and len(head) >= 52:
+        phoff, shoff = struct.unpack(order + "II", head[28:36])
+        phent, phnum, shent, shnum = struct.unpack(order + "HHHH", head[42:50])
+    else:
+        return f"a truncated ELF file ({size} bytes)"
+    end = max(phoff + phent * phnum if phnum else 0, shoff + shent * shnum if shnum else 0)
+    if end > size:
+        return (f"a truncated ELF file: its headers reach byte {end}, the file has {size} "
+                "bytes")
     return None
 
 
