@@ -207,8 +207,8 @@ def test_bad_parameters_are_errors_with_the_twins_message(fmus, params, word):
         assert msgs[NAME] == msgs[TWIN]
 
 
-def test_floor_refusal_at_first_step(fmus):
-    f = Inst(fmus[NAME], "floor").start({"rho_inf_x": 5e-5})
+def test_floor_refusal_at_first_step_with_floor_policy_error(fmus):
+    f = Inst(fmus[NAME], "floor").start({"rho_inf_x": 5e-5, "floor_policy": "error"})
     assert status(f.fmu.doStep, 0.0, 0.01) == 3
     assert "rho_inf[0] (x) = 5e-05 violates" in f.errors()[-1] and "P2" in f.errors()[-1]
     f.free()

@@ -561,9 +561,13 @@ def test_parameter_table_matches_the_fmu(lib, fmus):
     cc = CCore(lib, {})
     for name, v in fmu.items():
         assert names[name] == v.type[0], name
-    # defaults: a C core built from its defaults equals one built from the FMU start values
+    # defaults: a C core built from its defaults (ControllerConfig's) equals one built from the
+    # FMU start values, but for the one the FMU sets apart (pppauv_pp_controller.FMU_START)
+    assert fmu["floor_policy"].start == "raise" and ControllerConfig().floor_policy == "error"
     starts = {}
     for name, v in fmu.items():
+        if name == "floor_policy":
+            continue
         s = v.start
         starts[name] = (s if v.type == "String" else (s in ("true", "1", True)) if v.type == "Boolean"
                         else int(s) if v.type == "Integer" else float(s))

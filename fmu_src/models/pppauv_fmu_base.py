@@ -2,8 +2,15 @@
 
 What pythonfmu 0.7.0 does not do and this base adds (see ../shared/HOSTS.md):
 
-* units: ``UnitDefinitions`` and a ``unit`` on every Real, ``min``/``max`` where declared;
-* ``<InitialUnknowns>`` in the ModelStructure, so ``fmpy validate`` is clean;
+* units: ``UnitDefinitions`` (each unit with its SI ``<BaseUnit>`` exponents, so a tool can check
+  and convert connections) and a ``unit`` on every Real, ``min``/``max`` where declared;
+* a ``DefaultExperiment`` (:data:`DEFAULT_EXPERIMENT`) a host can use as it is;
+* ``<InitialUnknowns>`` in the ModelStructure, so ``fmpy validate`` is clean, and true
+  ``dependencies``: ``feedthrough = False`` declares outputs that no input changes without a
+  doStep, :meth:`PppauvSlave._initial_dependencies` what the outputs depend on in initialization;
+* a ``pppauv-cosim`` VendorAnnotation (:meth:`PppauvSlave.annotation`): the allowed values of the
+  String parameters with a fixed set (``choices``) and, for a sampled block (``sampled``), that
+  its outputs after doStep(t, h) are computed from the inputs at t;
 * a real get/set FMU state: the subclass lists its internal state and the base restores it
   together with every variable value (pythonfmu's default restores nothing);
 * no Python exception ever crosses into the C layer from ``exit_initialization_mode`` or
@@ -24,9 +31,17 @@ import sys
 import traceback
 
 from pythonfmu import Fmi2Slave, Fmi2Causality, Fmi2Variability, Real, Integer, Boolean, String
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 _INF = math.inf
+
+#: the DefaultExperiment of every block: 1000 steps of 0.01 s, so a host that derives its step
+#: from it (FMPy's simulate_fmu: stepSize unless the run would exceed 1000 output points) steps
+#: with stepSize itself
+DEFAULT_EXPERIMENT = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+#: the name of the VendorAnnotations tool entry
+ANNOTATION_TOOL = "pppauv-cosim"
 
 
 def _tuple_getter(names):
@@ -84,8 +99,16 @@ class PppauvSlave(Fmi2Slave):
     author = "pppauv-cosim"
     license = "MIT"
     version = "0.1.0"
-    #: whether outputs depend directly on inputs (False: outputs are states / functions of time)
+    default_experiment = DEFAULT_EXPERIMENT
+    #: whether outputs depend directly on inputs (False: no output changes without a doStep --
+    #: states, functions of time, or values sampled at the step start)
     feedthrough = True
+    #: the outputs after doStep(t, h) are computed from the inputs at t and held over the step (a
+    #: sampled controller): a Gauss-Seidel master passes them on within the same macro step
+    sampled = False
+    #: String parameter -> its allowed values (checked by the model and, from the annotation, by
+    #: a host's setup)
+    choices: dict = {}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -126,16 +149,29 @@ class PppauvSlave(Fmi2Slave):
     # ------------------------------------------------------------------ model description
     def to_xml(self, model_options=dict()):
         from xml.etree.ElementTree import Element, SubElement
+        from pppmath.units import BASE_SYMBOLS, base_unit   # build time only (see use_this_bundle)
+
         root = super().to_xml(model_options)
         # UnitDefinitions right after CoSimulation (FMI 2.0 schema order)
         units = sorted({m["unit"] for m in self._meta.values() if m["unit"]})
         if units:
             ud = Element("UnitDefinitions")
             for u in units:
-                SubElement(ud, "Unit", {"name": u})
+                exps = base_unit(u)
+                if exps is None:
+                    raise ValueError(f"{type(self).__name__}: unit {u!r} has no known SI base "
+                                     "units (pppmath/units.py)")
+                unit = SubElement(ud, "Unit", {"name": u})
+                SubElement(unit, "BaseUnit", {k: str(exps[k]) for k in BASE_SYMBOLS if k in exps})
             children = list(root)
             idx = [i for i, c in enumerate(children) if c.tag == "CoSimulation"][0] + 1
             root.insert(idx, ud)
+        ann = self.annotation()
+        if ann is not None:     # VendorAnnotations: after DefaultExperiment, before ModelVariables
+            va = Element("VendorAnnotations")
+            SubElement(va, "Tool", {"name": ANNOTATION_TOOL}).append(ann)
+            idx = [i for i, c in enumerate(root) if c.tag == "ModelVariables"][0]
+            root.insert(idx, va)
         mv = root.find("ModelVariables")
         for sv in mv.findall("ScalarVariable"):
             meta = self._meta.get(sv.get("name"))
@@ -159,9 +195,34 @@ class PppauvSlave(Fmi2Slave):
                 unk.set("dependencies", "")   # outputs are states or functions of time only
         if outs is not None and len(outs):
             init = SubElement(ms, "InitialUnknowns")
+            deps = self._initial_dependencies()
+            index = {sv.get("name"): str(k) for k, sv in
+                     enumerate(mv.findall("ScalarVariable"), start=1)}
+            name_of = {i: n for n, i in index.items()}
             for unk in outs:
-                SubElement(init, "Unknown", {"index": unk.get("index")})
+                attrs = {"index": unk.get("index")}
+                if deps is not None:
+                    attrs["dependencies"] = " ".join(
+                        sorted((index[n] for n in deps.get(name_of[unk.get("index")], ())), key=int))
+                SubElement(init, "Unknown", attrs)
         return root
+
+    def annotation(self):
+        """The ``<Block>`` element of the pppauv-cosim VendorAnnotation, or None (nothing to say).
+        Children: one ``<Choice variable= values=>`` per entry of ``choices`` (values separated
+        by spaces); attribute ``sampled="true"`` for a sampled block."""
+        from xml.etree.ElementTree import Element, SubElement
+        if not self.choices and not self.sampled:
+            return None
+        el = Element("Block", {"sampled": "true" if self.sampled else "false"})
+        for name, values in self.choices.items():
+            SubElement(el, "Choice", {"variable": name, "values": " ".join(values)})
+        return el
+
+    def _initial_dependencies(self):
+        """{output name: names it depends on in initialization mode} for every output, or None
+        (undeclared: an output may depend on every known)."""
+        return None
 
     # ------------------------------------------------------------------ FMI life cycle
     def _error(self, msg, sticky=True):
@@ -246,7 +307,17 @@ class PppauvSlave(Fmi2Slave):
         return True
 
     def terminate(self):
-        self._phase = "terminated"
+        """fmi2Terminate: legal after initialization (step complete, or a step or the
+        initialization failed), as in the native twins' FMI 2.0 state machine. Anywhere else the
+        call is refused with an error-status log line and changes nothing (pythonfmu 0.7.0
+        returns fmi2OK for it: an exception here would be fmi2Fatal)."""
+        if self._phase == "step" or self._failed is not None:
+            self._phase = "terminated"
+            return
+        state = {"instantiated": "instantiated", "initialization": "initialization mode",
+                 "terminated": "terminated"}.get(self._phase, self._phase)
+        self._error(f"fmi2Terminate is not allowed in state '{state}' (FMI 2.0 co-simulation "
+                    "state machine)", sticky=False)
 
     def reset(self):
         """fmi2Reset: back to the instantiated state with the start values."""

@@ -17,6 +17,7 @@ class OceanDisturbance(PppauvSlave):
 
     description = "Unknown perturbations U_d of paper sec. 6.1 / 6.3 on eta_ddot (SPEC §8)"
     feedthrough = False
+    choices = {"profile": PROFILES}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -10,13 +10,16 @@ and ``inverse_model`` ('full' exact inverse, or 'inertia' = M_nom ν̇_des only,
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import fields
 from operator import itemgetter
+
+from pythonfmu.enums import Fmi2Status
 
 from pppauv_fmu_base import PppauvSlave, ModelError, use_this_bundle
 
 use_this_bundle(__file__)   # before the pppmath imports (see pppauv_fmu_base)
-from pppmath.channel_core import (ControllerConfig, ControllerCore, tracking_errors,
+from pppmath.channel_core import (CHOICES, ControllerConfig, ControllerCore, tracking_errors,
                                   FMU_PARAMETER_NAMES as FMU_NAME, config_from_fmu)
 from pppmath.interface import CHANNELS as CH, ETA, NU, TAU, ETA_UNITS, NU_UNITS, ACC_UNITS, TAU_UNITS
 from pppmath.envelope import validate_parameters
@@ -79,13 +82,18 @@ PARAM_DOC = {
     "rearm": ("", "re-arm a channel whose error leaves the envelope (SPEC §9 P4)"),
     "Ud_dot_max": ("1", "sup|dUd/dt| of channel {ch} used for the rho_inf floor (SPEC §9 P2)"),
     "floor_ks": ("1", "safety factor k_s of the rho_inf floor (SPEC §9 P2)"),
-    "floor_policy": ("", "rho_inf below the P2 floor: error | warn | off"),
+    "floor_policy": ("", "rho_inf below the P2 floor for the step in use (SPEC §9 P2, §13.2): raise "
+                     "(default: raised to the floor, rho0 with auto_rho0, one warning) | error "
+                     "(doStep refused) | warn | off"),
     "eso_zero_init": ("", "ESO starts from x_hat = 0 (SPEC literal) instead of the first measurement"),
     "inverse_model": ("", "feedback-linearization inverse: full (exact inverse of the nominal model, "
                       "SPEC §1) | inertia (tau = M_nom J^-1 (U - Jdot nu) only; Coriolis, damping, "
                       "lift, restoring forces and current are left to the observer, SPEC §12.2)"),
 }
 _CMP_DOC = "comparison law gain (SPEC §6.2)"
+#: FMU start values that differ from ControllerConfig's defaults: a host that chooses its own
+#: step gets rho_inf raised to the floor instead of a refused doStep (SPEC §13.2)
+FMU_START = {"floor_policy": "raise"}
 
 
 def _kind(val):
@@ -105,7 +113,11 @@ class PPController(PppauvSlave):
 
     description = ("Prescribed-performance fast terminal sliding-mode controller with finite-time "
                    "disturbance observer and exact feedback linearization (SPEC §1, §3-§9)")
-    feedthrough = True
+    # no output changes without a doStep: doStep(t, h) computes them from the inputs at t and
+    # holds them over the step (in initialization mode e_* follow the inputs: _initial_dependencies)
+    feedthrough = False
+    sampled = True
+    choices = {FMU_NAME.get(k, k): v for k, v in CHOICES.items()}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -149,7 +161,7 @@ class PPController(PppauvSlave):
         # every ControllerConfig field as a parameter
         defaults = ControllerConfig()
         for f in fields(ControllerConfig):
-            val = getattr(defaults, f.name)
+            val = FMU_START.get(f.name, getattr(defaults, f.name))
             unit, desc = PARAM_DOC.get(f.name, ("1", _CMP_DOC))
             if isinstance(val, list):
                 per = ETA_UNITS if f.name == "rho_inf" else ACC_UNITS
@@ -209,6 +221,13 @@ class PPController(PppauvSlave):
         # host (Jacobi ones included) starts from the same, host-independent values
         self._preview()
 
+    def _initial_dependencies(self):
+        """In initialization mode e_c follows the inputs c and c_d (_preview); every other output
+        keeps its start value until the first doStep."""
+        deps = {n: () for n in self._meta if self._meta[n]["causality"] == "output"}
+        deps.update({f"e_{c}": (c, f"{c}_d") for c in CH})
+        return deps
+
     def _preview(self):
         e, _ = tracking_errors(self._z1(), [0.0] * 5, self._z1d(), [0.0] * 5)
         self.__dict__.update(zip(OUT_E, e))
@@ -222,12 +241,15 @@ class PPController(PppauvSlave):
     def _step(self, t, h):
         core = self._core
         if self._validated_h != h:
-            problems = core.validate(h)
+            with warnings.catch_warnings():     # logged below; never printed by the host
+                warnings.simplefilter("ignore")
+                problems = core.validate(h)
             if problems:
                 raise ModelError("infeasible configuration for step h = %g s: %s"
                                  % (h, "; ".join(problems)))
             for w in core.validation_warnings:
-                self.log(f"[{self.instance_name}] warning: {w}")
+                self.log(f"[{self.instance_name}] warning: {w}",
+                         Fmi2Status.warning if self.floor_policy == "raise" else Fmi2Status.ok)
             self._validated_h = h
         tau, U, res, U_applied = self._control(t)
         self._core.advance(U_applied, h)
@@ -290,6 +312,7 @@ class PPController(PppauvSlave):
     # ------------------------------------------------------------------ FMU state
     def _internal_state(self):
         return {"core": self._core.get_state() if self._core is not None else None,
+                "rho_inf": self._core.rho_inf if self._core is not None else None,
                 "validated_h": self._validated_h}
 
     def _restore_internal_state(self, st):
@@ -298,4 +321,6 @@ class PPController(PppauvSlave):
                 self._core, self._veh = self._build()
                 self._inertia = self._core.cfg.inverse_model == "inertia"
             self._core.set_state(st["core"])
+            if st.get("rho_inf") is not None:
+                self._core.set_rho_inf(st["rho_inf"])
         self._validated_h = st["validated_h"]

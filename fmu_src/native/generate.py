@@ -7,8 +7,11 @@ ModelStructure.  None of that is typed here: :func:`twin` instantiates the twin'
 (in a child interpreter, so that its modules never enter the calling process) and returns its own
 ``to_xml()`` (the XML the pythonfmu FMU ships, UnitDefinitions and InitialUnknowns included)
 together with the exact start values of its attributes; the generator copies the twin's
-``UnitDefinitions``, ``ModelVariables`` and ``ModelStructure`` elements verbatim and writes a new
-header (model identifier, GUID, capabilities) around them.
+``UnitDefinitions``, ``ModelVariables`` and ``ModelStructure`` elements verbatim, and its ``DefaultExperiment`` and
+``VendorAnnotations`` (the block's string choices, whether it is sampled) when it has them, and
+writes a new header (model identifier, GUID, capabilities) around them. A block added to the
+registry thus gets the twin's units (with their BaseUnits), dependencies, DefaultExperiment and
+choices without a line here.
 
 * :func:`twin(spec)` -> :class:`Twin` -- the twin's variables (``Twin.variables``: one
   :class:`Variable` per ScalarVariable, value-reference order);
@@ -188,10 +191,15 @@ def model_description(spec, tw: Twin, guid: str, generation_time: str = "") -> s
     cats = ET.SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES:
         ET.SubElement(cats, "Category", {"name": name, "description": text})
-    start, stop, step = spec.default_experiment
-    ET.SubElement(root, "DefaultExperiment", {"startTime": repr(float(start)),
-                                              "stopTime": repr(float(stop)),
-                                              "stepSize": repr(float(step))})
+    if getattr(spec, "default_experiment", None) is not None:
+        start, stop, step = spec.default_experiment
+        ET.SubElement(root, "DefaultExperiment", {"startTime": repr(float(start)),
+                                                  "stopTime": repr(float(stop)),
+                                                  "stepSize": repr(float(step))})
+    elif src.find("DefaultExperiment") is not None:
+        root.append(copy.deepcopy(src.find("DefaultExperiment")))
+    if src.find("VendorAnnotations") is not None:
+        root.append(copy.deepcopy(src.find("VendorAnnotations")))
     root.append(copy.deepcopy(src.find("ModelVariables")))
     root.append(copy.deepcopy(src.find("ModelStructure")))
     ET.indent(root, "  ")

@@ -30,6 +30,16 @@ __all__ = ["ControllerConfig", "ControllerCore", "StepResult", "tracking_errors"
 
 from .interface import CHANNELS  # noqa: E402  (x y z theta psi, FMU-CONTRACT)
 
+#: what validate(h) does with a configured rho_inf below the P2 floor for step h (SPEC §9 P2,
+#: §13.2): raise it to the floor (one warning) | refuse | warn | skip the check
+FLOOR_POLICIES = ("raise", "error", "warn", "off")
+#: performance function kinds (SPEC §3)
+PERFORMANCE_KINDS = ("improved", "exponential")
+#: ControllerConfig field -> its allowed values (the String parameters with a fixed set)
+CHOICES = {"law": LAW_NAMES, "pp_variant": PP_VARIANTS, "observer": OBSERVER_NAMES,
+           "performance": PERFORMANCE_KINDS, "floor_policy": FLOOR_POLICIES,
+           "inverse_model": INVERSE_MODELS}
+
 
 def _five(v) -> list[float]:
     if isinstance(v, (int, float)):
@@ -61,7 +71,8 @@ class ControllerConfig:
         auto_rho0 (P1);  rearm (P4).
     ρ∞ floor (SPEC §9 P2)
         Ud_dot_max: sup|U̇d| per channel;  Ud_max: sup|Ud| per channel or None (used for the residual
-        model of the observers);  floor_ks (k_s = 2);  floor_policy: 'error' | 'warn' | 'off'.
+        model of the observers);  floor_ks (k_s = 2);  floor_policy: 'raise' | 'error' | 'warn' | 'off' (:data:`FLOOR_POLICIES`;
+        'raise': ρ∞ below the floor for the step in use is raised to it, SPEC §13.2).
     Comparison laws (SPEC §6.2)
         aftsmc_*, ftsmc_*, ntsmc_* as in the SPEC table.
     Inverse (SPEC §1, §12.2; used by the controller FMU and run_auv_loop, not by the core)
@@ -219,8 +230,9 @@ class ControllerCore:
         if cfg.inverse_model not in INVERSE_MODELS:
             raise ValueError(f"inverse_model = {cfg.inverse_model!r} is not one of "
                              f"{INVERSE_MODELS} (SPEC §12.2)")
-        if cfg.floor_policy not in ("error", "warn", "off"):
-            raise ValueError(f"floor_policy = {cfg.floor_policy!r} is not one of 'error', 'warn', 'off'")
+        if cfg.floor_policy not in FLOOR_POLICIES:
+            raise ValueError(f"floor_policy = {cfg.floor_policy!r} is not one of 'raise', 'error', "
+                             "'warn', 'off'")
         self.cfg = cfg
         self._rho0 = _five(cfg.rho0)
         self._rho_inf = _five(cfg.rho_inf)
@@ -232,6 +244,9 @@ class ControllerCore:
                             channel=i)
             for i in range(5)
         ]
+        if cfg.performance not in PERFORMANCE_KINDS:    # make_performance's message, at once
+            raise ValueError(f"performance kind = {cfg.performance!r} is not one of 'improved', "
+                             "'exponential' (SPEC §3)")
         self.law = cfg.law
         self.variant = cfg.pp_variant
         self.compensate = bool(cfg.compensate)
@@ -287,13 +302,59 @@ class ControllerCore:
                 if solver_abs_err is not None and ri < 100.0 * solver_abs_err:
                     msgs.append(f"rho_inf[{i}] ({CHANNELS[i]}) = {ri!r} violates 'rho_inf >= 100 x "
                                 f"solver absolute error' = {100.0 * solver_abs_err:g} (SPEC §9 P2)")
-            if c.floor_policy == "error":
+            if c.floor_policy == "raise":
+                msgs = self._raise_to_floor(h, fl, solver_abs_err, probs)
+            elif c.floor_policy == "error":
                 probs.extend(msgs)
-            else:
-                self.validation_warnings = msgs
-                for msg in msgs:
-                    warnings.warn(msg, RuntimeWarning, stacklevel=2)
+                msgs = []
+            self.validation_warnings = msgs
+            for msg in msgs:
+                warnings.warn(msg, RuntimeWarning, stacklevel=2)
         return probs
+
+    def _raise_to_floor(self, h, fl, solver_abs_err, probs) -> list[str]:
+        """floor_policy 'raise' (SPEC §13.2): every channel whose rho_inf lies below the floor
+        ``fl`` for step h (or below 100x the solver error) gets rho_inf = that bound; with
+        auto_rho0, rho0 follows (at least 2 rho_inf, P1). Returns the one warning naming the
+        channels, the step and the new values ([] when nothing was raised); a raise that would
+        reach a fixed rho0 (auto_rho0 off) is a problem appended to ``probs`` instead."""
+        c = self.cfg
+        raised = []
+        for i, (ri, fi) in enumerate(zip(self._rho_inf, fl)):
+            need = fi
+            if solver_abs_err is not None:
+                need = max(need, 100.0 * solver_abs_err)
+            if not ri < need * (1.0 - FLOOR_RTOL):
+                continue
+            if not c.auto_rho0 and not self._rho0[i] > need:
+                probs.append(f"rho_inf[{i}] ({CHANNELS[i]}) = {ri!r} raised to the P2 floor "
+                             f"{need:.4g} for h = {h:g} s would reach rho0 = {self._rho0[i]!r} "
+                             "(auto_rho0 off; SPEC §9 P2, §13.2)")
+                continue
+            raised.append((i, ri, need))
+        if probs or not raised:
+            return []
+        for i, _, need in raised:
+            self._rho_inf[i] = need
+            self.envelopes[i].raise_rho_inf(need)
+        return [f"floor_policy 'raise': rho_inf below the P2 floor for h = {h:g} s (observer "
+                f"{c.observer!r}, delta = {c.delta:g}, k_s = {c.floor_ks:g}) raised to it: "
+                + ", ".join(f"rho_inf_{CHANNELS[i]} {ri:.4g} -> {need:.4g}" for i, ri, need in raised)
+                + (" (rho0 follows: auto_rho0)" if c.auto_rho0 else "") + " (SPEC §13.2)"]
+
+    @property
+    def rho_inf(self) -> list[float]:
+        """The rho_inf in use per channel (the configured ones unless floor_policy 'raise' raised
+        them)."""
+        return list(self._rho_inf)
+
+    def set_rho_inf(self, values) -> None:
+        """Restore :attr:`rho_inf` (part of an FMU state with floor_policy 'raise')."""
+        for i, v in enumerate(values):
+            v = float(v)
+            if v != self._rho_inf[i]:
+                self._rho_inf[i] = v
+                self.envelopes[i].raise_rho_inf(v)
 
     # -- counters ----------------------------------------------------------------------------
     @property

@@ -269,6 +269,18 @@ class EnvelopeChannel:
     state_size = len(_STATE)
 
     # -- helpers -----------------------------------------------------------------------------
+    def raise_rho_inf(self, rho_inf: float) -> None:
+        """Use ``rho_inf`` from now on (the controller's floor_policy 'raise', SPEC §13.2). An
+        armed channel keeps t0 and rebuilds its performance function, rho0 raised with
+        auto_rho0 to at least 2 rho_inf (P1)."""
+        self.rho_inf = float(rho_inf)
+        if self.armed:
+            if self.auto_rho0 and self.rho0_eff < 2.0 * self.rho_inf:
+                self.rho0_eff = 2.0 * self.rho_inf
+            self.perf = self._make_perf(self.rho0_eff)
+            self._gmax = None
+            self._band = None
+
     def _make_perf(self, rho0):
         return make_performance(self.kind, rho0, self.rho_inf, self.sigma, self.t_f)
 

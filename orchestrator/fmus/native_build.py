@@ -76,7 +76,7 @@ class NativeFmu:
     can_interpolate_inputs: bool = False
     max_output_derivative_order: int = 0
     description: str = ""            # appended to the twin's description
-    default_experiment: tuple = (0.0, 100.0, 0.01)
+    default_experiment: tuple | None = None   # (start, stop, step); None: the twin's
     exclude: tuple = ("c_host.c",)   # C files of the folder that are not part of the FMU
 
     @property

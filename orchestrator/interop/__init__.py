@@ -4,5 +4,5 @@
 * :mod:`.crosscheck` -- fmi-cross-check submissions for the built FMUs (``pppauv-cosim crosscheck``).
 
 (Reading SSP packages is part of setup: :mod:`pppauv_cosim.setup.ssp`.)
-May import: errors, setup, execution.run, fmus; lxml, fmpy.
+May import: errors, setup, execution.run, fmus, fmu_src.pppmath (units); lxml, fmpy.
 """

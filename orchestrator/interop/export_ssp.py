@@ -41,6 +41,8 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+from pppauv_cosim.fmu_src.pppmath.units import base_unit  # noqa: F401 (also this module's API)
+
 from ..errors import EXIT_OK, EXIT_SETUP, ScenarioError
 from ..setup.events import event_table
 
@@ -59,31 +61,6 @@ _SSP_TYPE = {"Real": "Real", "Integer": "Integer", "Enumeration": "Integer", "Bo
              "String": "String"}
 _KIND = {"input": "input", "output": "output", "parameter": "parameter",
          "calculatedParameter": "calculatedParameter"}
-
-# SI base-unit exponents of the unit symbols our FMUs (and most others) use
-_BASE = {"m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "rad": {"rad": 1}, "A": {"A": 1},
-         "K": {"K": 1}, "mol": {"mol": 1}, "cd": {"cd": 1}, "N": {"kg": 1, "m": 1, "s": -2},
-         "W": {"kg": 1, "m": 2, "s": -3}, "J": {"kg": 1, "m": 2, "s": -2}, "Hz": {"s": -1},
-         "Pa": {"kg": 1, "m": -1, "s": -2}, "1": {}}
-_FACTOR = re.compile(r"^([A-Za-z]+|1)(-?\d+)?$")
-
-
-def base_unit(unit: str) -> dict | None:
-    """'kg.m2/rad2' -> {'kg': 1, 'm': 2, 'rad': -2}; None if a symbol is unknown."""
-    if not unit:
-        return None
-    out: dict = {}
-    for i, part in enumerate(unit.split("/")):
-        sign = 1 if i == 0 else -1
-        for factor in part.split("."):
-            m = _FACTOR.match(factor.strip())
-            if not m or m.group(1) not in _BASE:
-                return None
-            e = int(m.group(2) or 1)
-            for sym, k in _BASE[m.group(1)].items():
-                out[sym] = out.get(sym, 0) + sign * e * k
-    return {k: v for k, v in out.items() if v}
-
 
 def _q(prefix, tag):
     return f"{{{NS[prefix]}}}{tag}"

@@ -105,7 +105,14 @@ def _check_pp_controller(system, inst):
 
 
 def _check_floor(system, inst, core):
+    """The P2 floor for the instance's step. floor_policy 'raise' (the FMU's default: it raises
+    rho_inf to the floor itself when a host chooses a larger step, SPEC §13.2) is checked as
+    'error': a scenario states its step, so a shortfall is reported before the run."""
+    import dataclasses
+
     h = system.simulation.step * inst.rate
+    if core.cfg.floor_policy == "raise":
+        core = ControllerCore(dataclasses.replace(core.cfg, floor_policy="error"))
     for problem in core.validate(h):
         name = _fmu_name_of(problem)
         if name and name.startswith("rho_inf"):
@@ -162,7 +169,7 @@ def _check_real_floor(system, inst, cfg, h):
                + (", use observer = 'ftsmdo_implicit'" if cfg.observer == "ftsmdo_explicit" else
                   ", use a smaller step")
                + " or set floor_policy = 'warn' to run anyway (re-arms expected)")
-        if cfg.floor_policy == "error":
+        if cfg.floor_policy in ("error", "raise"):
             raise system.error(_key(inst, f"rho_inf_{c0}"), msg, fix)
         system.warn(f"{system.file}: {_key(inst, f'rho_inf_{c0}')}: {msg}")
     if short:

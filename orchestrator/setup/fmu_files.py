@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS
+
 from .. import limits
 from . import archives
 from .archives import sha256_file  # noqa: F401 (re-exported)
@@ -48,9 +50,16 @@ class FmuInfo:
     fmi_version: str
     generation_tool: str | None
     variables: dict        # name -> Variable (modelDescription order)
-    no_feedthrough: set    # output names declared with dependencies=""
+    no_feedthrough: set    # output names declared with dependencies="" (not of a sampled block)
     model_description: Any = field(repr=False, default=None)
     validation_warning: str | None = None
+    #: String parameter -> its allowed values (the pppauv-cosim VendorAnnotation's Choice table)
+    choices: dict = field(default_factory=dict)
+    #: the block's outputs after doStep(t, h) are computed from its inputs at t (annotation)
+    sampled: bool = False
+    #: unit name -> (SI base-unit exponents kg m s A K mol cd rad, factor, offset) of the
+    #: modelDescription's UnitDefinitions (units without a BaseUnit are left out)
+    base_units: dict = field(default_factory=dict)
 
     def outputs(self):
         return [v for v in self.variables.values() if v.causality == "output"]
@@ -60,6 +69,30 @@ class FmuInfo:
 
 
 
+
+
+#: the VendorAnnotations tool entry of the built-in FMUs (fmu_src/models/pppauv_fmu_base.py)
+ANNOTATION_TOOL = "pppauv-cosim"
+
+
+def _annotation(xml: bytes) -> tuple[dict, bool]:
+    """(choices, sampled) of the pppauv-cosim VendorAnnotation ({} and False without one)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError:
+        return {}, False
+    for tool in root.findall("VendorAnnotations/Tool"):
+        if tool.get("name") != ANNOTATION_TOOL:
+            continue
+        block = tool.find("Block")
+        if block is None:
+            break
+        choices = {c.get("variable"): tuple(c.get("values", "").split())
+                   for c in block.findall("Choice") if c.get("variable")}
+        return choices, block.get("sampled") == "true"
+    return {}, False
 
 
 def _fmpy_platform():
@@ -202,15 +235,26 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                                      variability=v.variability or "continuous",
                                      initial=v.initial, unit=unit, start=_parse_start(v, t),
                                      min=vmin, max=vmax, description=v.description, items=items)
+    choices, sampled = _annotation(xml)
     no_ft = set()
     for o in md.outputs or []:
-        if o.dependencies is not None and len(o.dependencies) == 0:
+        # a sampled block's outputs do not change without a doStep either, but after doStep(t, h)
+        # they are the values computed from the inputs at t: the master passes them on in the
+        # same macro step (the controller -> plant link of a Gauss-Seidel step)
+        if o.dependencies is not None and len(o.dependencies) == 0 and not sampled:
             no_ft.add(o.variable.name)
+    base_units = {}
+    for u in md.unitDefinitions or []:
+        b = u.baseUnit
+        if u.name and b is not None:
+            base_units[u.name] = (tuple(int(getattr(b, k)) for k in BASE_SYMBOLS),
+                                  float(b.factor), float(b.offset))
     info = FmuInfo(key=key, spec=spec, path=path, builtin=builtin, sha256=sha256_file(path),
                    model_name=md.modelName, model_identifier=mid, guid=md.guid,
                    fmi_version=md.fmiVersion, generation_tool=md.generationTool,
                    variables=variables, no_feedthrough=no_ft, model_description=md,
-                   validation_warning=warn)
+                   validation_warning=warn, choices=choices, sampled=sampled,
+                   base_units=base_units)
     return info
 
 

@@ -373,6 +373,13 @@ def build_system(scenario: Scenario, log=None) -> System:
                 raise scenario.error(key, f"causality mismatch: '{var_name}' of {fmu.model_name} "
                                      f"is {_article(var.causality)}, not a parameter", hint)
             value = _coerce(var, value, lambda m, h=None, k=key: scenario.error(k, m, h))
+            allowed = fmu.choices.get(var_name)
+            if allowed and value not in allowed:
+                raise scenario.error(key, f"{var_name} = {value!r} is not a choice of "
+                                     f"{fmu.model_name}", "use one of "
+                                     + ", ".join(repr(a) for a in allowed)
+                                     + "".join("; " + d for d in
+                                               [did_you_mean(str(value), allowed)] if d))
             params.append(Setting(var, value, key))
         for var_name, value in spec.start.items():
             key = spec.start_keys.get(var_name, f"{spec.key}.start.{var_name}")
@@ -443,10 +450,8 @@ def build_system(scenario: Scenario, log=None) -> System:
         if st != "Real" and (gain != 1.0 or offset != 0.0):
             raise scenario.error(key, f"gain/offset need Real variables; '{sref}' is {sv.type}",
                                  "remove gain and offset")
-        if sv.unit and dv.unit and sv.unit != dv.unit and not has_gain:
-            raise scenario.error(key, f"unit mismatch: '{sref}' is in {sv.unit}, '{dref}' in "
-                                 f"{dv.unit}", "add gain = <factor> to convert (an explicit "
-                                 "gain, even 1.0, accepts the connection)")
+        if sv.unit and dv.unit and not has_gain:
+            _check_units(scenario, key, sref, sv, src.fmu, dref, dv, dst.fmu)
         taken[dkey] = key
         connections.append(Connection(src.name, sv, dst.name, dv, gain, offset, key,
                                       feedthrough=sv.name not in src.fmu.no_feedthrough))
@@ -588,6 +593,31 @@ def infer_vehicles(instances: dict, connections: list) -> list:
         out.append(VehicleSpec(name=plant, plant=plant, controller=ctrl, reference=ref,
                                disturbance=dist))
     return out
+
+
+def _check_units(scenario, key, sref, sv, sfmu, dref, dv, dfmu):
+    """A connection between two units: the same when both FMUs declare them with equal SI
+    BaseUnits (exponents, factor, offset), whatever their names; without BaseUnits, when the
+    names are equal. Else one line naming both units and the gain (and offset) that converts."""
+    a = (getattr(sfmu, "base_units", None) or {}).get(sv.unit)
+    b = (getattr(dfmu, "base_units", None) or {}).get(dv.unit)
+    if a is not None and b is not None:
+        if a == b:
+            return
+        what = f"unit mismatch: '{sref}' is in {sv.unit}, '{dref}' in {dv.unit}"
+        if a[0] != b[0]:
+            raise scenario.error(key, what + " (other SI base units)",
+                                 "connect variables of the same quantity, or add gain = <factor> "
+                                 "to force it (an explicit gain, even 1.0, accepts the connection)")
+        gain = a[1] / b[1]
+        offset = (a[2] - b[2]) / b[1]
+        raise scenario.error(key, what + " (same SI base units, other scale)",
+                             f"add gain = {gain!r}" + (f", offset = {offset!r}" if offset else "")
+                             + " to convert")
+    if sv.unit != dv.unit:
+        raise scenario.error(key, f"unit mismatch: '{sref}' is in {sv.unit}, '{dref}' in "
+                             f"{dv.unit}", "add gain = <factor> to convert (an explicit "
+                             "gain, even 1.0, accepts the connection)")
 
 
 def compute_order(names: list, connections: list, plants: set, breaks: list, warnings: list,

@@ -12,7 +12,8 @@
  *   exitInitializationMode: every parameter -> PpcConfig by its FMU name (the core's parameter
  *     table, ppc_param_name), ppc_initialize (SPEC §9 P8 validation with the twin's messages,
  *     naming the parameter and the SPEC rule; unknown law / observer / inverse_model ...), then
- *     no parameter may be NaN or infinite; the e_* outputs show the initial tracking error;
+ *     no parameter may be NaN or infinite; the e_* outputs show the initial tracking error
+ *     (in initialization mode they follow the inputs set so far, as the twin's);
  *   doStep(t, h): ppc_do_step (P2 floor check when h changes, theta guard, errors, observer,
  *     envelope, law, inverse, saturation, observer fed the applied U) -> outputs; the envelope
  *     counters change only with an event (logged as the twin logs it).
@@ -111,6 +112,8 @@ static void publish_counts(Fmi2Slave *s, const PpcCore *core) {
     }
 }
 
+static void ctrl_preview(Fmi2Slave *s);
+
 static fmi2Status ctrl_initialize(Fmi2Slave *s) {
     CtrlData *d = (CtrlData *)s->data;
     PpcConfig cfg;
@@ -127,13 +130,17 @@ static fmi2Status ctrl_initialize(Fmi2Slave *s) {
         if (semi) *semi = '\0';          /* the twin names the first one */
         return fmi2_fail(s, "initialization failed: %s", msg);
     }
-    /* PPController._preview: the initial tracking error; tau, U, ... stay 0 */
+    ctrl_preview(s);     /* the initial tracking error; tau, U, ... stay 0 */
+    return fmi2OK;
+}
+
+/* PPController._preview: in initialization mode e_* follow the inputs set so far */
+static void ctrl_preview(Fmi2Slave *s) {
     double z1[5], z1d[5], zero[5] = {0, 0, 0, 0, 0}, e[5], ed[5];
     read5(s, IN_ETA, z1);
     read5(s, IN_Z1D, z1d);
     ppc_tracking_errors(z1, zero, z1d, zero, e, ed);
     write5(s, OUT_E, e);
-    return fmi2OK;
 }
 
 static fmi2Status ctrl_step(Fmi2Slave *s, double t, double h) {
@@ -151,11 +158,12 @@ static fmi2Status ctrl_step(Fmi2Slave *s, double t, double h) {
     if (ppc_do_step(&d->core, t, h, eta, nu, z1d, z2d, zdd, &out, msg, sizeof msg, warn,
                     sizeof warn) != 0)
         return ppc_repr(t, ts, sizeof ts), fmi2_fail(s, "t = %s: %s", ts, msg);
-    if (validated != h && warn[0]) {     /* floor warnings (floor_policy 'warn'), once per h */
+    if (validated != h && warn[0]) {     /* floor warnings ('warn', 'raise'), once per h */
+        const fmi2Status level = d->core.floor_policy == PPC_FLOOR_RAISE ? fmi2Warning : fmi2OK;
         for (char *line = warn, *next; line && *line; line = next) {
             next = strchr(line, '\n');
             if (next) *next++ = '\0';
-            fmi2_log(s, fmi2OK, "warning: %s", line);
+            fmi2_log(s, level, "warning: %s", line);
         }
     }
     write5(s, OUT_TAU, out.tau);
@@ -181,5 +189,6 @@ const Fmi2Model fmi2_model = {
     FMI2_GENERATED_FIELDS,
     .data_size = sizeof(CtrlData),
     .initialize = ctrl_initialize,
+    .preview = ctrl_preview,
     .do_step = ctrl_step,
 };

@@ -611,20 +611,20 @@ static void env_reset(PpcCore *C, int i) {
 
 static void env_make_perf(PpcCore *C, int i) {
     PpcEnv *E = &C->env[i];
-    perf_make(&E->perf, C->performance == PPC_PERF_IMPROVED, E->rho0_eff, C->cfg.rho_inf[i],
+    perf_make(&E->perf, C->performance == PPC_PERF_IMPROVED, E->rho0_eff, C->rho_inf[i],
               C->cfg.sigma, C->cfg.t_f);
 }
 
 static double env_rho0_for(const PpcCore *C, int i, double e) {
     const PpcConfig *g = &C->cfg;
-    double m = g->rho0, b, c = 2.0 * g->rho_inf[i];
+    double m = g->rho0, b, c = 2.0 * C->rho_inf[i];
     if (g->auto_rho0) {
         b = fabs(e) / g->w0;
         if (b > m) m = b;
         if (c > m) m = c;
         return m;
     }
-    b = g->rho_inf[i];
+    b = C->rho_inf[i];
     return b > m ? b : m;
 }
 
@@ -1071,7 +1071,7 @@ static const char *const VARIANTS[] = {"exact", "paper62"};
 static const char *const OBSERVERS[] = {"ftsmdo_implicit", "ftsmdo_explicit", "smdo", "eso",
                                         "none"};
 static const char *const PERFS[] = {"improved", "exponential"};
-static const char *const FLOORS[] = {"error", "warn", "off"};
+static const char *const FLOORS[] = {"error", "warn", "off", "raise"};   /* PPC_FLOOR_* */
 static const char *const INVERSES[] = {"full", "inertia"};
 
 static void py_str_repr(const char *s, char *buf, size_t n) { snprintf(buf, n, "'%s'", s); }
@@ -1111,9 +1111,9 @@ int ppc_init(PpcCore *C, const PpcConfig *cfg, char *msg, size_t n) {
         set_msg(msg, n, "inverse_model = %s is not one of ('full', 'inertia') (SPEC §12.2)", rs);
         return -1;
     }
-    if ((C->floor_policy = index_of(g->floor_policy, FLOORS, 3)) < 0) {
+    if ((C->floor_policy = index_of(g->floor_policy, FLOORS, 4)) < 0) {
         py_str_repr(g->floor_policy, rs, sizeof rs);
-        set_msg(msg, n, "floor_policy = %s is not one of 'error', 'warn', 'off'", rs);
+        set_msg(msg, n, "floor_policy = %s is not one of 'raise', 'error', 'warn', 'off'", rs);
         return -1;
     }
     /* observers (make_observer: the gains the chosen observer uses) */
@@ -1160,7 +1160,7 @@ int ppc_init(PpcCore *C, const PpcConfig *cfg, char *msg, size_t n) {
             return -1;
         }
     }
-    /* make_performance raises at the first arming in Python; here at once, same text */
+    /* as ControllerCore.__init__ (make_performance's text) */
     if ((C->performance = index_of(g->performance, PERFS, 2)) < 0) {
         py_str_repr(g->performance, rs, sizeof rs);
         set_msg(msg, n, "performance kind = %s is not one of 'improved', 'exponential' (SPEC §3)",
@@ -1173,6 +1173,7 @@ int ppc_init(PpcCore *C, const PpcConfig *cfg, char *msg, size_t n) {
         set_msg(msg, n, "nominal vehicle (nom_*): the mass matrix is singular");
         return -1;
     }
+    for (int i = 0; i < 5; ++i) C->rho_inf[i] = g->rho_inf[i];
     ppc_reset(C);
     return 0;
 }
@@ -1202,7 +1203,53 @@ void ppc_reset(PpcCore *C) {
     C->nevents = 0;
 }
 
-int ppc_validate(const PpcCore *C, double h, double solver_abs_err, char *msg, size_t n,
+/* EnvelopeChannel.raise_rho_inf */
+static void env_raise_rho_inf(PpcCore *C, int i, double rho_inf) {
+    PpcEnv *E = &C->env[i];
+    C->rho_inf[i] = rho_inf;
+    if (E->armed != 0.0) {
+        if (C->cfg.auto_rho0 && E->rho0_eff < 2.0 * rho_inf) E->rho0_eff = 2.0 * rho_inf;
+        env_make_perf(C, i);
+    }
+}
+
+/* ControllerCore._raise_to_floor: the one warning into W, or problems into M */
+static void raise_to_floor(PpcCore *C, double h, const double fl[5], double solver_abs_err,
+                           Msgs *M, Msgs *W) {
+    const PpcConfig *c = &C->cfg;
+    int idx[5], nr = 0;
+    double old[5], need[5];
+    for (int i = 0; i < 5; ++i) {
+        double ri = C->rho_inf[i], nd = fl[i];
+        if (solver_abs_err >= 0.0 && 100.0 * solver_abs_err > nd) nd = 100.0 * solver_abs_err;
+        if (!(ri < nd * (1.0 - FLOOR_RTOL))) continue;
+        if (!c->auto_rho0 && !(c->rho0 > nd)) {
+            char rs[40], r0[40];
+            ppc_repr(ri, rs, sizeof rs);
+            ppc_repr(c->rho0, r0, sizeof r0);
+            msgs_add(M, "rho_inf[%d] (%s) = %s raised to the P2 floor %.4g for h = %g s would "
+                     "reach rho0 = %s (auto_rho0 off; SPEC §9 P2, §13.2)", i, CH[i], rs, nd, h, r0);
+            continue;
+        }
+        idx[nr] = i; old[nr] = ri; need[nr] = nd; ++nr;
+    }
+    if (M->count > 0 || nr == 0) return;
+    char os[64], list[512];
+    size_t k = 0;
+    list[0] = '\0';
+    for (int j = 0; j < nr; ++j) {
+        env_raise_rho_inf(C, idx[j], need[j]);
+        k += (size_t)snprintf(list + k, k < sizeof list ? sizeof list - k : 0, "%srho_inf_%s %.4g -> %.4g",
+                              j ? ", " : "", CH[idx[j]], old[j], need[j]);
+        if (k >= sizeof list) k = sizeof list - 1;
+    }
+    py_str_repr(c->observer, os, sizeof os);
+    msgs_add(W, "floor_policy 'raise': rho_inf below the P2 floor for h = %g s (observer %s, "
+             "delta = %g, k_s = %g) raised to it: %s%s (SPEC §13.2)", h, os, c->delta,
+             c->floor_ks, list, c->auto_rho0 ? " (rho0 follows: auto_rho0)" : "");
+}
+
+int ppc_validate(PpcCore *C, double h, double solver_abs_err, char *msg, size_t n,
                  char *warn, size_t nw, int *nwarn) {
     const PpcConfig *c = &C->cfg;
     Msgs M = {msg, n, 0, "; "};
@@ -1223,9 +1270,14 @@ int ppc_validate(const PpcCore *C, double h, double solver_abs_err, char *msg, s
         double fl[5];
         ppc_floor(C, h, fl);
         Msgs W = {warn, nw, 0, "\n"};
+        if (C->floor_policy == PPC_FLOOR_RAISE) {
+            raise_to_floor(C, h, fl, solver_abs_err, &M, &W);
+            if (nwarn) *nwarn = W.count;
+            return M.count;
+        }
         Msgs *dst = C->floor_policy == PPC_FLOOR_ERROR ? &M : &W;
         for (int i = 0; i < 5; ++i) {
-            double ri = c->rho_inf[i], fi = fl[i];
+            double ri = C->rho_inf[i], fi = fl[i];
             char rs[40], os[64];
             ppc_repr(ri, rs, sizeof rs);
             py_str_repr(c->observer, os, sizeof os);

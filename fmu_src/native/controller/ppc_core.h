@@ -36,7 +36,7 @@ enum { PPC_LAW_PP = 0, PPC_LAW_AFTSMC, PPC_LAW_FTSMC, PPC_LAW_NTSMC };
 enum { PPC_VAR_EXACT = 0, PPC_VAR_PAPER62 };
 enum { PPC_OBS_IMPLICIT = 0, PPC_OBS_EXPLICIT, PPC_OBS_SMDO, PPC_OBS_ESO, PPC_OBS_NONE };
 enum { PPC_PERF_IMPROVED = 0, PPC_PERF_EXPONENTIAL };
-enum { PPC_FLOOR_ERROR = 0, PPC_FLOOR_WARN, PPC_FLOOR_OFF };
+enum { PPC_FLOOR_ERROR = 0, PPC_FLOOR_WARN, PPC_FLOOR_OFF, PPC_FLOOR_RAISE };
 enum { PPC_INV_FULL = 0, PPC_INV_INERTIA };
 enum { PPC_EV_VIOLATION = 0, PPC_EV_MARGIN_EXIT, PPC_EV_DELTA_FALLBACK, PPC_EV_INFEASIBLE };
 
@@ -105,6 +105,7 @@ typedef struct {
     double M[5][5], Minv[5][5], mass;
     PpcObs obs[5];
     PpcEnv env[5];
+    double rho_inf[5];              /* in use: cfg.rho_inf, raised by floor_policy 'raise' */
     double validated_h;             /* the step h validated last (0: none) */
     int nevents;                    /* events of the last step */
     PpcEvent events[PPC_MAX_EVENTS];
@@ -117,7 +118,8 @@ typedef struct {
 } PpcOut;
 
 /* ---- configuration ---------------------------------------------------------------------- */
-/* defaults = ControllerConfig() + the PPController FMU's start values */
+/* defaults = ControllerConfig() (the PPController FMU's start values but floor_policy, whose
+ * FMU start value is 'raise': pppauv_pp_controller.FMU_START) */
 void ppc_config_default(PpcConfig *cfg);
 /* set a parameter by its PPController FMU name; 0 = ok, -1 unknown name, -2 wrong kind */
 int ppc_config_set_real(PpcConfig *cfg, const char *name, double v);
@@ -138,8 +140,9 @@ int ppc_init(PpcCore *core, const PpcConfig *cfg, char *msg, size_t n);
 int ppc_initialize(PpcCore *core, const PpcConfig *cfg, char *msg, size_t n);
 void ppc_reset(PpcCore *core);
 /* ControllerCore.validate(h): problems "; "-joined in msg (return count); floor warnings
- * (floor_policy 'warn') "\n"-joined in warn (count in *nwarn); solver_abs_err < 0 = None */
-int ppc_validate(const PpcCore *core, double h, double solver_abs_err, char *msg, size_t n,
+ * (floor_policy 'warn'; with 'raise' the one warning naming the raised channels, whose rho_inf
+ * is raised to the floor) "\n"-joined in warn (count in *nwarn); solver_abs_err < 0 = None */
+int ppc_validate(PpcCore *core, double h, double solver_abs_err, char *msg, size_t n,
                  char *warn, size_t nw, int *nwarn);
 /* P2 floor per channel for step h (ControllerCore.floor) */
 void ppc_floor(const PpcCore *core, double h, double out[5]);

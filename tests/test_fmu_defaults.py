@@ -1,0 +1,320 @@
+"""The FMUs in any FMI tool with that tool's defaults, describing themselves fully.
+
+* every FMU in build/ runs with ``fmpy.simulate_fmu`` and no simulation arguments (no Error), and
+  every native FMU in the C host for 20 steps of its DefaultExperiment's stepSize;
+* the modelDescriptions: a DefaultExperiment, every unit with its SI BaseUnit exponents, true
+  ModelStructure dependencies (the controllers: no output depends on an input after
+  initialization, e_* on their channel in initialization), the pppauv-cosim VendorAnnotation
+  (String choices, sampled); each native FMU carries its twin's;
+* floor_policy 'raise' (the controllers' default, SPEC §13.2): a host's larger step raises
+  rho_inf to the floor with one warning, alike in both twins; 'error' refuses the step;
+* the twins in the FMI 2.0 states: outputs read in initialization mode follow the inputs set so
+  far; fmi2Terminate before initialization is refused;
+* ``check`` refuses a String parameter outside the FMU's choices; connected units are compared by
+  their BaseUnits.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import textwrap
+import xml.etree.ElementTree as ET
+import zipfile
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import c_host as C
+import host_defaults as HD
+from native_util import Inst, status
+from pppauv_cosim.cli import main
+from pppauv_cosim.fmu_src.pppmath.channel_core import CHOICES, FMU_PARAMETER_NAMES
+from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES
+from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS, base_unit
+
+TWINS = {"NativeAuvPlant": "AuvPlant", "NativePPController": "PPController",
+         "NativeFormationReference": "FormationReference",
+         "NativeOceanDisturbance": "OceanDisturbance"}
+NAMES = list(TWINS.values()) + list(TWINS)
+CH = ("x", "y", "z", "theta", "psi")
+WARNING = 1
+
+
+@pytest.fixture(scope="module")
+def built():
+    from pppauv_cosim.fmus.build import ensure_built
+    return ensure_built(names=NAMES, log=None)
+
+
+def _md(path) -> ET.Element:
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def _canon(el: ET.Element) -> bytes:
+    """The element without indentation (text and tail whitespace)."""
+    el = ET.fromstring(ET.tostring(el))
+    for e in el.iter():
+        e.text = (e.text or "").strip() or None
+        e.tail = None
+    return ET.tostring(el)
+
+
+# ------------------------------------------------------------------------ hosts' defaults
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmpy_simulate_fmu_with_its_defaults_reports_no_error(built, name):
+    n, step, errors = HD.fmpy_defaults(built[name])
+    de = HD.default_experiment(built[name])
+    assert not errors, errors[0]
+    assert step == de["stepSize"]                   # FMPy steps with the FMU's own step
+    assert n == round((de["stopTime"] - de["startTime"]) / de["stepSize"]) + 1
+
+
+@pytest.fixture(scope="module")
+def chost(tmp_path_factory):
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc is not installed: cannot build tests/fmu_host/fmu_host.c")
+    return C.compile_host(tmp_path_factory.mktemp("fmu_host") / "fmu_host")
+
+
+@pytest.mark.parametrize("name", list(TWINS))
+def test_c_host_runs_20_default_experiment_steps(built, chost, name, tmp_path):
+    r = HD.c_host_defaults(chost, built[name], tmp_path, n=20)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "steps = 20 of 20, t = 0.2" in r.stdout, r.stdout[-500:]
+
+
+# ------------------------------------------------------------------------ modelDescriptions
+
+@pytest.mark.parametrize("name", NAMES)
+def test_default_experiment_and_base_units(built, name):
+    root = _md(built[name])
+    de = root.find("DefaultExperiment")
+    assert de is not None and float(de.get("stepSize")) > 0.0
+    assert float(de.get("stopTime")) > float(de.get("startTime", "0"))
+    units = root.findall("UnitDefinitions/Unit")
+    declared = {u.get("name") for u in units}
+    used = {sv[0].get("unit") for sv in root.iter("ScalarVariable") if sv[0].get("unit")}
+    assert used and used <= declared
+    for u in units:
+        b = u.find("BaseUnit")
+        assert b is not None, u.get("name")
+        want = base_unit(u.get("name"))
+        assert {k: int(b.get(k, "0")) for k in BASE_SYMBOLS if b.get(k)} == want, u.get("name")
+
+
+def test_the_base_units_of_force_moment_and_rates():
+    assert base_unit("N") == {"kg": 1, "m": 1, "s": -2}
+    assert base_unit("N.m") == {"kg": 1, "m": 2, "s": -2}
+    assert base_unit("rad/s2") == {"rad": 1, "s": -2}
+    assert base_unit("m/s2/s") == {"m": 1, "s": -3}
+    assert base_unit("1") == {} and base_unit("furlong") is None
+
+
+@pytest.mark.parametrize("name", ["PPController", "NativePPController"])
+def test_controller_model_structure_says_what_is_true(built, name):
+    root = _md(built[name])
+    svs = root.findall("ModelVariables/ScalarVariable")
+    names = {str(k): sv.get("name") for k, sv in enumerate(svs, start=1)}
+    outs = root.findall("ModelStructure/Outputs/Unknown")
+    assert outs and all(u.get("dependencies") == "" for u in outs)
+    init = {names[u.get("index")]: u.get("dependencies") for u in
+            root.findall("ModelStructure/InitialUnknowns/Unknown")}
+    for n, deps in init.items():
+        got = sorted(names[i] for i in deps.split()) if deps else []
+        want = sorted([n[2:], n[2:] + "_d"]) if n in {f"e_{c}" for c in CH} else []
+        assert got == want, n
+    block = root.find("VendorAnnotations/Tool[@name='pppauv-cosim']/Block")
+    assert block is not None and block.get("sampled") == "true"
+
+
+def test_no_output_of_the_controller_changes_without_a_do_step(built):
+    """What the declared dependencies rest on: after a step, new inputs change no output."""
+    for name in ("PPController", "NativePPController"):
+        f = Inst(built[name], "dep").start()
+        f.set({"x": 1.0, "x_d": 1.5, "u": 0.2})
+        f.fmu.doStep(0.0, 0.01)
+        before = f.get(*f.outputs)
+        f.set({"x": 3.0, "y": -2.0, "x_d": 0.0, "psi": 0.4, "u": 0.5})
+        assert f.get(*f.outputs) == before, name
+        f.free()
+
+
+def test_native_fmus_carry_their_twins_descriptions(built):
+    for nat, twin in TWINS.items():
+        a, b = _md(built[nat]), _md(built[twin])
+        for tag in ("UnitDefinitions", "DefaultExperiment", "VendorAnnotations", "ModelStructure"):
+            ea, eb = a.find(tag), b.find(tag)
+            assert (ea is None) == (eb is None), (nat, tag)
+            if ea is not None:
+                assert _canon(ea) == _canon(eb), (nat, tag)
+
+
+def test_choices_are_the_math_layers_tables(built):
+    want = {FMU_PARAMETER_NAMES.get(k, k): tuple(v) for k, v in CHOICES.items()}
+    for name in ("PPController", "NativePPController"):
+        block = _md(built[name]).find("VendorAnnotations/Tool/Block")
+        got = {c.get("variable"): tuple(c.get("values").split()) for c in block}
+        assert got == want
+    for name in ("OceanDisturbance", "NativeOceanDisturbance"):
+        block = _md(built[name]).find("VendorAnnotations/Tool/Block")
+        assert {c.get("variable"): tuple(c.get("values").split()) for c in block} == \
+            {"profile": tuple(PROFILES)}
+
+
+@pytest.mark.parametrize("var", sorted(CHOICES))
+def test_both_controller_twins_accept_each_choice_and_refuse_others(built, var):
+    fname = FMU_PARAMETER_NAMES.get(var, var)
+    for name in ("PPController", "NativePPController"):
+        for value in CHOICES[var]:
+            f = Inst(built[name], "c").start({fname: value})
+            assert not f.errors(), (name, value, f.errors())
+            f.free()
+        f = Inst(built[name], "c", logging=True)    # pythonfmu logs only with loggingOn
+        f.fmu.setupExperiment(startTime=0.0)
+        f.fmu.enterInitializationMode()
+        f.set({fname: "no_such_choice"})
+        status(f.fmu.exitInitializationMode)
+        assert any("'no_such_choice'" in m for m in f.errors()), (name, f.errors())
+        f.free()
+
+
+# ------------------------------------------------------------------------ floor_policy
+
+def _floor_run(path, h, params=None, n=20):
+    f = Inst(path, "floor", logging=True).start(params)
+    f.set({"x": 1.0, "x_d": 1.2, "u": 0.1, "psi": 0.2})
+    st = [status(f.fmu.doStep, k * h, h) for k in range(n)]
+    out = f.get(*f.outputs)
+    warns = [m for s, m in f.log if s == WARNING and "floor_policy 'raise'" in m]
+    errs = f.errors()
+    f.free()
+    return st, out, warns, errs
+
+
+@pytest.mark.parametrize("h", [0.16, 0.2])
+def test_floor_policy_raise_is_the_default_and_alike_in_both_twins(built, h):
+    st_p, out_p, w_p, e_p = _floor_run(built["PPController"], h)
+    st_n, out_n, w_n, e_n = _floor_run(built["NativePPController"], h)
+    assert st_p == st_n == [0] * 20 and not e_p and not e_n
+    assert len(w_p) == len(w_n) == 1
+    assert w_p[0].endswith(w_n[0][len("warning: "):])        # the twin prefixes its instance
+    assert f"for h = {h:g} s" in w_n[0] and "rho_inf_x 0.0224 -> " in w_n[0]
+    assert out_p == out_n
+    raised = float(re.search(r"rho_inf_x 0.0224 -> ([0-9.e+-]+)", w_n[0]).group(1))
+    rho_x = out_n[Inst(built["NativePPController"], "r").outputs.index("rho_x")]
+    assert raised > 0.3 and rho_x >= raised      # the envelope decays towards the raised value
+
+
+def test_floor_policy_error_refuses_the_step_in_both_twins(built):
+    st_p, _, _, e_p = _floor_run(built["PPController"], 0.2, {"floor_policy": "error"}, n=1)
+    st_n, _, _, e_n = _floor_run(built["NativePPController"], 0.2, {"floor_policy": "error"}, n=1)
+    assert st_p == [2] and st_n == [3]          # pythonfmu reports a failed step as discard
+    assert "infeasible configuration for step h = 0.2 s" in e_n[-1]
+    assert e_n[-1] in e_p[-1]
+
+
+def test_raised_rho_inf_survives_a_state_round_trip(built):
+    for name in ("PPController", "NativePPController"):
+        a = Inst(built[name], "a").start()
+        a.fmu.doStep(0.0, 0.2)                   # raises rho_inf
+        s = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+        ref = a.drive(0.2, 5, h=0.2)
+        b = Inst(built[name], "b").start()
+        b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(s))
+        assert b.drive(0.2, 5, h=0.2) == ref, name
+        a.free()
+        b.free()
+
+
+# ------------------------------------------------------------------------ FMI 2.0 states
+
+@pytest.mark.parametrize("name", ["PPController", "NativePPController"])
+def test_outputs_in_initialization_mode_follow_the_inputs(built, name):
+    f = Inst(built[name], "init")
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    assert f.get("e_x", "e_psi") == [0.0, 0.0]
+    f.set({"x": 2.0, "x_d": 0.5, "psi": 0.3, "psi_d": 0.1, "y": 7.0})
+    e = f.get("e_x", "e_y", "e_psi", "tau_X")
+    assert e[0] == 1.5 and e[1] == 7.0 and e[2] == pytest.approx(0.2, abs=1e-15) and e[3] == 0.0
+    f.fmu.exitInitializationMode()
+    assert f.get("e_x") == [1.5]
+    f.free()
+
+
+def test_both_controller_twins_give_the_same_outputs_in_initialization_mode(built):
+    got = []
+    for name in ("PPController", "NativePPController"):
+        f = Inst(built[name], "init")
+        f.fmu.setupExperiment(startTime=0.0)
+        f.fmu.enterInitializationMode()
+        f.set({"x": 2.0, "x_d": 0.5, "psi": 3.0, "psi_d": -3.0, "theta": 0.1, "z_d": 4.0})
+        got.append(f.get(*f.outputs))
+        f.free()
+    assert got[0] == got[1]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_terminate_before_initialization_is_refused(built, name):
+    """FMI 2.0 co-simulation: fmi2Terminate is allowed after initialization only. Both twins
+    log the refusal with status error and stay usable; the native FMU answers fmi2Error, the
+    pythonfmu FMU fmi2OK (pythonfmu 0.7.0 can answer it with fmi2Fatal only)."""
+    f = Inst(built[name], "term", logging=True)
+    st = status(f.fmu.terminate)
+    assert st == (3 if name.startswith("Native") else 0)
+    assert any("fmi2Terminate is not allowed in state 'instantiated'" in m for m in f.errors())
+    f.fmu.setupExperiment(startTime=0.0)           # nothing changed: the life cycle goes on
+    f.fmu.enterInitializationMode()
+    f.fmu.exitInitializationMode()
+    f.fmu.doStep(0.0, 0.01)
+    f.fmu.terminate()
+    f.free()
+
+
+# ------------------------------------------------------------------------ setup checks
+
+def test_check_refuses_a_profile_outside_the_fmus_choices(tmp_path, capsys):
+    p = tmp_path / "dist.toml"
+    p.write_text(textwrap.dedent("""
+        [simulation]
+        stop = 1.0
+        step = 0.01
+        [fmus]
+        d = "builtin:NativeOceanDisturbance"
+        [instances.dist]
+        fmu = "d"
+        parameters = { profile = "paper64" }
+        """))
+    assert main(["check", str(p)]) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith(f"error: {p}: instances.dist.parameters.profile: profile = "
+                               "'paper64' is not a choice of NativeOceanDisturbance")
+    assert "use one of 'none', 'paper61', 'paper63'" in lines[0]
+
+
+def test_unit_check_compares_base_units():
+    from pppauv_cosim.errors import ScenarioError
+    from pppauv_cosim.setup.scenario import load_scenario
+    from pppauv_cosim.setup.system import _check_units
+
+    sc = SimpleNamespace(error=lambda key, msg, hint=None: ScenarioError(f"{key}: {msg}; {hint}"))
+    m = ((0, 1, 0, 0, 0, 0, 0, 0), 1.0, 0.0)
+    km = ((0, 1, 0, 0, 0, 0, 0, 0), 1000.0, 0.0)
+    mps = ((0, 1, -1, 0, 0, 0, 0, 0), 1.0, 0.0)
+    a = SimpleNamespace(base_units={"m": m, "meter": m, "km": km, "m/s": mps})
+    var = lambda u: SimpleNamespace(unit=u)  # noqa: E731
+    _check_units(sc, "k", "a.x", var("m"), a, "b.u", var("meter"), a)      # same base units
+    with pytest.raises(ScenarioError, match=r"other scale\); add gain = 1000.0 to convert"):
+        _check_units(sc, "k", "a.x", var("km"), a, "b.u", var("m"), a)
+    with pytest.raises(ScenarioError, match="other SI base units"):
+        _check_units(sc, "k", "a.x", var("m"), a, "b.u", var("m/s"), a)
+    none = SimpleNamespace(base_units={})
+    _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("m"), none)   # names, as before
+    with pytest.raises(ScenarioError, match="unit mismatch"):
+        _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("meter"), none)
+    assert load_scenario  # the module imports cleanly with the check
