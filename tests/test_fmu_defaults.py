@@ -318,3 +318,49 @@ def test_unit_check_compares_base_units():
     with pytest.raises(ScenarioError, match="unit mismatch"):
         _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("meter"), none)
     assert load_scenario  # the module imports cleanly with the check
+
+
+# ------------------------------------------------------------------------ the closed loop
+
+def _formation_native(h, stop, floor_policy=None):
+    import tomllib
+
+    from cosim_util import ROOT_DIR
+    with open(ROOT_DIR / "scenarios" / "formation_native.toml", "rb") as fh:
+        sc = tomllib.load(fh)
+    sc["simulation"].update(stop=stop, step=h, output_interval=max(0.1, h))
+    if floor_policy:
+        sc["formation"]["controller"]["floor_policy"] = floor_policy
+    sc["outputs"] = {"signals": ["*_ctrl.e_*", "*_ctrl.rho_*", "*_ctrl.violations"]}
+    return sc
+
+
+@pytest.mark.parametrize("h", [0.05, 0.1])
+def test_shipped_formation_at_a_larger_step_with_the_raised_floor(built, h, capsys):
+    """The native formation at h = 0.05 and 0.1 s with floor_policy = 'raise' set: the setup
+    warns with the raised values, and every vehicle converges into its raised envelope (no
+    violation; the tracking error of the last 100 s inside rho_inf). Left at the FMU's
+    default the setup check refuses the same step, as with 'error'."""
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.errors import ScenarioError
+    from pppauv_cosim.execution.run import setup
+
+    with pytest.raises(ScenarioError, match="infeasible: rho_inf"):
+        setup(_formation_native(h, 300.0))
+    res = run_scenario(_formation_native(h, 300.0, "raise"), postprocess=False)
+    assert res.ok, res.message
+    raised = [w for w in res.warnings if "floor_policy 'raise'" in w]
+    assert len(raised) == 3 and f"for h = {h:g} s" in raised[0]
+    s = res.series
+    tail = s["time"] >= s["time"][-1] - 100.0
+    rows = []
+    for v in ("leader", "f1", "f2"):
+        assert s[f"{v}_ctrl.violations"][-1] == 0
+        for c in CH:
+            rho = float(s[f"{v}_ctrl.rho_{c}"][-1])
+            e = float(np.max(np.abs(s[f"{v}_ctrl.e_{c}"][tail])))
+            assert e < rho, (v, c, e, rho)
+            rows.append(f"{v}.{c} {e:.3g}/{rho:.3g}")
+    with capsys.disabled():
+        print(f"\n  formation_native, h = {h} s, floor raised, 300 s: max|e| of the last 100 s / "
+              f"rho_inf: {', '.join(r for r in rows if r.startswith('f1'))}")

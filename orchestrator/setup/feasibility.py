@@ -105,13 +105,15 @@ def _check_pp_controller(system, inst):
 
 
 def _check_floor(system, inst, core):
-    """The P2 floor for the instance's step. floor_policy 'raise' (the FMU's default: it raises
-    rho_inf to the floor itself when a host chooses a larger step, SPEC §13.2) is checked as
-    'error': a scenario states its step, so a shortfall is reported before the run."""
+    """The P2 floor for the instance's step. floor_policy 'raise' is the FMU's default (it raises
+    rho_inf to the floor itself when a host chooses a larger step, SPEC §13.2): left at that
+    default it is checked as 'error', a scenario states its step, so a shortfall is reported
+    before the run; set in the scenario, the raise is reported as a warning naming the new
+    values and the run goes on with them."""
     import dataclasses
 
     h = system.simulation.step * inst.rate
-    if core.cfg.floor_policy == "raise":
+    if core.cfg.floor_policy == "raise" and inst.setting_key("floor_policy") is None:
         core = ControllerCore(dataclasses.replace(core.cfg, floor_policy="error"))
     for problem in core.validate(h):
         name = _fmu_name_of(problem)
@@ -125,7 +127,10 @@ def _check_floor(system, inst, core):
         raise system.error(_key(inst, name), f"infeasible: {problem}", _SPEC_FIX)
     for w in core.validation_warnings:
         system.warn(f"{system.file}: {inst.key}: {w}")
-    _check_real_floor(system, inst, core.cfg, h)
+    cfg = core.cfg
+    if cfg.floor_policy == "raise":      # the run uses the raised values; the rest is reported
+        cfg = dataclasses.replace(cfg, rho_inf=core.rho_inf, floor_policy="warn")
+    _check_real_floor(system, inst, cfg, h)
 
 
 def _check_real_floor(system, inst, cfg, h):
