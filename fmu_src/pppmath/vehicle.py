@@ -34,6 +34,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, asdict
 
+# at import, not in a function: an FMU built on this module (pythonfmu) fails in fmi2Instantiate
+# when the host interpreter lacks numpy, instead of in initialization, which pythonfmu reports
+# as fmi2OK
+import numpy as np
+
 __all__ = [
     "REMUS100", "VehicleParams", "Vehicle", "eta_dot", "jdot_nu", "jinv_apply", "j_apply",
     "current_body", "nu_dot_desired", "THETA_MAX_DEFAULT", "INVERSE_MODELS",
@@ -142,7 +147,6 @@ class VehicleParams:
         if not (self.Iy > 0 and self.Iz > 0):
             out.append(f"Iy = {self.Iy}, Iz = {self.Iz} kg.m2 must be > 0")
         try:
-            import numpy as np
             M = np.array(mass_matrix(self))
             ev = np.linalg.eigvalsh(0.5 * (M + M.T))
             if not np.all(ev > 0):
@@ -165,7 +169,6 @@ def mass_matrix(p: VehicleParams) -> list[list[float]]:
 
 
 def _inv5(M):
-    import numpy as np
     return [list(map(float, row)) for row in np.linalg.inv(np.array(M, dtype=float))]
 
 
