@@ -13,6 +13,6 @@ if str(ROOT) not in sys.path:
 
 @pytest.fixture(scope="session")
 def fmus():
-    """Paths of the four built-in FMUs (built once per session if missing or stale)."""
+    """Paths of the six pythonfmu built-in FMUs (built once per session if missing or stale)."""
     from pppauv_cosim.fmus.build import ensure_built
     return ensure_built(log=None)

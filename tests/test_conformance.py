@@ -1,8 +1,8 @@
 """FMI 2.0 conformance of every FMU in build/ over the C API, through fmpy (issue 4 item 1).
 
-Parametrized over every built-in FMU: the four pythonfmu FMUs and the native C FMUs of
+Parametrized over every built-in FMU: the six pythonfmu FMUs and the native C FMUs of
 pppauv_cosim.fmus.native_build's registry (NativeAuvPlant, NativeFormationReference,
-NativeOceanDisturbance, and NativePPController once its sources exist):
+NativeOceanDisturbance, NativePPController, NativeAcousticLink, NativeFollowerReference):
 
 * the tools: ``fmutool -input X.fmu -check`` (fmu-manipulation-toolbox) and ``fmpy validate``
   (the command lines CI would run) are clean;
@@ -59,7 +59,8 @@ from fmpy.fmi1 import FMICallException
 
 HERE = Path(__file__).resolve().parent
 DRIVER = HERE / "fmi_conformance_driver.py"
-PYTHONFMU = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance"]
+PYTHONFMU = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance", "AcousticLink",
+             "FollowerReference"]
 from pppauv_cosim.fmus.native_build import available_names  # noqa: E402
 
 NATIVE = list(available_names())

@@ -10,7 +10,8 @@ from fmpy.validation import validate_fmu
 
 from fmi_util import Loaded
 
-NAMES = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance"]
+NAMES = ["AuvPlant", "PPController", "FormationReference", "OceanDisturbance", "AcousticLink",
+         "FollowerReference"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -55,6 +56,14 @@ def test_contract_variable_names(fmus):
                                                for c in ch]},
         "FormationReference": {"output": [f"{c}_d{s}" for s in ("", "_dot", "_ddot") for c in ch]},
         "OceanDisturbance": {"output": [f"dist_{c}" for c in ch]},
+        # FMU-CONTRACT §7
+        "AcousticLink": {"input": ch + [f"{c}_dot" for c in ch] + ["rx_x", "rx_y", "rx_z"],
+                         "output": [f"L_{c}" for c in ch] + [f"L_{c}_dot" for c in ch]
+                         + ["L_time", "packets_sent", "packets_received", "packets_lost"]},
+        "FollowerReference": {"input": [f"L_{c}" for c in ch] + [f"L_{c}_dot" for c in ch]
+                              + ["L_time"],
+                              "output": [f"{c}_d{s}" for s in ("", "_dot", "_ddot") for c in ch]
+                              + ["age"]},
     }
     for name, groups in want.items():
         md = read_model_description(str(fmus[name]))

@@ -218,3 +218,11 @@ def test_slot_error():
     c, s = math.cos(1.0), math.sin(1.0)
     p = (10 + c * A - s * B, 5 + s * A + c * B + 0.3, 1.4)
     assert slot_error(p, (10.0, 5.0, 1.0), 1.0, A, B) == pytest.approx(0.5)
+
+
+def test_slot_of_a_leader_at_rest():
+    rest = [60.0, 0.0, 0.0, 0.0, 1.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    z1, z2, z3 = slot_reference(packet_prediction(rest, 3.0), A, B)
+    c, s = math.cos(1.2), math.sin(1.2)
+    assert z1 == pytest.approx([60.0 + c * A - s * B, s * A + c * B, 0.0, 0.0, 1.2])
+    assert z2 == [0.0] * 5 and z3 == [0.0] * 5

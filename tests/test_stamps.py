@@ -133,7 +133,7 @@ def test_up_to_date_fmus_are_returned_without_the_build_lock(fmus, monkeypatch):
     monkeypatch.setattr(build, "_build_lock", no_lock)
     logs = []
     paths = build.ensure_built(log=logs.append)
-    assert paths == fmus and len(logs) == 4 and all(m.endswith("is up to date") for m in logs)
+    assert paths == fmus and len(logs) == len(build.BUILTIN_FMUS) and all(m.endswith("is up to date") for m in logs)
     with pytest.raises(AssertionError, match="build lock"):
         build.ensure_built(["AuvPlant"], force=True, log=None)
     with pytest.raises(AssertionError, match="build lock"):   # unknown: the locked way says so

@@ -42,8 +42,10 @@ HOST_SRC = ROOT / "tests" / "fmu_host" / "fmu_host.c"
 REL_TOL = 1e-9
 DLL = "binaries/win64/NativeAuvPlant.dll"
 SO = "binaries/linux64/NativeAuvPlant.so"
-NATIVE = ("NativeAuvPlant", "NativePPController", "NativeFormationReference",
-          "NativeOceanDisturbance")
+#: the four blocks of a vehicle (the closed loop under wine below)
+VEHICLE = ("NativeAuvPlant", "NativePPController", "NativeFormationReference",
+           "NativeOceanDisturbance")
+NATIVE = VEHICLE + ("NativeAcousticLink", "NativeFollowerReference")
 #: 100 s of the plant (h = 0.01) with constant tau; tau_X saturates at tau_X_max
 PLANT_RUN = ["-n", "10000", "-h", "0.01",
              "-s", "plant.tau_X=5", "-s", "plant.tau_Y=0.5", "-s", "plant.tau_Z=-1",
@@ -408,7 +410,7 @@ def test_native_closed_loop_under_wine_matches_linux(duals, hosts, wine, tmp_pat
                   "disturbance": "builtin:NativeOceanDisturbance"}
     sc["simulation"]["stop"] = 100.0
     system = setup(sc)
-    assert sorted(i.fmu.path.stem for i in system.instances.values()) == sorted(NATIVE)
+    assert sorted(i.fmu.path.stem for i in system.instances.values()) == sorted(VEHICLE)
     assert all(P.fmu_platforms(i.fmu.path) == ["linux64", "win64"]
                for i in system.instances.values())
     folders = c_host.unpack(system, tmp_path)

@@ -246,7 +246,9 @@ def blend(old, new, s: float, T_b: float):
 
 def slot_reference(P, a: float, b: float):
     """z1d, z2d, z̈1d (SPEC §2's order x y z θ ψ) of the slot (a, b) in the course frame of the
-    predicted leader Π: p_d = p̂ + Rz(χ)[a, b]ᵀ, z_d = ẑ; attitude from the desired path (§2)."""
+    predicted leader Π: p_d = p̂ + Rz(χ)[a, b]ᵀ, z_d = ẑ; attitude from the desired path (§2).
+    A slot at rest (ẋ_d = ẏ_d = 0 exactly: a packet from a leader at rest) has ψ_d = χ and
+    θ_d = 0, where §2's atan2 forms are undefined."""
     px, py, pz, pc = P
     chi, w1, w2, w3 = pc
     c = math.cos(chi)
@@ -260,6 +262,10 @@ def slot_reference(P, a: float, b: float):
     vd = (px[1] + w1 * Sqx, py[1] + w1 * Sqy, pz[1])
     ad = (px[2] + w2 * Sqx - w1 * w1 * qx, py[2] + w2 * Sqy - w1 * w1 * qy, pz[2])
     jd = (px[3] + k1 * Sqx + k3 * qx, py[3] + k1 * Sqy + k3 * qy, pz[3])
+    if vd[0] == 0.0 and vd[1] == 0.0:
+        # a slot at rest (a packet of a leader at rest): the course's heading, level pitch
+        return ([pd[0], pd[1], pd[2], 0.0, chi], [vd[0], vd[1], vd[2], 0.0, w1],
+                [ad[0], ad[1], ad[2], 0.0, w2])
     psi_raw, psi1, psi2 = _atan2_derivs((vd[1], ad[1], jd[1]), (vd[0], ad[0], jd[0]))
     psi_d = chi + wrap_angle(psi_raw - chi)
     hxy = math.hypot(vd[0], vd[1])

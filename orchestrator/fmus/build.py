@@ -41,6 +41,8 @@ BUILTIN_FMUS = {
     "PPController": "pppauv_pp_controller.py",
     "FormationReference": "pppauv_formation_reference.py",
     "OceanDisturbance": "pppauv_ocean_disturbance.py",
+    "AcousticLink": "pppauv_acoustic_link.py",
+    "FollowerReference": "pppauv_follower_reference.py",
 }
 #: built-ins that are not pythonfmu FMUs: compiled from C by pppauv_cosim.fmus.native_build (its
 #: registry; an entry counts once its C sources exist)

@@ -130,6 +130,12 @@ REGISTRY: tuple[NativeFmu, ...] = (
     NativeFmu("NativePPController", "pppauv_pp_controller:PPController", "controller",
               ("*.c",), "pp_controller_vars.h",
               description=_TWIN_NOTE.format("PPController")),
+    NativeFmu("NativeAcousticLink", "pppauv_acoustic_link:AcousticLink", "acoustic_link",
+              ("acoustic_link.c",), "acoustic_link_vars.h",
+              description=_TWIN_NOTE.format("AcousticLink")),
+    NativeFmu("NativeFollowerReference", "pppauv_follower_reference:FollowerReference",
+              "follower_reference", ("follower_reference.c",), "follower_reference_vars.h",
+              description=_TWIN_NOTE.format("FollowerReference")),
 )
 
 

@@ -56,7 +56,8 @@ def scenarios_dir() -> Path:
 #: same math (fmu_src/native/; docs/ARCHITECTURE.md "Two implementations of every block")
 NATIVE_TWINS = {"NativeAuvPlant": "AuvPlant", "NativePPController": "PPController",
                 "NativeFormationReference": "FormationReference",
-                "NativeOceanDisturbance": "OceanDisturbance"}
+                "NativeOceanDisturbance": "OceanDisturbance",
+                "NativeAcousticLink": "AcousticLink", "NativeFollowerReference": "FollowerReference"}
 
 
 def model_family(model_name: str | None) -> str | None:
