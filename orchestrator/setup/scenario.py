@@ -24,7 +24,10 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   nominal_from_plant, plant_scale (every vehicle),
                   controller = {...}, plant = {...}, reference = {...}, disturbance_params = {...},
                   plant_fmu, controller_fmu, reference_fmu, disturbance_fmu (names in [fmus];
-                  missing ones are added as the built-ins)
+                  missing ones are added as the built-ins), mode = "virtual" |
+                  "leader_state" (SPEC §13.1; link_fmu, follower_reference_fmu)
+    [formation.link]  period, latency, range_delay, sound_speed, loss, seed, first_send,
+                  quantize_position, quantize_angle, blend_time (leader_state mode)
     [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
                   directory = "runs"
     [[events]]    time, target = "inst.var", action = override|bias|scale|ramp|reset, value,
@@ -136,6 +139,26 @@ FORMATION = {
     "controller_fmu": Field("str", "controller", "name in [fmus] of the controller FMU"),
     "reference_fmu": Field("str", "reference", "name in [fmus] of the reference FMU"),
     "disturbance_fmu": Field("str", "disturbance", "name in [fmus] of the disturbance FMU"),
+    "mode": Field("str", "virtual", "what a follower tracks: 'virtual' (an offset of the leader's "
+                  "reference, SPEC §2) or 'leader_state' (the leader's state over an acoustic "
+                  "link, SPEC §13.1)", ("virtual", "leader_state")),
+    "link": Field("table", None, "[formation.link]: the acoustic link of leader_state mode"),
+    "link_fmu": Field("str", "link", "name in [fmus] of the AcousticLink FMU (leader_state)"),
+    "follower_reference_fmu": Field("str", "follower_reference",
+                                    "name in [fmus] of the FollowerReference FMU (leader_state)"),
+}
+#: [formation.link] (SPEC §13.1, FMU-CONTRACT §7 defaults)
+LINK = {
+    "period": Field("number", 2.0, "broadcast period T [s] (>= simulation.step)"),
+    "latency": Field("number", 0.5, "latency L [s] (packet duration + processing)"),
+    "range_delay": Field("bool", True, "add range / sound_speed to the latency"),
+    "sound_speed": Field("number", 1500.0, "speed of sound [m/s]"),
+    "loss": Field("number", 0.2, "probability that a packet is lost, in [0, 1]"),
+    "seed": Field("int", 1, "seed of the loss draws (follower i: 1000*seed + i)"),
+    "first_send": Field("number", 0.0, "send time of the first packet [s]"),
+    "quantize_position": Field("number", 0.0, "position quantum [m] (0 = none)"),
+    "quantize_angle": Field("number", 0.0, "angle quantum [rad] (0 = none)"),
+    "blend_time": Field("number", 1.0, "blend T_b to a new packet [s], in [0, period]"),
 }
 OUTPUTS = {
     "signals": Field("str_list", ["*"], "glob patterns over 'instance.variable' "
@@ -156,6 +179,7 @@ DEFAULTS = {
     "connections": {k: f.default for k, f in CONNECTION.items()},
     "connect_by_name": {k: f.default for k, f in CONNECT_BY_NAME.items()},
     "formation": {k: f.default for k, f in FORMATION.items()},
+    "formation.link": {k: f.default for k, f in LINK.items()},
     "outputs": {k: f.default for k, f in OUTPUTS.items()},
 }
 
@@ -653,10 +677,15 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
     instances: dict[str, InstanceSpec] = {}
     by_name: list[ByNameSpec] = []
     vehicles: list[VehicleSpec] = []
+    formation_conns: list[ConnectionSpec] = []
     formation = None
     if "formation" in data:
         formation = _validate_table(ctx, data["formation"], FORMATION, "formation")
-        instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed)
+        if formation["link"] is not None or formation["mode"] == "leader_state":
+            formation["link"] = _validate_table(ctx, formation["link"] or {}, LINK,
+                                                "formation.link")
+        instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed,
+                                                         simulation.step, formation_conns)
 
     # --- instances (explicit tables override / extend the expanded ones)
     inst_raw = data.get("instances", {})
@@ -702,7 +731,7 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
                       "add [instances.NAME] tables or a [formation] section")
 
     # --- connections
-    conns = []
+    conns = list(formation_conns)
     conn_raw = data.get("connections", [])
     if not isinstance(conn_raw, list):
         raise ctx.err("connections", f"expected an array of tables, got {_tname(conn_raw)}",
