@@ -61,7 +61,10 @@ def _parser():
                      help="with --out: replace an earlier run folder")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--no-postprocess", action="store_true",
-                     help="skip metrics and plots after the run")
+                     help="skip metrics, figures and report.html after the run")
+    run.add_argument("--no-plots", action="store_true",
+                     help="metrics and report.html, no figures (shorthand for --set "
+                          "plots.enabled=false; `pppauv-cosim plot RUN_DIR` draws them later)")
     run.add_argument("--animate", action="store_true",
                      help="also write the formation as an animation (formation.gif; "
                           "--set plots.animation_format=\"mp4\" for MP4 with ffmpeg)")
@@ -96,6 +99,18 @@ def _err(text):
 
 def _warn(text):
     print(text if text.startswith("warning:") else f"warning: {text}", file=sys.stderr)
+
+
+def _run_log(quiet):
+    """Messages of a run: warnings always, ``progress:`` lines (post-processing) unless quiet."""
+    def log(text=""):
+        text = str(text)
+        if text.startswith("progress: "):
+            if not quiet:
+                print(text, file=sys.stderr, flush=True)
+            return
+        _warn(text)
+    return log
 
 
 def _warn_all(warnings):
@@ -135,6 +150,8 @@ def _overrides(args):
         ov.append(f"simulation.real_time={args.real_time!r}")
     if getattr(args, "animate", False):
         ov.append("plots.animate=true")
+    if getattr(args, "no_plots", False):
+        ov.append("plots.enabled=false")
     return ov
 
 
@@ -175,7 +192,7 @@ def _cmd_run(args) -> int:
         system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
     _warn_all(system.warnings)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
-                     log=_warn, postprocess=not args.no_postprocess,
+                     log=_run_log(args.quiet), postprocess=not args.no_postprocess,
                      argv=[PROG] + list(getattr(args, "_argv", [])),
                      isolate=not args.in_process)
     sim = system.simulation

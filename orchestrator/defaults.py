@@ -41,8 +41,12 @@ _SHIPPED: dict[str, Any] = {
     # extra row sets over time windows [[t0, t1], ...] [s] (metrics_windows.csv)
     "metrics.windows": None,
     # plots
+    "plots.enabled": True,              # false (CLI --no-plots): metrics and report, no figures
     "plots.dpi": 100,
     "plots.max_vehicles": 12,           # per-vehicle figures for at most this many vehicles
+    "plots.detail_followers": 2,        # formation: per-vehicle figures for the leader and the
+                                        # followers with the largest max|e| after the window
+    "plots.workers": 2,                 # processes drawing the figures (fork; 1 = this one)
     "plots.max_points": 6000,           # points per line (min/max-preserving decimation above)
     "plots.tail_after": None,           # None = same window as metrics.after
     "plots.zoom": 30.0,                 # s: the zoom on the transient in errors_<vehicle>.png

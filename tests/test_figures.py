@@ -142,9 +142,9 @@ def test_comparison_residuals_on_a_log_axis_narrow_on_top(monkeypatch, tmp_path)
     series[key] = base + 100 * (np.max(np.abs(base)) + 1e-3) * np.sin(series["time"])
     figs = []
     monkeypatch.setattr(P, "_save", lambda fig, path, dpi: figs.append((path.name, fig)) or path)
-    P.make_plots(tmp_path, series, system, {"dpi": 50})
+    P.make_plots(tmp_path, series, system, {"dpi": 50, "workers": 1})
     fig = dict(figs)["comparison.png"]
-    ax = fig.axes[2]                       # row x, column 3: the residual
+    ax = fig.axes[3]                       # row x, column 4: the residual
     assert ax.get_yscale() == "log" and len(ax.lines) == 2
     widths = [float(np.max(ln.get_ydata())) for ln in ax.lines]
     z = [ln.get_zorder() for ln in ax.lines]

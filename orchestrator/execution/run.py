@@ -372,14 +372,18 @@ def _sha_or_none(recording, path):
 
 
 def _postprocess(run_dir, series, system, emit) -> list:
-    """Call pppauv_cosim.results.metrics.compute_and_write and pppauv_cosim.results.plots.make_plots if those
-    modules exist. Returns error messages (a failing hook never fails the run)."""
+    """Call the results hooks -- metrics.compute_and_write, plots.make_plots,
+    report.write_report -- if those modules exist, with a ``progress:`` line per phase (and per
+    figure). Returns error messages (a failing hook never fails the run)."""
     import importlib
     import importlib.util
+    import inspect
 
     errors = []
-    for mod, fn in (("pppauv_cosim.results.metrics", "compute_and_write"),
-                    ("pppauv_cosim.results.plots", "make_plots")):
+    t0 = time.perf_counter()
+    for mod, fn, what in (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
+                          ("pppauv_cosim.results.plots", "make_plots", "figures"),
+                          ("pppauv_cosim.results.report", "write_report", "report.html")):
         try:
             if importlib.util.find_spec(mod) is None:
                 continue
@@ -390,11 +394,18 @@ def _postprocess(run_dir, series, system, emit) -> list:
             f = getattr(m, fn, None)
             if f is None:
                 continue
-            f(run_dir, series, system)
+            emit(f"progress: post-processing: {what} ({time.perf_counter() - t0:.1f} s)")
+            try:
+                kw = {"progress": lambda text: emit(f"progress: post-processing: {text}")} \
+                    if "progress" in inspect.signature(f).parameters else {}
+            except (TypeError, ValueError):
+                kw = {}
+            f(run_dir, series, system, **kw)
         except Exception as exc:
             text = f"{mod}.{fn} failed: {type(exc).__name__}: {exc}"
             errors.append(text)
             emit("warning: " + text)
+    emit(f"progress: post-processing: done ({time.perf_counter() - t0:.1f} s)")
     return errors
 
 

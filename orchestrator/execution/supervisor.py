@@ -345,6 +345,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 if bar is not None and step > bar_pos and phase <= run_code:
                     bar.update(step - bar_pos)
                     bar_pos = step
+                if bar is not None and phase > run_code:     # the post-processing lines follow
+                    bar.close()
+                    bar = None
                 if lines is not None and phase == run_code:
                     lines.update(step)
                 if killed is not None:

@@ -32,17 +32,110 @@ CH_LABEL = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "theta": "θ [rad]", "psi"
 PP_LAWS = ("pp_iftsmc",)
 
 
-def _fig(rows, cols, width, height_per_row=1.9, sharex="col"):
+def _fig(rows, cols, width, height_per_row=1.9, sharex="col", cache=None, key=None):
+    """(fig, axes) with fixed margins (constrained layout would double the time per figure) and
+    room below the axes for a legend (:func:`legend_below`). With a ``cache`` (a dict) the figure
+    of the same ``key`` is reused: its data artists are removed, the axes and their tick
+    objects stay (building axes costs about as much as drawing them)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(width, max(2.5, height_per_row * rows + 0.8)))
+    k = key or ("grid", rows, cols, width, height_per_row, sharex)
+    if cache is not None and k in cache:
+        fig, axes = cache[k]
+        reset_figure(fig)
+        return fig, axes
+    fig = Figure(figsize=(width, max(2.5, height_per_row * rows + 1.15)))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False, sharex=sharex)
-    fig.subplots_adjust(left=0.75 / width, right=1 - 0.2 / width,
-                        bottom=0.55 / fig.get_figheight(), top=1 - 0.35 / fig.get_figheight(),
-                        hspace=0.2, wspace=0.12 + 0.5 / width * cols)
+    h = fig.get_figheight()
+    fig.subplots_adjust(left=0.95 / width, right=1 - 0.2 / width, bottom=0.95 / h,
+                        top=1 - 0.35 / h, hspace=0.2, wspace=0.14 + 0.6 / width * cols)
+    fixed_text_positions(axes)
+    if cache is not None:
+        cache[k] = (fig, axes)
     return fig, axes
+
+
+def fixed_text_positions(axes, label_inches=0.62):
+    """Y labels at a fixed distance left of the axes and titles at the top edge: matplotlib
+    otherwise measures every tick label of the axes and its siblings at each draw to place
+    them (a fifth of a figure's drawing time)."""
+    for ax in np.ravel(axes):
+        w = ax.get_position().width * ax.get_figure().get_figwidth()
+        ax.yaxis.set_label_coords(-label_inches / max(w, 0.5), 0.5)
+        ax._autotitlepos = False           # the title needs no room for top tick labels
+
+
+def reset_figure(fig):
+    """Remove what a figure function drew (lines, fills, texts, legends, titles, labels),
+    keeping the Axes objects (their scales stay: a cache key is one kind of figure)."""
+    for leg in list(fig.legends):
+        leg.remove()
+    for t in list(fig.texts):
+        t.remove()
+    for ax in fig.axes:
+        for a in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
+            a.remove()
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+        ax.set_title("")
+        ax.set_ylabel("")
+        ax.set_xlabel("")
+        ax.ignore_existing_data_limits = True
+        ax.set_autoscale_on(True)
+
+
+def finish_axes(axes):
+    """Limits from what is drawn now (a reused axes still remembers the last figure's data)."""
+    import numpy as _np
+
+    for ax in _np.ravel(axes):
+        ax.relim()
+        ax.autoscale_view()
+
+
+def legend_below(fig, entries, ncol=None):
+    """One legend for the whole figure in its bottom margin (off the data): ``entries`` are
+    (label, line kwargs) pairs, one per line style used."""
+    from matplotlib.lines import Line2D
+
+    if not entries:
+        return None
+    handles = [Line2D([], [], **kw) for _, kw in entries]
+    labels = [lab for lab, _ in entries]
+    return fig.legend(handles, labels, loc="lower center", ncol=ncol or min(len(entries), 6),
+                      fontsize="small", frameon=False, bbox_to_anchor=(0.5, 0.0))
+
+
+def split_time_axis(ax, t0, t1, zoom, share=0.4):
+    """Stretch the first ``zoom`` s of a time axis to ``share`` of its width (the transient
+    stays visible next to the whole run); a no-op when the run is shorter than 4 × ``zoom``.
+    Returns whether the axis was split."""
+    from matplotlib.ticker import FixedLocator, MaxNLocator
+
+    if not (zoom and t1 - t0 > 4 * zoom):
+        return False
+    tz = t0 + zoom
+    a = share / zoom
+    b = (1 - share) / (t1 - tz)
+
+    def fwd(x):
+        x = np.asarray(x, dtype=float)
+        return np.where(x <= tz, (x - t0) * a, share + (x - tz) * b)
+
+    def inv(y):
+        y = np.asarray(y, dtype=float)
+        return np.where(y <= share, t0 + y / a, tz + (y - share) / b)
+
+    ax.set_xscale("function", functions=(fwd, inv))
+    first = MaxNLocator(nbins=3).tick_values(t0, tz)
+    rest = MaxNLocator(nbins=4).tick_values(tz, t1)
+    ticks = sorted({float(x) for x in first if t0 <= x <= tz} |
+                   {float(x) for x in rest if tz + 0.15 * (t1 - tz) <= x <= t1})
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.axvline(tz, color="0.6", lw=0.7, ls=(0, (1, 3)), gid="zoom_edge")
+    return True
 
 
 def decimate(t, y, max_points: int):
@@ -103,13 +196,14 @@ def event_times(series, ctrl, channel, tc):
     return out
 
 
-def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000):
+def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000, cache=None):
     """(fig, axes[5, 2]) of one vehicle: log |e| vs ρ over the run (the steady state is the
     right end of it) and the zoom on the transient (module docstring). ``t_after``: a dotted
     line where the "after" window of the metrics starts."""
     chs, tc, info = sig["channels"], sig["tc"], sig["info"]
     pp = has_envelope(info)
-    fig, axes = _fig(5, 2, 12.0, sharex="col")
+    fig, axes = _fig(5, 2, 12.0, sharex="col", cache=cache, key="envelope")
+    used = {}
     for i, c in enumerate(M.CHANNELS):
         ch = chs[c]
         e, et = ch["e"], ch["e_t"]
@@ -121,38 +215,44 @@ def envelope_figure(series, sig, v, *, zoom=30.0, t_after=None, max_points=6000)
         ae = np.abs(e)
         m = ae > 0
         axl.plot(*_dec(et[m], ae[m], max_points), color="C0", lw=0.9, label="|e|")
+        used["|e|"] = dict(color="C0", lw=0.9)
         rho = ch["rho"] if pp else None
         if rho is not None:
             mr = rho > 0
             axl.plot(*_dec(tc[mr], rho[mr], max_points), color="C3", lw=1.0, ls="--", label="ρ")
+            used["ρ (log panel), ±ρ (zoom)"] = dict(color="C3", lw=1.0, ls="--")
         _log_axis(axl)
         zm = et <= et[0] + zoom
         axz.plot(et[zm], e[zm], color="C0", lw=1.0, label="e")
+        used["e (zoom)"] = dict(color="C0", lw=1.0)
         if rho is not None:
             zr = (tc <= et[0] + zoom) & (rho > 0)
             axz.plot(tc[zr], rho[zr], color="C3", lw=0.9, ls="--", label="±ρ")
             axz.plot(tc[zr], -rho[zr], color="C3", lw=0.9, ls="--")
         if t_after is not None and t_after < et[-1]:
             axl.axvline(t_after, color="0.5", lw=0.8, ls=":", gid="after_window")
+            used[f"metrics' window, t ≥ {t_after:.6g} s"] = dict(color="0.5", lw=0.8, ls=":")
         ev = event_times(series, v.controller, c, tc)
         for ax in (axl, axz):
             for k, (kind, mk, col) in enumerate((("violations", "x", "red"),
                                                  ("rearms", "|", "orange"))):
                 ts = ev[kind]
                 if ts.size:
+                    lab = "strict violation" if kind == "violations" else "re-arm"
                     ys = np.interp(ts, et, ae) if ax is axl else np.interp(ts, et, e)
                     ax.plot(ts, np.where(ys > 0, ys, np.nan) if ax is axl else ys, ls="none",
-                            marker=mk, color=col, ms=7, mew=1.5,
-                            label=("strict violation" if kind == "violations" else "re-arm"),
+                            marker=mk, color=col, ms=7, mew=1.5, label=lab,
                             gid=f"event_{kind}")
-        axl.set_ylabel(CH_LABEL[c])
+                    used[lab] = dict(ls="none", marker=mk, color=col, ms=7, mew=1.5)
+        axl.set_ylabel("|e| " + CH_LABEL[c])
+        axz.set_ylabel("e " + CH_LABEL[c])
         for ax in axes[i]:
             ax.grid(True, alpha=0.3)
     law = info.get("law") or "?"
     axes[0, 0].set_title(f"{v.name} ({law}): |e| and ρ (log)" if pp else
                          f"{v.name} ({law}, no prescribed envelope): |e| (log)")
     axes[0, 1].set_title(f"first {zoom:g} s" + (": e and ±ρ" if pp else ": e"))
-    axes[0, 0].legend(loc="upper right", fontsize="small")
+    legend_below(fig, list(used.items()))
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     return fig, axes
@@ -196,10 +296,26 @@ def leader_frame(p, p_lead, psi_lead):
     return np.vstack((c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2])).T
 
 
-def formation_frame_figure(t, sigs, leader, followers, max_points=6000):
+#: above this many lines a figure's legend names the line styles only (colours: vehicles)
+LEGEND_MAX = 8
+
+
+def _legend_lines(fig, ax, style_entries, ncol=None):
+    """The legend below the figure: the labelled lines of ``ax`` when they are few, else the
+    line styles only (``style_entries``)."""
+    named = [ln for ln in ax.lines if not str(ln.get_label()).startswith("_")]
+    if 0 < len(named) <= LEGEND_MAX:
+        return fig.legend(named, [ln.get_label() for ln in named], loc="lower center",
+                          ncol=ncol or min(len(named), 6), fontsize="small", frameon=False,
+                          bbox_to_anchor=(0.5, 0.0))
+    return legend_below(fig, style_entries, ncol)
+
+
+def formation_frame_figure(t, sigs, leader, followers, max_points=6000, cache=None, zoom=None):
     """(fig, axes[3, 1]) forward/starboard/down offset of every follower from the leader,
-    actual (solid) against its slot (the references' offset, dashed)."""
-    fig, axes = _fig(3, 1, 11.0, height_per_row=2.2)
+    actual (solid) against its slot (the references' offset, dashed). ``zoom``: stretch the
+    first ``zoom`` s of the time axis (:func:`split_time_axis`)."""
+    fig, axes = _fig(3, 1, 11.0, height_per_row=2.2, cache=cache, key="frame")
     sl = sigs[leader.name]
     pl, pld = _pos(sl, "meas"), _pos(sl, "des")
     for k, f in enumerate(followers):
@@ -220,44 +336,72 @@ def formation_frame_figure(t, sigs, leader, followers, max_points=6000):
     for j, lab in enumerate(("forward [m]", "starboard [m]", "down [m]")):
         axes[j, 0].set_ylabel(lab)
         axes[j, 0].grid(True, alpha=0.3)
+    split = False
+    if zoom and t.size:
+        split = split_time_axis(axes[0, 0], float(t[0]), float(t[-1]), zoom)
+        for j in (1, 2):
+            if split:
+                axes[j, 0].axvline(float(t[0]) + zoom, color="0.6", lw=0.7, ls=(0, (1, 3)))
     axes[0, 0].set_title(f"followers in the leader's frame ({leader.name}): actual (solid) and "
                          "slot (dashed)")
-    axes[0, 0].legend(loc="upper right", fontsize="small", ncol=2)
-    axes[-1, 0].set_xlabel("t [s]")
+    _legend_lines(fig, axes[0, 0], [("actual (colour: follower)", dict(color="0.3", lw=1.0)),
+                                    ("slot", dict(color="0.3", lw=1.0, ls="--"))], ncol=4)
+    axes[-1, 0].set_xlabel("t [s]" + (f" (first {zoom:g} s stretched)" if split else ""))
     return fig, axes
 
 
-def distances_figure(t, sigs, vehicles, max_points=6000):
+#: above this many vehicles the distances figure draws the leader–follower pairs only and the
+#: closest pair of all vehicles
+ALL_PAIRS_MAX = 4
+
+
+def distances_figure(t, sigs, vehicles, max_points=6000, cache=None):
     """(fig, axes[2, 1]): inter-vehicle distances (solid) and the desired ones (dashed, from the
-    references) [m]; below, the distance error [m]."""
-    fig, axes = _fig(2, 1, 11.0, height_per_row=2.4)
+    references) [m]; below, the distance error [m]. More than :data:`ALL_PAIRS_MAX` vehicles:
+    the pairs with the first vehicle (the leader) and the smallest distance of all pairs."""
+    fig, axes = _fig(2, 1, 11.0, height_per_row=2.4, cache=cache, key="distances")
+    n = len(vehicles)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)] if n <= ALL_PAIRS_MAX \
+        else [(0, b) for b in range(1, n)]
     k = 0
-    for a in range(len(vehicles)):
-        for b in range(a + 1, len(vehicles)):
-            va, vb = vehicles[a], vehicles[b]
-            pa, pb = _pos(sigs[va.name], "meas"), _pos(sigs[vb.name], "meas")
-            qa, qb = _pos(sigs[va.name], "des"), _pos(sigs[vb.name], "des")
-            if pa is None or pb is None:
-                continue
-            d = np.linalg.norm(pa - pb, axis=1)
-            col = f"C{k % 10}"
-            k += 1
-            lab = f"{va.name}–{vb.name}"
-            axes[0, 0].plot(*_dec(t, d, max_points), color=col, lw=1.0, label=lab)
-            if qa is not None and qb is not None:
-                dd = np.linalg.norm(qa - qb, axis=1)
-                axes[0, 0].plot(*_dec(t, dd, max_points), color=col, lw=1.0, ls="--",
-                                label=f"{lab} desired")
-                err = np.abs(d - dd)
-                m = err > 0
-                axes[1, 0].plot(*_dec(t[m], err[m], max_points), color=col, lw=0.9, label=lab)
+    for a, b in pairs:
+        va, vb = vehicles[a], vehicles[b]
+        pa, pb = _pos(sigs[va.name], "meas"), _pos(sigs[vb.name], "meas")
+        qa, qb = _pos(sigs[va.name], "des"), _pos(sigs[vb.name], "des")
+        if pa is None or pb is None:
+            continue
+        d = np.linalg.norm(pa - pb, axis=1)
+        col = f"C{k % 10}"
+        k += 1
+        lab = f"{va.name}–{vb.name}"
+        axes[0, 0].plot(*_dec(t, d, max_points), color=col, lw=1.0, label=lab)
+        if qa is not None and qb is not None:
+            dd = np.linalg.norm(qa - qb, axis=1)
+            axes[0, 0].plot(*_dec(t, dd, max_points), color=col, lw=1.0, ls="--",
+                            label=f"{lab} desired")
+            err = np.abs(d - dd)
+            m = err > 0
+            axes[1, 0].plot(*_dec(t[m], err[m], max_points), color=col, lw=0.9, label=lab)
+    if n > ALL_PAIRS_MAX:
+        P = [p for p in (_pos(sigs[v.name], "meas") for v in vehicles) if p is not None]
+        if len(P) >= 2:
+            A = np.stack(P)                                   # (vehicles, samples, 3)
+            dmin = np.full(A.shape[1], np.inf)
+            for i in range(A.shape[0] - 1):
+                dmin = np.minimum(dmin, np.min(np.linalg.norm(A[i + 1:] - A[i], axis=2), axis=0))
+            axes[0, 0].plot(*_dec(t, dmin, max_points), color="k", lw=1.4, gid="closest_pair",
+                            label="closest pair (all vehicles)")
     axes[0, 0].set_ylabel("distance [m]")
     axes[1, 0].set_ylabel("|distance − desired| [m]")
     _log_axis(axes[1, 0])
     for ax in axes[:, 0]:
         ax.grid(True, alpha=0.3)
-    axes[0, 0].set_title("inter-vehicle distances: actual (solid), desired (dashed)")
-    axes[0, 0].legend(loc="upper right", fontsize="small", ncol=3)
+    axes[0, 0].set_title("inter-vehicle distances: actual (solid), desired (dashed)" +
+                         ("" if n <= ALL_PAIRS_MAX else ": leader–follower pairs"))
+    _legend_lines(fig, axes[0, 0], [("actual (colour: pair)", dict(color="0.3", lw=1.0)),
+                                    ("desired", dict(color="0.3", lw=1.0, ls="--")),
+                                    ("closest pair (all vehicles)", dict(color="k", lw=1.4))],
+                  ncol=6)
     axes[-1, 0].set_xlabel("t [s]")
     return fig, axes
 
@@ -311,7 +455,10 @@ def formation_top_figure(t, sigs, vehicles, n=6):
     ax.set_ylabel("x (north) [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small")
+    fig.subplots_adjust(bottom=0.14)
+    _legend_lines(fig, ax, [("path (colour: vehicle)", dict(color="0.3", lw=0.7)),
+                            ("formation", dict(color="k", lw=1.2)),
+                            ("desired shape", dict(color="C3", lw=0.9, ls="--"))], ncol=5)
     ax.set_title("top view: paths and the formation's shape at several instants")
     return fig, ax
 

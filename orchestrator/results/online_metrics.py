@@ -311,6 +311,7 @@ class OnlineMetrics:
         self.counts_at = {}        # window edge time -> {ctrl: {counter: value}}
         self._edges = sorted({x for w in self.windows for x in w})
         self._next_edge = 0
+        self._env = []             # blocks of per-row min/max (_keep_envelope)
         self._read_row(self.t0)
         self._counts_edge(self.t0, initial=True)
         self.ok = True
@@ -510,12 +511,50 @@ class OnlineMetrics:
                     sl = slice(v * C, (v + 1) * C)
                     R[late, sl] = RD[late, sl] = ud_s[late, sl] = np.nan
         self._hist = full[-H:].copy()
+        self._keep_envelope(t, E, U, TV, R)
         self._keep_hold(X, t, TV, UD, RD, n, C)
         for accs in [self.acc_all, self.acc_after] + self.acc_win:
             for v, acc in enumerate(accs):
                 sl = slice(v * C, (v + 1) * C)
                 acc.feed(t, TC[:, v * C], E[:, sl], U[:, sl], TV[:, sl], W[:, sl], RHO[:, sl],
                          R[:, sl], RD[:, sl], ud_s[:, sl])
+
+    def _keep_envelope(self, t, E, U, TV, R):
+        """Per recorded row (the steps since the previous one), the min and max of e, U, τ and
+        Ud − Ûd over every macro step: the figures draw them as bands (a peak between two
+        recorded samples is not lost)."""
+        k = max(1, int(getattr(self.system.simulation, "record_every", 1) or 1))
+        step = np.rint((t - self.t0) / self.h).astype(np.int64)
+        ids = -(-step // k)                       # ceil: row j holds steps (j-1)k+1 .. jk
+        first = _run_starts(ids)
+        with np.errstate(invalid="ignore"):
+            parts = [ids[first].astype(float)[:, None]]
+            for X in (E, U, TV, R):
+                parts.append(np.fmin.reduceat(X, first, axis=0))
+                parts.append(np.fmax.reduceat(X, first, axis=0))
+        self._env.append(np.hstack(parts))
+
+    def envelope(self) -> dict | None:
+        """{"row": recorded row index (n,), "t": its row time, "lo"/"hi": {"e", "U", "tau",
+        "residual": (n, vehicles × 5)}, "vehicles": names, "lag": {name: output lag [s]}} from
+        every macro step (see :meth:`_keep_envelope`); None when the observer did not run."""
+        if not self.ok or not getattr(self, "_env", None):
+            return None
+        a = np.vstack(self._env)
+        first = _run_starts(a[:, 0])              # a row split between two blocks: merge
+        ncol = (a.shape[1] - 1) // 8
+        out = {"row": a[first, 0].astype(np.int64), "lo": {}, "hi": {}}
+        k = max(1, int(getattr(self.system.simulation, "record_every", 1) or 1))
+        out["t"] = self.t0 + out["row"] * k * self.h
+        with np.errstate(invalid="ignore"):
+            for j, name in enumerate(("e", "U", "tau", "residual")):
+                lo = a[:, 1 + 2 * j * ncol:1 + (2 * j + 1) * ncol]
+                hi = a[:, 1 + (2 * j + 1) * ncol:1 + (2 * j + 2) * ncol]
+                out["lo"][name] = np.fmin.reduceat(lo, first, axis=0)
+                out["hi"][name] = np.fmax.reduceat(hi, first, axis=0)
+        out["vehicles"] = [vi["name"] for vi in self.vinfo]
+        out["lag"] = {vi["name"]: vi["lag"] * self.h for vi in self.vinfo}
+        return out
 
     def _keep_hold(self, X, t, TV, UD, RD, n, C):
         """Keep, for the τ-hold term of the band prediction, per vehicle: the rows of the hold
