@@ -10,6 +10,8 @@
                                                  build the built-in FMUs into ./build
     pppauv-cosim scenarios                       list the shipped scenarios
     pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
+    pppauv-cosim plot RUN_DIR [FIGURE ...]       re-draw a finished run's figures
+    pppauv-cosim compare RUN_A RUN_B ...         overlay runs, metrics side by side
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
 
 Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
@@ -27,9 +29,11 @@ import sys
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
-SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck")
+SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck",
+               "plot", "compare")
 LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.interop.export_ssp",
-        "crosscheck": "pppauv_cosim.interop.crosscheck"}
+        "crosscheck": "pppauv_cosim.interop.crosscheck",
+        "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
 PROG = "pppauv-cosim"
 
 
@@ -317,7 +321,7 @@ def _cmd_init(args) -> int:
 def _cmd_lazy(name, rest) -> int:
     import importlib
 
-    mod = LAZY[name]
+    mod, _, fn = LAZY[name].partition(":")
     try:
         m = importlib.import_module(mod)
     except ModuleNotFoundError as exc:
@@ -325,7 +329,7 @@ def _cmd_lazy(name, rest) -> int:
             _err(f"`{PROG} {name}` is not available yet ({mod} is missing)")
             return EXIT_SETUP
         raise
-    rc = m.main(list(rest))
+    rc = getattr(m, fn or "main")(list(rest))
     return int(rc or 0)
 
 

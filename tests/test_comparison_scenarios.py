@@ -53,6 +53,8 @@ def test_controller_comparison_files(controller_run):
             assert (d / f"{kind}_{law}.png").stat().st_size > 2000
     with open(d / "metrics.csv", newline="") as fh:
         assert len(list(csv.DictReader(fh))) == 4 * 5
+    # independent vehicles: no leader, no followers, no formation figure
+    assert not list(d.glob("formation_*.png"))
 
 
 def test_controller_comparison_table(controller_run):
@@ -87,6 +89,7 @@ def test_observer_comparison_files(observer_run):
         assert (d / f).stat().st_size > 0, f
     for obs in ("ftsmdo_implicit", "ftsmdo_explicit", "smdo", "eso"):
         assert (d / f"disturbance_{obs}.png").stat().st_size > 2000
+    assert not list(d.glob("formation_*.png"))
 
 
 def test_observer_comparison_bands(observer_run):
