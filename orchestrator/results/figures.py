@@ -300,6 +300,19 @@ def leader_frame(p, p_lead, psi_lead):
 LEGEND_MAX = 8
 
 
+def add_lines(ax, lines, colors, **kw):
+    """Many lines as one LineCollection (drawing hundreds of Line2D artists costs a millisecond
+    each); ``lines``: a list of (n, 2) arrays. The axes' data limits follow them."""
+    from matplotlib.collections import LineCollection
+
+    kw = dict(kw)
+    ls = kw.pop("ls", "-")
+    lc = LineCollection(lines, colors=colors, linestyles=ls, **kw)
+    ax.add_collection(lc, autolim=True)
+    ax.autoscale_view()
+    return lc
+
+
 def _legend_lines(fig, ax, style_entries, ncol=None):
     """The legend below the figure: the labelled lines of ``ax`` when they are few, else the
     line styles only (``style_entries``)."""
@@ -318,6 +331,8 @@ def formation_frame_figure(t, sigs, leader, followers, max_points=6000, cache=No
     fig, axes = _fig(3, 1, 11.0, height_per_row=2.2, cache=cache, key="frame")
     sl = sigs[leader.name]
     pl, pld = _pos(sl, "meas"), _pos(sl, "des")
+    many = len(followers) > LEGEND_MAX     # one collection per style: one artist, not hundreds
+    segs = {(j, st): ([], []) for j in range(3) for st in ("act", "slot")}
     for k, f in enumerate(followers):
         sf = sigs[f.name]
         pf, pfd = _pos(sf, "meas"), _pos(sf, "des")
@@ -328,11 +343,23 @@ def formation_frame_figure(t, sigs, leader, followers, max_points=6000, cache=No
             else None
         col = f"C{k % 10}"
         for j in range(3):
+            if many:
+                segs[(j, "act")][0].append(np.column_stack(_dec(t, act[:, j], max_points)))
+                segs[(j, "act")][1].append(col)
+                if slot is not None:
+                    segs[(j, "slot")][0].append(np.column_stack(_dec(t, slot[:, j], max_points)))
+                    segs[(j, "slot")][1].append(col)
+                continue
             axes[j, 0].plot(*_dec(t, act[:, j], max_points), color=col, lw=1.0,
                             label=f"{f.name}")
             if slot is not None:
                 axes[j, 0].plot(*_dec(t, slot[:, j], max_points), color=col, lw=1.0, ls="--",
                                 label=f"{f.name} slot")
+    if many:
+        for (j, st), (lines, cols) in segs.items():
+            if lines:
+                add_lines(axes[j, 0], lines, cols, lw=1.0, ls="--" if st == "slot" else "-",
+                          gid=f"frame_{st}")
     for j, lab in enumerate(("forward [m]", "starboard [m]", "down [m]")):
         axes[j, 0].set_ylabel(lab)
         axes[j, 0].grid(True, alpha=0.3)

@@ -262,19 +262,49 @@ def plot_trajectories(ctx: _Ctx, vehicles, path: Path) -> Path | None:
     colors = [f"C{i % 10}" for i in range(len(have))]
     max_points = max(200, ctx.max_points // 4) if len(have) > 8 else ctx.max_points
     any_ref = False
+    many = len(have) > 8          # collections: one artist per style instead of hundreds
+    acc = {"p3": [], "p2": [], "r3": [], "r2": [], "s": [], "c": []}
     for v, col in zip(have, colors):
         chs = ctx.sig(v)["channels"]
         k = _stride(ctx.t.size, max_points)    # one index set for x, y, z (smooth paths)
         x, y, z = (chs[c]["meas"][::k] for c in ("x", "y", "z"))
+        ref = all(chs[c]["des"] is not None for c in ("x", "y", "z"))
+        any_ref |= ref
+        if ref:
+            xd, yd, zd = (chs[c]["des"][::k] for c in ("x", "y", "z"))
+        if many:
+            acc["p3"].append(np.column_stack((x, y, z)))
+            acc["p2"].append(np.column_stack((y, x)))
+            acc["s"].append((x[0], y[0], z[0]))
+            acc["c"].append(col)
+            if ref:
+                acc["r3"].append(np.column_stack((xd, yd, zd)))
+                acc["r2"].append(np.column_stack((yd, xd)))
+            continue
         ax.plot(x, y, z, color=col, lw=1.2, label=v.name)
         ax.scatter([x[0]], [y[0]], [z[0]], color=col, marker="o", s=14)
         ax2.plot(y, x, color=col, lw=1.2, label=v.name)
         ax2.plot([y[0]], [x[0]], "o", color=col, ms=4)
-        if all(chs[c]["des"] is not None for c in ("x", "y", "z")):
-            any_ref = True
-            xd, yd, zd = (chs[c]["des"][::k] for c in ("x", "y", "z"))
+        if ref:
             ax.plot(xd, yd, zd, color="k", lw=0.8, ls=(0, (3, 3)), alpha=0.9, zorder=5)
             ax2.plot(yd, xd, color="k", lw=0.8, ls=(0, (3, 3)), alpha=0.9, zorder=5)
+    if many:
+        from matplotlib.collections import LineCollection
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+        ax.add_collection3d(Line3DCollection(acc["p3"], colors=acc["c"], linewidths=1.2))
+        S = np.array(acc["s"])
+        ax.scatter(S[:, 0], S[:, 1], S[:, 2], c=acc["c"], marker="o", s=14)
+        ax2.add_collection(LineCollection(acc["p2"], colors=acc["c"], linewidths=1.2))
+        ax2.scatter(S[:, 1], S[:, 0], c=acc["c"], marker="o", s=14)
+        if acc["r3"]:
+            ax.add_collection3d(Line3DCollection(acc["r3"], colors="k", linewidths=0.8,
+                                                 linestyles=(0, (3, 3)), alpha=0.9))
+            ax2.add_collection(LineCollection(acc["r2"], colors="k", linewidths=0.8,
+                                              linestyles=(0, (3, 3)), alpha=0.9, zorder=5))
+        P3 = np.vstack(acc["p3"] + acc["r3"])
+        ax.auto_scale_xyz(P3[:, 0], P3[:, 1], P3[:, 2])
+        ax2.autoscale_view()
     ax.set_xlabel("x (north) [m]")
     ax.set_ylabel("y (east) [m]")
     ax.set_zlabel("z (down) [m]")
@@ -337,8 +367,12 @@ def plot_formation_errors(ctx: _Ctx, vehicles, path: Path) -> Path | None:
     """|e| of every vehicle per channel (log), the whole formation in one view."""
     from .figures import _legend_lines, _log_axis
 
+    from .figures import LEGEND_MAX, add_lines
+
     fig, axes = _figure(5, 1, 11.0, 1.7, cache=ctx.cache, key="formation_errors")
-    mp = max(300, ctx.max_points // 4) if len(vehicles) > 8 else ctx.max_points
+    many = len(vehicles) > LEGEND_MAX
+    mp = max(300, ctx.max_points // 4) if many else ctx.max_points
+    coll = {i: ([], []) for i in range(5)}
     for k, v in enumerate(vehicles):
         chs = ctx.sig(v)["channels"]
         for i, c in enumerate(M.CHANNELS):
@@ -348,9 +382,15 @@ def plot_formation_errors(ctx: _Ctx, vehicles, path: Path) -> Path | None:
             ae = np.abs(e)
             m = ae > 0
             tt, yy = decimate(chs[c]["e_t"][m], ae[m], mp)
-            axes[i, 0].plot(tt, yy, color=f"C{k % 10}", lw=0.8, label=v.name)
+            if many:
+                coll[i][0].append(np.column_stack((tt, yy)))
+                coll[i][1].append(f"C{k % 10}")
+            else:
+                axes[i, 0].plot(tt, yy, color=f"C{k % 10}", lw=0.8, label=v.name)
     for i, c in enumerate(M.CHANNELS):
         _log_axis(axes[i, 0])
+        if coll[i][0]:
+            add_lines(axes[i, 0], coll[i][0], coll[i][1], lw=0.8)
         axes[i, 0].set_ylabel("|e| " + CH_LABEL[c])
         axes[i, 0].grid(True, alpha=0.3)
         tol = float(get_param("metrics", "tol_angle" if c in M.ANGLES else "tol_position",
