@@ -76,7 +76,7 @@ class NativeFmu:
     can_interpolate_inputs: bool = False
     max_output_derivative_order: int = 0
     description: str = ""            # appended to the twin's description
-    default_experiment: tuple = (0.0, 100.0, 0.01)
+    default_experiment: tuple | None = None   # (start, stop, step); None: the twin's
     exclude: tuple = ("c_host.c",)   # C files of the folder that are not part of the FMU
 
     @property
@@ -130,6 +130,12 @@ REGISTRY: tuple[NativeFmu, ...] = (
     NativeFmu("NativePPController", "pppauv_pp_controller:PPController", "controller",
               ("*.c",), "pp_controller_vars.h",
               description=_TWIN_NOTE.format("PPController")),
+    NativeFmu("NativeAcousticLink", "pppauv_acoustic_link:AcousticLink", "acoustic_link",
+              ("acoustic_link.c",), "acoustic_link_vars.h",
+              description=_TWIN_NOTE.format("AcousticLink")),
+    NativeFmu("NativeFollowerReference", "pppauv_follower_reference:FollowerReference",
+              "follower_reference", ("follower_reference.c",), "follower_reference_vars.h",
+              description=_TWIN_NOTE.format("FollowerReference")),
 )
 
 
