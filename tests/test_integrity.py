@@ -79,6 +79,13 @@ def _alive(pid):
         return False
 
 
+def _rows_on_disk(out):
+    try:
+        return (out / "timeseries.partial.csv").read_bytes().count(b"\n") - 1
+    except OSError:
+        return 0
+
+
 def _worker_pid(out):
     try:
         return json.loads((out / "status.json").read_text()).get("worker_pid")
@@ -92,9 +99,12 @@ def test_kill_9_at_random_moments_leaves_complete_files(tmp_path, fixture_fmus, 
     worst case: only then may timeseries.partial.csv be left, with complete rows)."""
     p = write(tmp_path, loop_toml(fixture_fmus, tmp_path / "runs"))
     rng = random.Random(7 if whom == "cli" else 11)
-    delays = [0.05, 0.45] + [rng.uniform(0.6, 1.6) for _ in range(2)]
+    # (event, delay after it): two kills at moments after the start (wherever the run is by
+    # then: setup, folder, metadata...), two at moments after rows have begun to be written
+    delays = [("start", 0.05), ("start", 0.45)] + [("rows", rng.uniform(0.0, 0.5))
+                                                   for _ in range(2)]
     seen_rows = 0
-    for i, delay in enumerate(delays):
+    for i, (event, delay) in enumerate(delays):
         out = tmp_path / f"run{i}"
         proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(p), "--out", str(out),
                                  "-q", "--set", "simulation.stop=1e5", "--set",
@@ -103,6 +113,12 @@ def test_kill_9_at_random_moments_leaves_complete_files(tmp_path, fixture_fmus, 
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         wpid = None
         try:
+            if event == "rows":         # an event, not a time: a loaded machine is slower
+                deadline = time.monotonic() + 120
+                while _rows_on_disk(out) < 20 and time.monotonic() < deadline:
+                    assert proc.poll() is None, proc.stderr.read()
+                    wpid = wpid or _worker_pid(out)
+                    time.sleep(0.005)
             t_end = time.monotonic() + delay
             while time.monotonic() < t_end:
                 wpid = wpid or _worker_pid(out)
@@ -114,9 +130,9 @@ def test_kill_9_at_random_moments_leaves_complete_files(tmp_path, fixture_fmus, 
                     os.kill(wpid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-            proc.wait(timeout=10)
+            proc.wait(timeout=30)
             if wpid:
-                deadline = time.monotonic() + 20
+                deadline = time.monotonic() + 90
                 while _alive(wpid) and time.monotonic() < deadline:
                     time.sleep(0.02)
                 assert not _alive(wpid), "the worker outlived its supervisor"

@@ -49,7 +49,7 @@ def _start(p, out, *extra):
                             stderr=subprocess.PIPE, text=True)
 
 
-def _wait_running(out, proc, timeout=60):
+def _wait_running(out, proc, timeout=120):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:

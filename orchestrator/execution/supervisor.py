@@ -555,6 +555,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                         beat[HB.HB_STOP_SIG] = sigs.last
                         beat[HB.HB_STOP] = HB.STOP_INTERRUPT
                         stop_at, stop_kind = now, ("interrupted", {"signal": name})
+                        out.post(emit, f"interrupted ({name}): the run stops after the macro "
+                                       "step being executed; a second signal kills the worker "
+                                       "at once")
                     else:      # a second signal, or one after the results were written
                         killed = ("interrupted", {"signal": name, "forced": True},
                                   f"interrupted ({name}{' twice' if handled else ''}): the "

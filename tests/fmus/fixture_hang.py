@@ -1,5 +1,8 @@
 """Test fixture: doStep hangs once t >= hang_time -- for good (hang_seconds = 0, an endless
-loop in Python that only SIGKILL ends) or for hang_seconds of wall time (one slow step)."""
+loop in Python that only SIGKILL ends) or for hang_seconds of wall time (one slow step). With
+the environment variable FIXTURE_HANG_FILE set, that file is created when the endless hang
+begins (tests wait on it)."""
+import os
 import time
 
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -26,6 +29,10 @@ class FixtureHang(Fmi2Slave):
                 time.sleep(self.hang_seconds)
                 self._slept = True
             else:
+                mark = os.environ.get("FIXTURE_HANG_FILE")
+                if mark:
+                    with open(mark, "w") as fh:
+                        fh.write(f"{os.getpid()}\n")
                 while True:
                     time.sleep(0.01)
         self.y = current_time + step_size
