@@ -361,6 +361,13 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    from .limits import check_environment
+
+    bad = check_environment()
+    if bad:
+        var, why = bad[0]
+        _err(f"environment variable {var}: {why}; unset it or fix the value")
+        return EXIT_SETUP
     from .startup import single_threaded_blas
 
     single_threaded_blas()      # before numpy is imported (startup.py; a user's setting wins)

@@ -43,18 +43,58 @@ def env_name(name: str) -> str:
     return ENV_PREFIX + name
 
 
+#: the largest value a limit may be set to (beyond it sizes overflow the C types they meet)
+MAX_VALUE = 1 << 62
+
+
+def _parse(raw: str):
+    """The integer of an environment value, or None if it is not one in 0 .. MAX_VALUE."""
+    text = raw.strip().replace("_", "")
+    if not text.isdigit() or len(text) > 20:
+        return None
+    value = int(text)
+    return value if value <= MAX_VALUE else None
+
+
 def get(name: str) -> int:
-    """The limit in force: ``$PPPAUV_<name>`` if set to an integer >= 0, else the default.
-    0 = unlimited (callers test ``if lim and size > lim``)."""
+    """The limit in force: ``$PPPAUV_<name>`` if set to an integer 0 .. MAX_VALUE, else the
+    default (:func:`check_environment` refuses anything else up front). 0 = unlimited (callers
+    test ``if lim and size > lim``)."""
     default = LIMITS[name][0]
     raw = os.environ.get(env_name(name))
     if raw is None or not raw.strip():
         return default
-    try:
-        value = int(raw.strip().replace("_", ""))
-    except ValueError:
-        return default
-    return value if value >= 0 else default
+    value = _parse(raw)
+    return default if value is None else value
+
+
+#: other environment variables with a number: name -> what it must be
+NUMBERS = {"PPPAUV_PROGRESS_SECONDS": "a number of seconds >= 0"}
+
+
+def check_environment(environ=None) -> list:
+    """``[(variable, one-line problem), ...]`` for every ``PPPAUV_*`` limit or number that is set
+    to something it cannot be (garbage, negative, too large)."""
+    import math
+
+    env = os.environ if environ is None else environ
+    out = []
+    for name in LIMITS:
+        raw = env.get(env_name(name))
+        if raw is not None and raw.strip() and _parse(raw) is None:
+            out.append((env_name(name), f"'{raw[:40]}' is not an integer from 0 (no limit) to "
+                                        f"{MAX_VALUE} ({LIMITS[name][1]})"))
+    for var, what in NUMBERS.items():
+        raw = env.get(var)
+        if raw is None or not raw.strip():
+            continue
+        try:
+            ok = math.isfinite(float(raw)) and float(raw) >= 0
+        except ValueError:
+            ok = False
+        if not ok:
+            out.append((var, f"'{raw[:40]}' is not {what}"))
+    return out
 
 
 def describe(name: str) -> str:

@@ -577,3 +577,73 @@ def test_a_truncated_shared_library_is_refused_at_check(tmp_path, fixture_fmus):
                                      {}))
     rc, _, err = cli("check", p)
     assert rc == 2 and "a truncated ELF file" in err, err
+
+
+# ----------------------------------------------------------------------------------------------
+# the small ones
+
+
+def test_a_real_time_factor_that_paces_for_ever_is_a_setup_error(tmp_path, loop):
+    rc, _, err = cli("check", loop, "--set", "simulation.real_time=1e-300")
+    lines = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+    assert rc == 2 and len(lines) == 1 and "simulation.real_time" in lines[0], err
+    assert "Traceback" not in err and "internal error" not in err
+
+
+@pytest.mark.parametrize("value", ["lots", "-5", "1e3", "9" * 40])
+def test_garbage_in_a_limit_variable_is_refused_in_one_line(tmp_path, loop, monkeypatch, value):
+    monkeypatch.setenv("PPPAUV_MAX_FMU_LOG_BYTES", value)
+    rc, _, err = cli("check", loop)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1, err
+    assert "PPPAUV_MAX_FMU_LOG_BYTES" in lines[0] and "not an integer" in lines[0], err
+    monkeypatch.setenv("PPPAUV_MAX_FMU_LOG_BYTES", "1_000_000")
+    monkeypatch.setenv("PPPAUV_PROGRESS_SECONDS", "soon")
+    rc, _, err = cli("check", loop)
+    assert rc == 2 and "PPPAUV_PROGRESS_SECONDS" in err, err
+
+
+def test_max_toml_depth_zero_means_no_limit_in_the_message(tmp_path, monkeypatch):
+    p = tmp_path / "deep.toml"
+    p.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    monkeypatch.setenv("PPPAUV_MAX_TOML_DEPTH", "0")
+    rc, _, err = cli("check", p)
+    assert rc == 2 and "more than 0" not in err and "no limit of its own" in err, err
+
+
+def test_ssp_errors_name_the_package(tmp_path, loop):
+    ssp = tmp_path / "loop.ssp"
+    assert cli("export-ssp", loop, ssp)[0] == 0
+    rc, _, err = cli("check", ssp, "--set", "simulation.step=-1")
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+    assert rc == 2 and line.startswith(f"error: {ssp}") and "<dict>" not in line, line
+
+
+@linux
+def test_a_long_pacing_wait_is_no_hang_and_ends_on_a_stop_request(tmp_path, loop):
+    import signal
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(loop), "-q",
+                             "--no-postprocess", "--out", str(out), "--set",
+                             "simulation.real_time=0.005", "--set", "simulation.step_timeout=1"],
+                            cwd=ROOT_DIR, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        _wait_for(_rows_reach(out, 0.1), "the first step", proc=proc)   # then a 20 s wait
+        # the supervisor sees no step for longer than step_timeout: that is pacing, not a hang
+        # (give it two step_timeouts to get it wrong; the status below would say so)
+        import time
+
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    st = status(out)
+    assert proc.returncode == 130 and st["status"] == "interrupted", (st, err)
+    assert "forced" not in (st.get("how") or {}), st      # it stopped itself, at once

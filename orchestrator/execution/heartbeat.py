@@ -27,6 +27,8 @@ _PHASE_CODE = {p: i for i, p in enumerate(PHASES)}
 #: coarse phase of a fine one (status.json ``phase``)
 PHASE_GROUP = {p: ("instantiate" if 2 <= i <= 5 else "initialization" if 6 <= i <= 9 else p)
                for i, p in enumerate(PHASES)}
+#: HB_INST while the master waits for the clock (simulation.real_time): no FMU is being called
+INST_PACING = -2
 #: stop requests (HB_STOP): a signal of this process, the supervisor's interrupt / run timeout
 STOP_SIGNAL, STOP_INTERRUPT, STOP_TIMEOUT = 1, 2, 3
 

@@ -33,7 +33,7 @@ from ..errors import RunFailure
 from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
-from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_SIGNALS, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
+from .heartbeat import INST_PACING, HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_SIGNALS, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
 from . import derivatives
 from .observers import Observer
 from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status,
@@ -142,7 +142,8 @@ class Master:
         self.pacer = None
         if getattr(sim, "real_time", 0.0):
             from .pacing import Pacer
-            self.pacer = Pacer(sim.real_time, sim.start, warn=self.log)
+            self.pacer = Pacer(sim.real_time, sim.start, warn=self.log,
+                               stop=lambda: self.beat[HB_STOP] != 0)
 
     @property
     def _phase(self):
@@ -513,6 +514,7 @@ class Master:
                 for ob in progress:
                     ob.progress(m1)
             if pace is not None:
+                beat[HB_INST] = INST_PACING      # waiting for the clock, no FMU is called
                 pace(t0 + m1 * h)
         self.time = t0 + n * h
         beat[HB_STEP] = n

@@ -19,6 +19,9 @@ import time
 LAG_WARN = 0.5
 
 
+SLICE = 0.05   # longest single sleep [s]: a stop request is seen within this
+
+
 class Pacer:
     """Sleeps so that simulated time advances at ``factor`` x wall-clock time.
 
@@ -26,7 +29,7 @@ class Pacer:
     exceeds :data:`LAG_WARN`."""
 
     def __init__(self, factor: float, t0: float, warn=None, clock=time.perf_counter,
-                 sleep=time.sleep):
+                 sleep=time.sleep, stop=None):
         if not factor > 0:
             raise ValueError(f"real-time factor must be > 0, got {factor!r}")
         self.factor = float(factor)
@@ -34,6 +37,7 @@ class Pacer:
         self.warn = warn or (lambda msg: None)
         self.clock = clock
         self.sleep = sleep
+        self.stop = stop        # None: one sleep per wait; else slices, until stop() is true
         self.wall0 = None
         self.max_lag = 0.0
         self.max_lag_t = None
@@ -55,9 +59,14 @@ class Pacer:
         now = self.clock()
         d = due - now
         if d > 0.0:
-            self.sleep(d)
-            self.slept += d
+            began = now
+            if self.stop is None:
+                self.sleep(d)
+            while self.stop is not None and d > 0.0 and not self.stop():
+                self.sleep(min(d, SLICE))          # a stop request ends the wait
+                d = due - self.clock()
             now = self.clock()
+            self.slept += now - began
         else:
             lag = -d
             if lag > self.max_lag:

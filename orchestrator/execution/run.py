@@ -106,6 +106,12 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
 
 def setup(source, overrides=None, log=None) -> System:
     """Load and check a scenario (no FMU is instantiated)."""
+    from ..errors import ScenarioError
+    from ..limits import check_environment
+
+    for var, why in check_environment()[:1]:
+        raise ScenarioError(why, file=f"environment variable {var}", hint="unset it or fix the "
+                            "value")
     sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
     return build_system(sc, log=log)
 

@@ -537,8 +537,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 phase = int(beat[HB.HB_PHASE])
                 step = int(beat[HB.HB_STEP])
                 key = (phase, step) if phase == run_code else (phase, int(beat[HB.HB_INST]))
-                if key != last_key:
-                    last_key, last_change = key, now
+                if key != last_key or (phase == run_code and
+                                       int(beat[HB.HB_INST]) == HB.INST_PACING):
+                    last_key, last_change = key, now     # (waiting for the clock is no hang)
                 if bar is not None and step > bar_pos and phase <= run_code:
                     out.post(bar.update, step - bar_pos)
                     bar_pos = step

@@ -39,6 +39,10 @@ def read_scenario_file(path: Path, label: str) -> bytes:
 
 
 def _too_deep(label, key=None) -> ScenarioError:
+    if not limits.get("MAX_TOML_DEPTH"):     # no limit of ours: the TOML reader's recursion
+        return ScenarioError("tables/arrays nested too deeply for the TOML reader (Python's "
+                             "recursion limit; MAX_TOML_DEPTH = 0 sets no limit of its own)",
+                             file=label, key=key, hint="flatten the structure")
     return ScenarioError(f"tables/arrays nested more than {limits.get('MAX_TOML_DEPTH')} levels "
                          f"deep ({limits.describe('MAX_TOML_DEPTH')})", file=label, key=key,
                          hint="flatten the structure")

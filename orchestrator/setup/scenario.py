@@ -58,6 +58,9 @@ from .specs import (BUILTIN_PREFIX, STATE_NAMES, ByNameSpec, ConnectionSpec,  # 
 # schema
 
 
+MAX_PACED_WALL = 1e9   # wall seconds a paced run may last (simulation.real_time)
+
+
 @dataclass(frozen=True)
 class Field:
     kind: str  # number | int | str | bool | str_list | int_list | table | params | ranges | number_or_list
@@ -601,16 +604,18 @@ def load_scenario(source, overrides=None) -> Scenario:
     Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
     into the same dict form by :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp`.
     """
+    ssp = None
     if not isinstance(source, dict) and str(source).lower().endswith((".ssp", ".ssd")):
         from .ssp import scenario_dict_from_ssp
+        ssp = str(source)          # errors name the package, not "<dict>"
         source = scenario_dict_from_ssp(source)
     if isinstance(source, dict):
         from . import bounds
 
-        bounds.check_depth(source, "<dict>")
+        label = ssp or "<dict>"
+        bounds.check_depth(source, label)
         data = copy.deepcopy(source)
         path = None
-        label = "<dict>"
         base_dir = Path.cwd()
         stem = "scenario"
         if isinstance(data.get("name"), str):   # dicts may name their run folders
@@ -856,6 +861,11 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
         if sim[k] < 0:
             raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
                           f"write e.g. {k} = 60")
+    rt = sim["real_time"]
+    if rt > 0 and not (span / rt <= MAX_PACED_WALL):
+        raise ctx.err("simulation.real_time", f"{rt!r} paces stop - start = {span:.6g} s over "
+                      f"{span / rt:.3g} s of wall time (limit {MAX_PACED_WALL:.0e} s)",
+                      "use a factor near 1 (1 = real time, 0 = as fast as possible)")
     ml = sim["memory_limit"]
     if ml is not None and not (math.isfinite(ml) and 0 <= ml <= 1 << 40):
         raise ctx.err("simulation.memory_limit", f"must be a number of MiB >= 0 (0 = none), got "
