@@ -647,3 +647,17 @@ def test_a_long_pacing_wait_is_no_hang_and_ends_on_a_stop_request(tmp_path, loop
     st = status(out)
     assert proc.returncode == 130 and st["status"] == "interrupted", (st, err)
     assert "forced" not in (st.get("how") or {}), st      # it stopped itself, at once
+
+
+@needs_cc
+@pytest.mark.parametrize("mode", ["worker", "in-process"])
+def test_printf_arguments_of_fmu_messages_are_expanded(tmp_path, fixture_fmus, mode):
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    out = tmp_path / "run"
+    rc, _, err = cli(p, "-q", "--no-postprocess", "--out", out,
+                     *(["--in-process"] if mode == "in-process" else []))
+    assert rc == 0, err
+    log = (out / "fmu_messages.log").read_text()
+    assert "bad: [OK] reserved 2 GiB for the test" in log, log

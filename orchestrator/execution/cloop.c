@@ -26,8 +26,10 @@
  * Python side: pppauv_cosim.execution.cloop (the ctypes structures mirror the ones below). */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
+#include <stdarg.h>
 #include <stddef.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #ifdef _WIN32
 #include <windows.h>
@@ -574,6 +576,45 @@ static int fast_repr(double x, char *out)
 }
 
 /* for the tests: fast_repr's text of x (length), or -1 where CPython formats it */
+/* The FMI logger of every instance: the message is a printf format (FMI 2.0), expanded here
+ * (a ctypes callback cannot read C variable arguments) and handed to the Python sink. */
+typedef void (*cl_log_fn)(void *, const char *, int, const char *, const char *);
+static cl_log_fn cl_log_sink = NULL;
+
+CL_EXPORT void cl_set_log_sink(cl_log_fn f) { cl_log_sink = f; }
+
+CL_EXPORT void cl_log_message(void *env, const char *name, int status, const char *category,
+                              const char *fmt, ...)
+{
+    char small[4096];
+    va_list ap, again;
+    if (cl_log_sink == NULL)
+        return;
+    if (fmt == NULL) {
+        cl_log_sink(env, name, status, category, NULL);
+        return;
+    }
+    va_start(ap, fmt);
+    va_copy(again, ap);
+    int n = vsnprintf(small, sizeof small, fmt, ap);
+    va_end(ap);
+    if (n < 0) {
+        cl_log_sink(env, name, status, category, fmt);
+    } else if ((size_t)n < sizeof small) {
+        cl_log_sink(env, name, status, category, small);
+    } else {
+        char *big = malloc((size_t)n + 1);
+        if (big != NULL) {
+            vsnprintf(big, (size_t)n + 1, fmt, again);
+            cl_log_sink(env, name, status, category, big);
+            free(big);
+        } else {
+            cl_log_sink(env, name, status, category, small);
+        }
+    }
+    va_end(again);
+}
+
 CL_EXPORT int cl_repr(double x, char *out)
 {
     return fast_repr(x, out);

@@ -180,6 +180,21 @@ class Master:
     def _make_callbacks(self):
         return _shared_callbacks()
 
+    def _callbacks_for(self, fi, plain):
+        """The struct for an instance of ``fi``: printf arguments of its messages expanded in
+        C (the compiled loop's library) unless it passes text as the format (pythonfmu) or
+        there is no C compiler."""
+        from .slots import expanding_callbacks, passes_text_as_format
+
+        if passes_text_as_format(fi) or plain is not _shared_callbacks():
+            return plain
+        try:
+            from . import cloop
+
+            return expanding_callbacks(cloop.library())
+        except Exception:
+            return plain
+
     def _wire(self):
         sysm = self.system
         order = sysm.order
@@ -217,7 +232,8 @@ class Master:
                             modelIdentifier=fi.model_identifier, instanceName=s.name)
             watch_fmpy_calls(fmu, s, lambda: self.time)   # fmi2Warning of setup calls logged
             try:
-                fmu.instantiate(visible=False, callbacks=cb, loggingOn=True)
+                fmu.instantiate(visible=False, callbacks=self._callbacks_for(fi, cb),
+                                loggingOn=True)
             except Exception:
                 s.fmu = fmu
                 s.healthy = False

@@ -66,8 +66,9 @@ def _shared_callbacks():
     """One callbacks struct for every instance of the process, kept alive for ever: instances
     left unfreed after a failure keep a pointer to it. No fmpy.logging.addLoggerProxy: it keeps
     the Python logger in a process-global C variable that every FMU loaded later (also with
-    fmpy's default callbacks) then calls. Messages therefore arrive unformatted (printf
-    arguments not expanded); pythonfmu passes the text itself."""
+    fmpy's default callbacks) then calls. Messages arrive as the FMU passed them (printf
+    arguments not expanded): the struct of the FMUs that pass their text as the format
+    (pythonfmu); the others get :func:`expanding_callbacks`."""
     if not _CALLBACKS:
         from fmpy.fmi1 import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -80,6 +81,38 @@ def _shared_callbacks():
         cb.componentEnvironment = None
         _CALLBACKS.append(cb)
     return _CALLBACKS[0]
+
+
+_EXPANDING: list = []     # the struct whose logger expands printf arguments, and its sink
+
+
+def expanding_callbacks(lib):
+    """A second never-freed callbacks struct whose logger is ``lib.cl_log_message`` (the
+    compiled loop's variadic logger: the message is a printf format as FMI 2.0 says, expanded in
+    C, then :func:`_dispatch_log`). Not for FMUs that pass arbitrary text as the format
+    (pythonfmu: a ``%s`` in a Python message would read an argument that is not there)."""
+    if not _EXPANDING:
+        import ctypes
+
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        plain = _shared_callbacks()
+        sink = fmi2CallbackLoggerTYPE(_dispatch_log)
+        lib.cl_set_log_sink.argtypes = [fmi2CallbackLoggerTYPE]
+        lib.cl_set_log_sink.restype = None
+        lib.cl_set_log_sink(sink)
+        cb = type(plain)()
+        cb.logger = ctypes.cast(lib.cl_log_message, fmi2CallbackLoggerTYPE)
+        cb.allocateMemory = plain.allocateMemory
+        cb.freeMemory = plain.freeMemory
+        cb.componentEnvironment = None
+        _EXPANDING.extend([cb, sink])
+    return _EXPANDING[0]
+
+
+def passes_text_as_format(fmu_info) -> bool:
+    """FMUs whose logger calls pass the message text itself as the format (pythonfmu)."""
+    return str(getattr(fmu_info, "generation_tool", "") or "").startswith("PythonFMU")
 
 
 class _StepFail(Exception):
