@@ -198,6 +198,109 @@ def model_description(spec, tw: Twin, guid: str, generation_time: str = "") -> s
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+# ------------------------------------------------------------------ FMI 3.0 modelDescription
+
+#: FMI 2.0 ScalarVariable type element -> FMI 3.0 variable element
+FMI3_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+#: the FMI 2.0 attributes of a ScalarVariable / of its type element that FMI 3.0 keeps as they are
+_VAR_ATTRS = ("name", "valueReference", "description", "causality", "variability", "initial")
+_TYPE_ATTRS = ("declaredType", "quantity", "unit", "displayUnit", "relativeQuantity", "min", "max",
+               "nominal", "unbounded", "reinit")
+#: name of the FMI 3.0 independent variable (FMI 3.0 requires exactly one)
+TIME_NAME = "time"
+
+
+def time_vr(tw: Twin) -> int:
+    """Value reference of the FMI 3.0 independent variable ``time``: the one after the twin's
+    last (common/fmi3_slave.c uses the same rule)."""
+    return (max(v.vr for v in tw.variables) + 1) if tw.variables else 0
+
+
+def model_description3(spec, tw: Twin, guid: str, generation_time: str = "") -> str:
+    """``modelDescription.xml`` of the FMI 3.0 Co-Simulation build, converted from the FMI 2.0 one
+    of :func:`model_description` (so both carry the same variables, value references, start
+    values, units, default experiment and dependencies): ``guid`` -> ``instantiationToken``;
+    ScalarVariable -> Float64 / Int32 / Boolean / String; ModelStructure indices -> value
+    references; the independent variable ``time`` (:func:`time_vr`); no event mode, no
+    intermediate update, no early return."""
+    src = ET.fromstring(model_description(spec, tw, guid, generation_time))
+    attrs = {k: v for k, v in src.attrib.items()
+             if k not in ("fmiVersion", "guid", "numberOfEventIndicators")}
+    attrs = {"fmiVersion": "3.0", "modelName": attrs.pop("modelName"),
+             "instantiationToken": guid, **attrs}
+    root = ET.Element("fmiModelDescription", attrs)
+    cs2 = src.find("CoSimulation")
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": cs2.get("modelIdentifier"), "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUState": cs2.get("canGetAndSetFMUstate"),
+        "canSerializeFMUState": cs2.get("canSerializeFMUstate"),
+        "providesDirectionalDerivatives": "false", "providesAdjointDerivatives": "false",
+        "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize":
+            cs2.get("canHandleVariableCommunicationStepSize"),
+        "maxOutputDerivativeOrder": cs2.get("maxOutputDerivativeOrder"),
+        "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false",
+        "providesEvaluateDiscreteStates": "false"})
+    for tag in ("UnitDefinitions",):
+        el = src.find(tag)
+        if el is not None:
+            root.append(copy.deepcopy(el))
+    td = src.find("TypeDefinitions")
+    if td is not None:
+        out = ET.SubElement(root, "TypeDefinitions")
+        for st in td:
+            t = st[0]
+            ET.SubElement(out, FMI3_TYPE.get(t.tag, t.tag) + "Type",
+                          {"name": st.get("name"), **({"description": st.get("description")}
+                                                      if st.get("description") else {}),
+                           **{k: v for k, v in t.attrib.items() if k in _TYPE_ATTRS}})
+    cats = src.find("LogCategories")
+    if cats is not None:
+        out = ET.SubElement(root, "LogCategories")
+        for c in cats:
+            ET.SubElement(out, "Category", {"name": c.get("name"), "description":
+                                            c.get("description", "").replace("fmi2", "fmi3")})
+    de = src.find("DefaultExperiment")
+    if de is not None:
+        root.append(copy.deepcopy(de))
+    mv = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(mv, "Float64", {"name": TIME_NAME, "valueReference": str(time_vr(tw)),
+                                  "description": "simulation time", "causality": "independent",
+                                  "variability": "continuous"})
+    svs = src.find("ModelVariables").findall("ScalarVariable")
+    vr_of_index = {}
+    for k, sv in enumerate(svs, start=1):
+        vr_of_index[str(k)] = sv.get("valueReference")
+        t = sv[0]
+        a = {n: sv.get(n) for n in _VAR_ATTRS if sv.get(n) is not None}
+        a.update({n: t.get(n) for n in _TYPE_ATTRS if t.get(n) is not None})
+        if t.get("derivative") is not None:     # FMI 2.0: an index, FMI 3.0: a value reference
+            a["derivative"] = vr_of_index.get(t.get("derivative")) or \
+                svs[int(t.get("derivative")) - 1].get("valueReference")
+        el = ET.SubElement(mv, FMI3_TYPE[t.tag], a)
+        if t.get("start") is not None:
+            if t.tag == "String":                # FMI 3.0: <String><Start value=".."/></String>
+                ET.SubElement(el, "Start", {"value": t.get("start")})
+            else:
+                el.set("start", t.get("start"))
+    ms = ET.SubElement(root, "ModelStructure")
+    ms2 = src.find("ModelStructure")
+    for group, tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                       ("InitialUnknowns", "InitialUnknown")):
+        g = ms2.find(group)
+        for u in (g if g is not None else []):
+            a = {"valueReference": vr_of_index[u.get("index")]}
+            if u.get("dependencies") is not None:
+                a["dependencies"] = " ".join(vr_of_index[i] for i in u.get("dependencies").split())
+            if u.get("dependenciesKind") is not None:
+                a["dependenciesKind"] = u.get("dependenciesKind")
+            ET.SubElement(ms, tag, a)
+    ET.indent(root, "  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
 # ---------------------------------------------------------------------------------- C header
 
 def c_name(name: str) -> str:

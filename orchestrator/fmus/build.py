@@ -12,6 +12,8 @@
   when a source's stat stamp changed (:mod:`pppauv_cosim.fmus.stamps`), and FMUs that are all up
   to date are returned without taking the build lock: the check of every run costs ~1 ms.
 * ``builtin_path(name)`` -- ``ensure_built([name])[name]``.
+* ``NATIVE_FMUS`` also names the FMI 3.0 Co-Simulation build of every native FMU: ``NativeX@3``
+  (``builtin:NativeX@3`` in a scenario), file ``NativeX.fmi3.fmu`` beside ``NativeX.fmu``.
 * ``ensure_built(..., platforms="linux64,win64")`` -- the binary platforms of the native (C) FMUs
   (default: this machine's and every one whose compiler is found, orchestrator/fmus/platforms.py);
   the pythonfmu FMUs carry the binaries pythonfmu ships.
@@ -46,7 +48,7 @@ BUILTIN_FMUS = {
 #: registry; an entry counts once its C sources exist)
 from .native_build import available_names as _native_names  # noqa: E402
 
-NATIVE_FMUS = _native_names()
+NATIVE_FMUS = _native_names((2, 3))
 _COMMON = ["pppauv_fmu_base.py"]
 STAMP = "resources/pppauv_build.json"
 
@@ -129,7 +131,7 @@ def _all_up_to_date(names, out, platforms) -> dict[str, Path] | None:
 
     paths = {}
     for name in names:
-        fmu = out / f"{name}.fmu"
+        fmu = out / (nb.file_name(name) if name in NATIVE_FMUS else f"{name}.fmu")
         if name in NATIVE_FMUS:
             if not nb.spec_of(name).available() or nb.is_stale(name, fmu, platforms):
                 return None
@@ -169,8 +171,8 @@ def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
     paths = {}
     for name in names:
         if name in NATIVE_FMUS:
-            from .native_build import build_native
-            paths[name] = build_native(name, out / f"{name}.fmu", log=log, force=force,
+            from .native_build import build_native, file_name
+            paths[name] = build_native(name, out / file_name(name), log=log, force=force,
                                        platforms=platforms)
             continue
         if name not in BUILTIN_FMUS:

@@ -58,7 +58,10 @@ GENERATOR = NATIVE_ROOT / "generate.py"
 MODELS = FMU_SRC / "models"
 MATH = FMU_SRC / "pppmath"
 STAMP = "resources/pppauv_build.json"
-FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
+               "fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+#: the suffix of a registry name that asks for the FMI 3.0 build (``NativeAuvPlant@3``)
+FMI3_SUFFIX = "@3"
 
 #: the flags of every platform (platforms.COMMON_CFLAGS): -ffp-contract=off: no FMA (same rounding
 #: as Python); no sin/cos -> sincos fusion, no pow(x, 3) expansion: every libm call is CPython's
@@ -137,7 +140,23 @@ class NativeBuildError(RuntimeError):
     """A native FMU could not be built (the message says why and what to do)."""
 
 
+def split_name(name: str) -> tuple[str, int]:
+    """``"NativeAuvPlant@3"`` -> ``("NativeAuvPlant", 3)``, ``"NativeAuvPlant"`` -> (.., 2)."""
+    if name.endswith(FMI3_SUFFIX):
+        return name[:-len(FMI3_SUFFIX)], 3
+    return name, 2
+
+
+def file_name(name: str) -> str:
+    """The FMU file of a registry name: ``NativeAuvPlant.fmu`` (FMI 2.0),
+    ``NativeAuvPlant.fmi3.fmu`` (FMI 3.0, ``NativeAuvPlant@3``)."""
+    base, version = split_name(name)
+    return f"{base}.fmi3.fmu" if version == 3 else f"{base}.fmu"
+
+
 def spec_of(name: str) -> NativeFmu:
+    """The registry entry of ``name`` (``X`` or its FMI 3.0 build ``X@3``)."""
+    name = split_name(name)[0]
     for s in REGISTRY:
         if s.name == name:
             return s
@@ -148,8 +167,12 @@ def available() -> list[NativeFmu]:
     return [s for s in REGISTRY if s.available()]
 
 
-def available_names() -> tuple[str, ...]:
-    return tuple(s.name for s in available())
+def available_names(fmi_versions=(2,)) -> tuple[str, ...]:
+    """The names of the available entries: their FMI 2.0 builds (``X``), with ``fmi_versions=(2,
+    3)`` then their FMI 3.0 builds (``X@3``)."""
+    names = [s.name for s in available()]
+    return tuple((names if 2 in fmi_versions else []) +
+                 ([n + FMI3_SUFFIX for n in names] if 3 in fmi_versions else []))
 
 
 def fmi_headers_dir() -> Path:
@@ -216,7 +239,7 @@ def _hash_inputs(name: str) -> tuple[str, list[Path]]:
     spec = spec_of(name)
     files = [GENERATOR, *sorted(COMMON.glob("*")), *_folder_files(spec), *_twin_sources(spec)]
     hdr = fmi_headers_dir()
-    return (f"pppauv native build 3\n{name}\n{spec!r}",
+    return (f"pppauv native build 4\n{name}\n{spec!r}",
             [Path(__file__), *_plat.fingerprint_files(), *files, *(hdr / n for n in FMI_HEADERS),
              *pythonfmu_files()])
 
@@ -249,7 +272,7 @@ def _compute_source_hash(name: str) -> str:
     import pythonfmu
     spec = spec_of(name)
     h = hashlib.sha256()
-    h.update(f"pppauv native build 3\n{name}\npythonfmu {pythonfmu.__version__}\n".encode())
+    h.update(f"pppauv native build 4\n{name}\npythonfmu {pythonfmu.__version__}\n".encode())
     h.update(repr(spec).encode() + b"\0")
     h.update(Path(__file__).read_bytes())
     h.update(_plat.fingerprint())
@@ -284,7 +307,7 @@ def guid_for(name: str, src_hash: str) -> str:
 
 def default_path(name: str) -> Path:
     from .sources import build_dir
-    return build_dir() / f"{name}.fmu"
+    return build_dir() / file_name(name)
 
 
 def _resolve_dest(name: str, dest) -> Path:
@@ -292,7 +315,7 @@ def _resolve_dest(name: str, dest) -> Path:
         return default_path(name)
     dest = Path(dest)
     if dest.is_dir() or dest.suffix.lower() != ".fmu":
-        return dest / f"{name}.fmu"
+        return dest / file_name(name)
     return dest
 
 
@@ -359,6 +382,7 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
     half-written.
     """
     spec = spec_of(name)
+    version = split_name(name)[1]
     if not spec.available():
         raise NativeBuildError(f"{name}: no C sources {', '.join(spec.sources)} defining "
                                f"'const Fmi2Model fmi2_model' in {spec.dir.relative_to(ROOT)}")
@@ -373,7 +397,7 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
     cc = find_compiler() if host in plats else None
     hdr = fmi_headers_dir()
     if log:
-        log(f"building {fmu} (native C; {', '.join(plats)}) ...")
+        log(f"building {fmu} (native C, FMI {version}.0; {', '.join(plats)}) ...")
     gen = _generator()
     guid = guid_for(name, src_hash)
     now = _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace("+00:00", "Z")
@@ -385,20 +409,27 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
             raise NativeBuildError(str(exc)) from exc
         header = gen.c_header(spec, tw, guid)
         (tmp / spec.header_name).write_text(header)
-        md = gen.model_description(spec, tw, guid, generation_time=now)
-        sources = [COMMON / "fmi2_slave.c", *spec.source_files]
+        if version == 3:
+            md = gen.model_description3(spec, tw, guid, generation_time=now)
+            layers = [COMMON / "fmi2_slave.c", COMMON / "fmi3_slave.c"]
+            flags = ("-DPPPAUV_FMI3",)      # fmi2_slave.c is the FMI 3.0 layer's internal core
+        else:
+            md = gen.model_description(spec, tw, guid, generation_time=now)
+            layers, flags = [COMMON / "fmi2_slave.c"], ()
+        sources = [*layers, *spec.source_files]
         libs = {}
         for plat in plats:
-            lib = libs[plat] = tmp / plat / _plat.get(plat).library(name)
+            lib = libs[plat] = tmp / plat / _plat.get(plat).library(spec.name)
             warnings = compile_shared(sources, lib, plat, [tmp, spec.dir, COMMON, hdr],
-                                      cc=cc if plat == host else None)
-            problems = _plat.check_binary(lib, plat)
+                                      cc=cc if plat == host else None, extra_flags=flags)
+            problems = _plat.check_binary(lib, plat, version)
             if problems:
                 raise NativeBuildError(f"the {plat} binary of {name} is unusable: "
                                        + "; ".join(problems))
             if warnings.strip() and log:
                 log(f"compiler diagnostics ({plat}):\n{warnings}")
-        stamp = {"source_sha256": src_hash, "name": name, "guid": guid, "twin": spec.twin,
+        stamp = {"source_sha256": src_hash, "name": name, "fmi_version": f"{version}.0",
+                 "guid": guid, "twin": spec.twin,
                  "compiler": compiler_version(cc) if cc else None, "cflags": CFLAGS,
                  "platform": host, "platforms": plats, "toolchains": _plat.stamp_info(plats)}
         fmu.parent.mkdir(parents=True, exist_ok=True)
@@ -406,8 +437,8 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", md)
             for plat, lib in libs.items():
-                z.write(lib, f"binaries/{plat}/{lib.name}")
-            for f in [COMMON / "fmi2_slave.c", *spec.source_files, *sorted(spec.dir.glob("*.h")),
+                z.write(lib, f"binaries/{_plat.binaries_folder(plat, version)}/{lib.name}")
+            for f in [*layers, *spec.source_files, *sorted(spec.dir.glob("*.h")),
                       *sorted(COMMON.glob("*.h"))]:     # every shared header (fmi2_slave.h, ...)
                 z.write(f, f"sources/{f.name}")
             z.writestr(f"sources/{spec.header_name}", header)
@@ -449,7 +480,7 @@ def main(argv=None) -> int:
     ap.add_argument("--platforms", default=None, help="e.g. linux64,win64 (default: every "
                     "platform whose compiler is found)")
     args = ap.parse_args(argv)
-    names = args.name or list(available_names())
+    names = args.name or list(available_names((2, 3)))
     try:
         for n in names:
             dest = args.dest if len(names) == 1 or args.dest is None else Path(args.dest)

@@ -63,6 +63,46 @@ FMI2_CS_FUNCTIONS = FMI2_COMMON_FUNCTIONS + (
     "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
     "fmi2GetBooleanStatus", "fmi2GetStringStatus")
 
+#: FMI 3.0 functions (fmi3Functions.h): an FMI 3.0 native FMU exports exactly these (the
+#: interfaces it does not provide answer fmi3Error, common/fmi3_slave.c)
+FMI3_FUNCTIONS = (
+    "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateModelExchange",
+    "fmi3InstantiateCoSimulation", "fmi3InstantiateScheduledExecution", "fmi3FreeInstance",
+    "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3EnterEventMode",
+    "fmi3Terminate", "fmi3Reset", "fmi3GetFloat32", "fmi3GetFloat64", "fmi3GetInt8",
+    "fmi3GetUInt8", "fmi3GetInt16", "fmi3GetUInt16", "fmi3GetInt32", "fmi3GetUInt32",
+    "fmi3GetInt64", "fmi3GetUInt64", "fmi3GetBoolean", "fmi3GetString", "fmi3GetBinary",
+    "fmi3GetClock", "fmi3SetFloat32", "fmi3SetFloat64", "fmi3SetInt8", "fmi3SetUInt8",
+    "fmi3SetInt16", "fmi3SetUInt16", "fmi3SetInt32", "fmi3SetUInt32", "fmi3SetInt64",
+    "fmi3SetUInt64", "fmi3SetBoolean", "fmi3SetString", "fmi3SetBinary", "fmi3SetClock",
+    "fmi3GetNumberOfVariableDependencies", "fmi3GetVariableDependencies", "fmi3GetFMUState",
+    "fmi3SetFMUState", "fmi3FreeFMUState", "fmi3SerializedFMUStateSize", "fmi3SerializeFMUState",
+    "fmi3DeserializeFMUState", "fmi3GetDirectionalDerivative", "fmi3GetAdjointDerivative",
+    "fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode", "fmi3GetIntervalDecimal",
+    "fmi3GetIntervalFraction", "fmi3GetShiftDecimal", "fmi3GetShiftFraction",
+    "fmi3SetIntervalDecimal", "fmi3SetIntervalFraction", "fmi3SetShiftDecimal",
+    "fmi3SetShiftFraction", "fmi3EvaluateDiscreteStates", "fmi3UpdateDiscreteStates",
+    "fmi3EnterContinuousTimeMode", "fmi3CompletedIntegratorStep", "fmi3SetTime",
+    "fmi3SetContinuousStates", "fmi3GetContinuousStateDerivatives", "fmi3GetEventIndicators",
+    "fmi3GetContinuousStates", "fmi3GetNominalsOfContinuousStates",
+    "fmi3GetNumberOfEventIndicators", "fmi3GetNumberOfContinuousStates", "fmi3EnterStepMode",
+    "fmi3GetOutputDerivatives", "fmi3DoStep", "fmi3ActivateModelPartition")
+
+#: FMI 3.0 binaries/ folder (platform tuple) of each platform
+FMI3_FOLDERS = {"linux64": "x86_64-linux", "win64": "x86_64-windows", "darwin64": "x86_64-darwin"}
+
+
+def binaries_folder(platform: str, fmi_version: int = 2) -> str:
+    """The ``binaries/`` folder of ``platform`` in an FMI 2.0 (``linux64``) or FMI 3.0
+    (``x86_64-linux``) FMU."""
+    get(platform)
+    return FMI3_FOLDERS[platform] if fmi_version == 3 else platform
+
+
+def exported_functions(fmi_version: int = 2) -> tuple:
+    return FMI3_FUNCTIONS if fmi_version == 3 else FMI2_CS_FUNCTIONS
+
+
 #: DLLs every Windows (7 and later) has: the C runtimes, the kernel and the usual system libraries
 WINDOWS_SYSTEM_DLLS = frozenset({
     "kernel32.dll", "kernelbase.dll", "ntdll.dll", "msvcrt.dll", "ucrtbase.dll", "advapi32.dll",
@@ -401,7 +441,8 @@ def check_pe_dll(path, required=FMI2_CS_FUNCTIONS, reader: str = "auto") -> list
     if missing:
         decorated = sorted(e for e in exported if any(e.lstrip("_").startswith(m) for m in missing))
         hint = f" (exported as {', '.join(decorated[:5])}: decorated names)" if decorated else ""
-        problems.append(f"{path.name}: {len(missing)} FMI 2.0 functions not exported under their "
+        ver = "3.0" if required and required[0].startswith("fmi3") else "2.0"
+        problems.append(f"{path.name}: {len(missing)} FMI {ver} functions not exported under their "
                         f"standard names: {', '.join(missing)}{hint}")
     for dll in info.imports:
         if MINGW_RUNTIME_RE.match(dll.lower()):
@@ -432,10 +473,10 @@ def check_elf_shared(path) -> list[str]:
     return problems
 
 
-def check_binary(path, platform: str) -> list[str]:
+def check_binary(path, platform: str, fmi_version: int = 2) -> list[str]:
     """Problems of one FMU binary for ``platform`` (win64 and linux64 are checked in depth)."""
     if platform == "win64":
-        return check_pe_dll(path)
+        return check_pe_dll(path, exported_functions(fmi_version))
     if platform == "linux64":
         return check_elf_shared(path)
     return [] if Path(path).is_file() else [f"{Path(path).name}: missing"]
@@ -451,7 +492,8 @@ def fmu_platforms(fmu) -> list[str]:
         return []
     found = {n.split("/")[1] for n in names
              if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")}
-    return _ordered(sorted(found))
+    back = {v: k for k, v in FMI3_FOLDERS.items()}      # FMI 3.0 folders by their platform name
+    return _ordered(sorted({back.get(f, f) for f in found}))
 
 
 def check_fmu(fmu, platforms=None, validate: bool = True) -> list[str]:
@@ -472,17 +514,18 @@ def check_fmu(fmu, platforms=None, validate: bool = True) -> list[str]:
     if md.coSimulation is None:
         return problems + [f"{fmu.name}: no CoSimulation interface"]
     ident = md.coSimulation.modelIdentifier
+    version = 3 if md.fmiVersion.startswith("3") else 2
     plats = fmu_platforms(fmu) if platforms is None else list(platforms)
     with zipfile.ZipFile(fmu) as z, tempfile.TemporaryDirectory(prefix="pppauv_check_") as tmp:
         names = set(z.namelist())
         for plat in plats:
-            member = f"binaries/{plat}/{ident}{get(plat).suffix}"
+            member = f"binaries/{binaries_folder(plat, version)}/{ident}{get(plat).suffix}"
             if member not in names:
                 problems.append(f"{fmu.name}: {member} is missing")
                 continue
             lib = Path(z.extract(member, tmp))
             problems += [f"{fmu.name}: {member}: {p.split(': ', 1)[-1]}"
-                         for p in check_binary(lib, plat)]
+                         for p in check_binary(lib, plat, version)]
     return problems
 
 

@@ -45,7 +45,11 @@
 
 #include <stddef.h>
 
+#ifdef PPPAUV_FMI3
+#include "fmi2_internal.h"      /* the FMI 3.0 build: the fmi2 functions are its internal core */
+#else
 #include "fmi2Functions.h"
+#endif
 
 #ifdef __cplusplus
 extern "C" {

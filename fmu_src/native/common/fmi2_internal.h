@@ -1,0 +1,86 @@
+/*
+ * fmi2_internal.h -- the FMI 2.0 functions of fmi2_slave.c as the internal core of the FMI 3.0
+ * build (fmi3_slave.c).  Included by fmi2_slave.h when PPPAUV_FMI3 is defined, instead of
+ * fmi2Functions.h: every fmi2Xxx is renamed pppauv_fmi2Xxx and declared without an export
+ * attribute, so the FMI 3.0 library exports the FMI 3.0 functions only (linux: hidden by
+ * -fvisibility=hidden; win64: no __declspec(dllexport)).
+ */
+#ifndef PPPAUV_FMI2_INTERNAL_H
+#define PPPAUV_FMI2_INTERNAL_H
+
+#include "fmi2TypesPlatform.h"
+#include "fmi2FunctionTypes.h"
+
+#define fmi2Version "2.0"
+
+#define fmi2GetTypesPlatform pppauv_fmi2GetTypesPlatform
+#define fmi2GetVersion pppauv_fmi2GetVersion
+#define fmi2SetDebugLogging pppauv_fmi2SetDebugLogging
+#define fmi2Instantiate pppauv_fmi2Instantiate
+#define fmi2FreeInstance pppauv_fmi2FreeInstance
+#define fmi2SetupExperiment pppauv_fmi2SetupExperiment
+#define fmi2EnterInitializationMode pppauv_fmi2EnterInitializationMode
+#define fmi2ExitInitializationMode pppauv_fmi2ExitInitializationMode
+#define fmi2Terminate pppauv_fmi2Terminate
+#define fmi2Reset pppauv_fmi2Reset
+#define fmi2GetReal pppauv_fmi2GetReal
+#define fmi2GetInteger pppauv_fmi2GetInteger
+#define fmi2GetBoolean pppauv_fmi2GetBoolean
+#define fmi2GetString pppauv_fmi2GetString
+#define fmi2SetReal pppauv_fmi2SetReal
+#define fmi2SetInteger pppauv_fmi2SetInteger
+#define fmi2SetBoolean pppauv_fmi2SetBoolean
+#define fmi2SetString pppauv_fmi2SetString
+#define fmi2GetFMUstate pppauv_fmi2GetFMUstate
+#define fmi2SetFMUstate pppauv_fmi2SetFMUstate
+#define fmi2FreeFMUstate pppauv_fmi2FreeFMUstate
+#define fmi2SerializedFMUstateSize pppauv_fmi2SerializedFMUstateSize
+#define fmi2SerializeFMUstate pppauv_fmi2SerializeFMUstate
+#define fmi2DeSerializeFMUstate pppauv_fmi2DeSerializeFMUstate
+#define fmi2GetDirectionalDerivative pppauv_fmi2GetDirectionalDerivative
+#define fmi2SetRealInputDerivatives pppauv_fmi2SetRealInputDerivatives
+#define fmi2GetRealOutputDerivatives pppauv_fmi2GetRealOutputDerivatives
+#define fmi2DoStep pppauv_fmi2DoStep
+#define fmi2CancelStep pppauv_fmi2CancelStep
+#define fmi2GetStatus pppauv_fmi2GetStatus
+#define fmi2GetRealStatus pppauv_fmi2GetRealStatus
+#define fmi2GetIntegerStatus pppauv_fmi2GetIntegerStatus
+#define fmi2GetBooleanStatus pppauv_fmi2GetBooleanStatus
+#define fmi2GetStringStatus pppauv_fmi2GetStringStatus
+
+fmi2GetTypesPlatformTYPE fmi2GetTypesPlatform;
+fmi2GetVersionTYPE fmi2GetVersion;
+fmi2SetDebugLoggingTYPE fmi2SetDebugLogging;
+fmi2InstantiateTYPE fmi2Instantiate;
+fmi2FreeInstanceTYPE fmi2FreeInstance;
+fmi2SetupExperimentTYPE fmi2SetupExperiment;
+fmi2EnterInitializationModeTYPE fmi2EnterInitializationMode;
+fmi2ExitInitializationModeTYPE fmi2ExitInitializationMode;
+fmi2TerminateTYPE fmi2Terminate;
+fmi2ResetTYPE fmi2Reset;
+fmi2GetRealTYPE fmi2GetReal;
+fmi2GetIntegerTYPE fmi2GetInteger;
+fmi2GetBooleanTYPE fmi2GetBoolean;
+fmi2GetStringTYPE fmi2GetString;
+fmi2SetRealTYPE fmi2SetReal;
+fmi2SetIntegerTYPE fmi2SetInteger;
+fmi2SetBooleanTYPE fmi2SetBoolean;
+fmi2SetStringTYPE fmi2SetString;
+fmi2GetFMUstateTYPE fmi2GetFMUstate;
+fmi2SetFMUstateTYPE fmi2SetFMUstate;
+fmi2FreeFMUstateTYPE fmi2FreeFMUstate;
+fmi2SerializedFMUstateSizeTYPE fmi2SerializedFMUstateSize;
+fmi2SerializeFMUstateTYPE fmi2SerializeFMUstate;
+fmi2DeSerializeFMUstateTYPE fmi2DeSerializeFMUstate;
+fmi2GetDirectionalDerivativeTYPE fmi2GetDirectionalDerivative;
+fmi2SetRealInputDerivativesTYPE fmi2SetRealInputDerivatives;
+fmi2GetRealOutputDerivativesTYPE fmi2GetRealOutputDerivatives;
+fmi2DoStepTYPE fmi2DoStep;
+fmi2CancelStepTYPE fmi2CancelStep;
+fmi2GetStatusTYPE fmi2GetStatus;
+fmi2GetRealStatusTYPE fmi2GetRealStatus;
+fmi2GetIntegerStatusTYPE fmi2GetIntegerStatus;
+fmi2GetBooleanStatusTYPE fmi2GetBooleanStatus;
+fmi2GetStringStatusTYPE fmi2GetStringStatus;
+
+#endif
