@@ -243,6 +243,9 @@ def unsupported(master) -> str | None:
             if tap is not None and any(_addr(g[1]) is None for g in tap["gets"]):
                 return f"observer {type(ob).__name__}: a getter is not a C function pointer"
     for s in master._ordered:
+        if getattr(s.fmu, "fmi_version", 2) == 3:
+            return (f"instance {s.name} is an FMI 3.0 FMU (the C loop calls the FMI 2.0 "
+                    "functions)")
         if getattr(s, "manip", None) is not None:
             return f"instance {s.name} has an input manipulator"
         if _addr(derivatives.inner_do_step(s)) is None:
@@ -604,6 +607,8 @@ def take_over(master, interrupt, timeout, wall0) -> bool:
                        f"available ({why}); running the Python master")
     elif want == "compiled":
         master.log(f"warning: simulation.master = 'compiled': {why}; running the Python master")
+    elif any(getattr(s.fmu, "fmi_version", 2) == 3 for s in master._ordered):
+        master.log(f"note: {why}; running the Python master")
     master.loop_note = why
     if why is not None:
         return False

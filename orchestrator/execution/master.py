@@ -191,15 +191,17 @@ class Master:
                                      None if trivial else offs))
 
     def _instantiate(self):
-        from .fmu_slaves import FMU2Slave    # fmpy's, its function table built once per process
+        from .fmu_slaves import slave_class    # FMU2Slave (its function table built once per
+                                               # process) or the FMI 3.0 adapter FMU3Slave
 
         cb = self._make_callbacks()
         stop = self.t0 + self.n_steps * self.h
         for s in self._ordered:
             fi = s.inst.fmu
             self._phase = ("instantiate", s)
-            fmu = FMU2Slave(guid=fi.guid, unzipDirectory=extracted_dir(fi),
-                            modelIdentifier=fi.model_identifier, instanceName=s.name)
+            fmu = slave_class(fi.fmi_version)(guid=fi.guid, unzipDirectory=extracted_dir(fi),
+                                              modelIdentifier=fi.model_identifier,
+                                              instanceName=s.name)
             watch_fmpy_calls(fmu, s, lambda: self.time)   # fmi2Warning of setup calls logged
             try:
                 fmu.instantiate(visible=False, callbacks=cb, loggingOn=True)

@@ -49,8 +49,10 @@ def extracted_dir(fmu) -> str:
         atexit.register(_cleanup_extracted)
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        plat = fmpy.platform          # the members are checked again (the file may have changed)
-        safe_extract(fmu.path, d, members=lambda n: runtime_member(n, plat))
+        # the members are checked again (the file may have changed); FMI 2.0 and FMI 3.0
+        # binaries folders (linux64, x86_64-linux)
+        plats = (fmpy.platform, fmpy.platform_tuple)
+        safe_extract(fmu.path, d, members=lambda n: any(runtime_member(n, p) for p in plats))
     _EXTRACTED[fmu.sha256] = d
     return d
 
@@ -128,6 +130,7 @@ def watch_fmpy_calls(fmu, slot, now) -> None:
     > fmi2Warning and ignores a warning."""
     import ctypes
 
+    fmu = getattr(fmu, "fmu3", fmu)     # an FMI 3.0 slave: fmpy's FMU3Slave inside the adapter
     orig = fmu._call
     funcs = fmu._functions
 

@@ -1,7 +1,9 @@
 """Setup: reading FMU files -- what an FMU declares (:class:`Variable`, :class:`FmuInfo`), its
 archive checked (setup.archives) and its modelDescription parsed with fmpy, the platform binary
 checked for this machine (ELF/Mach-O/PE architecture), and the ``builtin:`` FMUs located or built
-(fmus.build). :mod:`.system` builds the checked system structure from these.
+(fmus.build). FMI 2.0 and FMI 3.0 Co-Simulation FMUs are read; an FMI 3.0 variable's type is named
+as the FMI 2.0 type the master handles it as (Float64 -> Real, Int32 -> Integer; Boolean, String
+as they are; the other FMI 3.0 types keep their names and cannot be connected or set). :mod:`.system` builds the checked system structure from these.
 
 May import: errors, limits, setup.archives, setup.scenario (types), fmus (lazily); fmpy.
 """
@@ -62,10 +64,17 @@ class FmuInfo:
 
 
 
-def _fmpy_platform():
+def _fmpy_platform(fmi_version: str = "2.0"):
+    """(binaries folder, library suffix) of this machine: ``linux64`` (FMI 2.0) or
+    ``x86_64-linux`` (FMI 3.0)."""
     import fmpy
 
-    return fmpy.platform, fmpy.sharedLibraryExtension
+    plat = fmpy.platform_tuple if fmi_version.startswith("3") else fmpy.platform
+    return plat, fmpy.sharedLibraryExtension
+
+
+#: FMI 3.0 variable type -> the FMI 2.0 type the master handles it as
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer"}
 
 
 def _parse_start(v, type_: str):
@@ -149,10 +158,10 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
     import re
 
     m = re.search(rb'fmiVersion\s*=\s*["\']([^"\']*)["\']', xml[:4096])
-    if m and not m.group(1).decode("ascii", "replace").startswith("2."):
+    if m and not m.group(1).decode("ascii", "replace").startswith(("2.", "3.")):
         ver = m.group(1).decode("ascii", "replace")[:20]
-        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     warn = None
     try:
         md = read_model_description(str(path), validate=True)
@@ -165,14 +174,14 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
             raise err(f"{shown}: cannot read modelDescription.xml: "
                       f"{' '.join(str(exc2).split())[:300]}",
                       "the XML is broken; re-export the FMU")
-    if md.fmiVersion != "2.0":
-        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     if md.coSimulation is None:
         raise err(f"{shown} has no CoSimulation interface (Model Exchange only)",
-                  "export it as FMI 2.0 Co-Simulation")
+                  f"export it as FMI {md.fmiVersion} Co-Simulation")
     mid = md.coSimulation.modelIdentifier
-    plat, ext = _fmpy_platform()
+    plat, ext = _fmpy_platform(md.fmiVersion)
     binary = f"binaries/{plat}/{mid}{ext}"
     if binary not in names:
         have = sorted({n.split("/")[1] for n in names
@@ -183,13 +192,13 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{have_txt})",
                   "compile it for " + plat + (" (it ships sources: fmpy compile)" if srcs else
                                               " or use an FMU built for this platform"))
-    problem = _binary_problem(heads.get(binary, b""), plat)
+    problem = _binary_problem(heads.get(binary, b""), _fmpy_platform()[0])
     if problem:
         raise err(f"{shown}: {binary} is not a shared library for {plat} ({problem})",
                   "re-export the FMU for this platform")
     variables = {}
     for v in md.modelVariables:
-        t = v.type
+        t = FMI3_TYPES.get(v.type, v.type) if md.fmiVersion == "3.0" else v.type
         dt = v.declaredType
         unit = getattr(v, "unit", None) or (getattr(dt, "unit", None) if dt is not None else None)
         vmin = _num(v.min if v.min is not None else (getattr(dt, "min", None) if dt else None))

@@ -558,6 +558,8 @@ def derivative_connections(connections, instances, sim) -> list:
             order = int(fmu_capability(src.fmu, "maxOutputDerivativeOrder", 0) or 0)
         except (TypeError, ValueError):
             order = 0
+        if str(getattr(dst.fmu, "fmi_version", "2.0")).startswith("3"):
+            continue            # FMI 3.0 has no input derivatives (fmi3SetInputDerivatives)
         if order >= 1 and bool(fmu_capability(dst.fmu, "canInterpolateInputs", False)):
             out.append(c)
     return out

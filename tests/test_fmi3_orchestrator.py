@@ -1,0 +1,159 @@
+"""FMI 3.0 blocks in the orchestrator (docs/fmi3.md):
+
+* a system of FMI 2.0 and FMI 3.0 native blocks runs in the Python master (fmpy's FMU3Slave behind
+  execution.fmu_slaves.FMU3Slave) and gives the all-FMI 2.0 run bit for bit (input derivatives
+  off: FMI 3.0 has none); the compiled loop declines it and says why, the run falls back to the
+  Python master;
+* the setup checks read the FMI 3.0 modelDescription: types, causality, units (a unit mismatch
+  and a connection into an output are refused with one-line errors), the independent ``time`` is
+  no connector; no input derivatives are planned into an FMI 3.0 block;
+* SSP export of the mixed system and the import of that .ssp run the same system;
+* scenarios/formation_fmi3.toml (all four blocks FMI 3.0) is formation_native.toml with ``@3``
+  builds and equals its FMI 2.0 run (input derivatives off) to 1e-12 (bit for bit, measured).
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import host_util as H
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "scenarios"
+NATIVE = {"plant": "NativeAuvPlant", "controller": "NativePPController",
+          "reference": "NativeFormationReference", "disturbance": "NativeOceanDisturbance"}
+#: the mixed system: plant and reference FMI 3.0, controller and disturbance FMI 2.0
+MIXED = {"plant": "NativeAuvPlant@3", "controller": "NativePPController",
+         "reference": "NativeFormationReference@3", "disturbance": "NativeOceanDisturbance"}
+
+
+@pytest.fixture(scope="module")
+def built():
+    from pppauv_cosim.fmus.build import ensure_built
+    names = list(NATIVE.values()) + [n + "@3" for n in NATIVE.values()]
+    return ensure_built(names=names, log=None)
+
+
+def one_auv(runs, fmus, stop=3.0, **sim):
+    sc = copy.deepcopy(H.ONE_AUV)
+    sc["simulation"].update(stop=stop, input_derivatives="off", **sim)
+    sc["fmus"] = {k: f"builtin:{v}" for k, v in fmus.items()}
+    sc["outputs"] = {"directory": str(runs), "signals": ["*"]}
+    return sc
+
+
+def status_of(res):
+    return json.loads((Path(res.run_dir) / "status.json").read_text())
+
+
+def test_mixed_system_equals_the_fmi2_run_and_falls_back_to_the_python_master(built, tmp_path):
+    from pppauv_cosim import run_scenario
+
+    ref = run_scenario(one_auv(tmp_path / "fmi2", NATIVE), postprocess=False)
+    assert ref.ok, ref.message
+    assert status_of(ref)["master"] == "compiled"      # the all-FMI 2.0 system runs in C
+    logs = []
+    mixed = run_scenario(one_auv(tmp_path / "mixed", MIXED), postprocess=False, log=logs.append)
+    assert mixed.ok, mixed.message
+    assert status_of(mixed)["master"] == "python"
+    assert any("FMI 3.0 FMU" in m and "running the Python master" in m for m in logs), logs
+    assert sorted(mixed.series) == sorted(ref.series) and len(mixed.series["time"]) == 31
+    for k, v in ref.series.items():
+        assert np.array_equal(np.asarray(mixed.series[k]), np.asarray(v)), k
+    # asked for the compiled loop by name: a warning, then the Python master
+    logs.clear()
+    forced = run_scenario(one_auv(tmp_path / "forced", MIXED, stop=0.5, master="compiled"),
+                          postprocess=False, log=logs.append)
+    assert forced.ok and status_of(forced)["master"] == "python"
+    assert any(m.startswith("warning: simulation.master = 'compiled': instance auv")
+               and m.endswith("is an FMI 3.0 FMU (the C loop calls the FMI 2.0 functions); "
+                              "running the Python master") for m in logs), logs
+
+
+def test_setup_reads_the_fmi3_model_description(built, tmp_path):
+    from pppauv_cosim.errors import ScenarioError
+    from pppauv_cosim.setup.system import check_scenario as build_system
+    from pppauv_cosim.setup.system import derivative_connections
+
+    sc = one_auv(tmp_path, MIXED)
+    sc["simulation"]["input_derivatives"] = "auto"
+    system = build_system(sc)
+    plant = system.instances["auv"].fmu
+    assert plant.fmi_version == "3.0" and plant.path.name == "NativeAuvPlant.fmi3.fmu"
+    x = plant.variables["x"]
+    assert (x.type, x.causality, x.unit) == ("Real", "output", "m")
+    assert plant.variables["time"].causality == "independent"
+    assert "x" in plant.no_feedthrough                  # ModelStructure Output dependencies=""
+    assert not any(c.src == "time" or c.src_var.name == "time" for c in system.connections)
+    # the disturbance (FMI 2.0, output derivatives) feeds the FMI 3.0 plant: held, not planned
+    assert derivative_connections(system.connections, system.instances,
+                                  system.simulation) == []
+    bad = copy.deepcopy(sc)
+    bad["connections"] = [{"from": "auv_ref.x_d", "to": "auv.tau_X"}]
+    with pytest.raises(ScenarioError, match=r"unit mismatch: 'auv_ref.x_d' is in m, "
+                                            r"'auv.tau_X' in N"):
+        build_system(bad)
+    bad["connections"] = [{"from": "auv_ref.x_d", "to": "auv.x"}]
+    with pytest.raises(ScenarioError, match="output"):
+        build_system(bad)
+
+
+def test_ssp_export_and_import_of_the_mixed_system(built, tmp_path):
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.interop.export_ssp import export_ssp
+    from pppauv_cosim.setup.ssp import scenario_dict_from_ssp
+
+    sc = one_auv(tmp_path / "runs", MIXED, stop=1.0)
+    ssp = Path(export_ssp(sc, tmp_path / "mixed.ssp")["path"])
+    back = scenario_dict_from_ssp(ssp)
+    back.setdefault("outputs", {}).update(directory=str(tmp_path / "runs"), signals=["*"])
+    back.setdefault("simulation", {})["input_derivatives"] = "off"
+    a = run_scenario(sc, postprocess=False)
+    b = run_scenario(back, postprocess=False)
+    assert a.ok and b.ok, (a.message, b.message)
+    versions = {n: i.fmu.fmi_version for n, i in b.system.instances.items()}
+    assert versions == {"auv": "3.0", "auv_ctrl": "2.0", "auv_ref": "3.0", "auv_dist": "2.0"}
+    for k, v in a.series.items():
+        assert np.array_equal(np.asarray(b.series[k]), np.asarray(v)), k
+
+
+def test_formation_fmi3_scenario_is_formation_native_with_fmi3_builds():
+    import tomllib
+    f3 = tomllib.loads((SCEN / "formation_fmi3.toml").read_text())
+    nat = tomllib.loads((SCEN / "formation_native.toml").read_text())
+    assert f3["fmus"] == {k: f"builtin:{v}@3" for k, v in NATIVE.items()}
+    f3.pop("fmus"), nat.pop("fmus")
+    assert f3 == nat
+
+
+def _table(run_dir):
+    with open(Path(run_dir) / "timeseries.csv") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+@pytest.mark.slow
+def test_formation_fmi3_equals_the_fmi2_formation(built, tmp_path):
+    out = {}
+    for tag, scen, extra in (("fmi3", "formation_fmi3.toml", []),
+                             ("fmi2", "formation_native.toml",
+                              ["--set", "simulation.input_derivatives=off"])):
+        d = tmp_path / tag
+        r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", "run", str(SCEN / scen),
+                            "--stop", "3", "--out", str(d), "-q", "--no-postprocess", *extra],
+                           capture_output=True, text=True, cwd=str(ROOT), timeout=600)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        out[tag] = d
+    (h3, a3), (h2, a2) = _table(out["fmi3"]), _table(out["fmi2"])
+    assert h3 == h2 and a3.shape == a2.shape == (31, len(h2))
+    rel = np.abs(a3 - a2) / np.maximum(np.abs(a2), 1.0)
+    assert rel.max() <= 1e-12
+    s3 = json.loads((out["fmi3"] / "status.json").read_text())
+    assert s3["status"] == "ok" and s3["master"] == "python"
