@@ -1,7 +1,8 @@
 """The FMI 3.0 Co-Simulation builds of the native blocks (``NativeX.fmi3.fmu``,
 ``builtin:NativeX@3``; docs/fmi3.md), checked like the FMI 2.0 builds:
 
-* the file: ``platforms.check_fmu`` clean (``fmpy validate`` against the FMI 3.0 schema, a linux
+* the file: ``fmutool -check`` and ``platforms.check_fmu`` clean (``fmpy validate`` against the
+  FMI 3.0 schema, a linux
   and a win64 binary under ``x86_64-linux`` / ``x86_64-windows``), the exported symbols exactly
   the FMI 3.0 functions on both platforms, no libpython (no Python at all);
 * the variables: those of the FMI 2.0 build (names, value references, causality, variability,
@@ -20,6 +21,7 @@ import ctypes
 import math
 import struct
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -114,6 +116,11 @@ def test_fmi3_build_is_clean_with_exactly_the_fmi3_exports_and_no_python(fmus, n
     fmu = fmus[name + "@3"]
     assert fmu.name == f"{name}.fmi3.fmu" and fmu.parent == fmus[name].parent
     assert P.check_fmu(fmu) == []            # fmpy validate (FMI 3.0 schema) + both binaries
+    res = subprocess.run([str(Path(sys.executable).parent / "fmutool"), "-input", str(fmu),
+                          "-check"], capture_output=True, text=True, timeout=120)
+    text = res.stdout + res.stderr
+    assert res.returncode == 0 and "No semantic error against the FMI-3 standard." in text, text
+    assert not [ln for ln in text.splitlines() if ln.startswith(("ERROR", "CRITICAL", "WARNING"))]
     md = read_model_description(str(fmu))
     assert md.fmiVersion == "3.0" and md.modelExchange is None
     cs = md.coSimulation
