@@ -483,6 +483,8 @@ def _extra_bad(folder: Path, good: Path) -> dict:
 
     variant("badxml", edit_md=lambda b: b"<fmiModelDescription <<< not xml")
     variant("emptyxml", edit_md=lambda b: b"   ")
+    variant("fmi1", edit_md=lambda b: b.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"'))
+    # FMI 3.0 FMUs are read (docs/fmi3.md); an FMI 2.0 description labelled 3.0 is broken XML
     variant("fmi3", edit_md=lambda b: b.replace(b'fmiVersion="2.0"', b'fmiVersion="3.0"'))
     variant("me_only", edit_md=lambda b: b.replace(b"<CoSimulation", b"<ModelExchange"))
     variant("garbage_so", edit_bin=lambda b: b"this is not a shared library" * 10)
@@ -501,7 +503,8 @@ BAD_PATHS = {
     "missing": "not found", "notzip": "not a zip archive", "nomd": "no modelDescription.xml",
     "corrupt": "corrupt zip archive", "nobinary": "no binary for this platform",
     "empty": "not a zip archive", "dir": "is a directory", "badxml": "cannot read modelDescription",
-    "emptyxml": "empty modelDescription.xml", "fmi3": "FMI 3.0 FMU",
+    "emptyxml": "empty modelDescription.xml", "fmi1": "FMI 1.0 FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+    "fmi3": "cannot read modelDescription.xml",
     "me_only": "no CoSimulation interface", "garbage_so": "not an ELF file",
     "elf32": "32-bit", "exe": "not a shared object", "symlink_loop": "symbolic link to nothing",
     "too_long": "cannot open",

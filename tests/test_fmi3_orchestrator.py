@@ -7,7 +7,8 @@
 * the setup checks read the FMI 3.0 modelDescription: types, causality, units (a unit mismatch
   and a connection into an output are refused with one-line errors), the independent ``time`` is
   no connector; no input derivatives are planned into an FMI 3.0 block;
-* SSP export of the mixed system and the import of that .ssp run the same system;
+* SSP export of the mixed system and the import of that .ssp run the same system; ecos runs the
+  FMI 3.0 builds as it runs the FMI 2.0 builds;
 * scenarios/formation_fmi3.toml (all four blocks FMI 3.0) is formation_native.toml with ``@3``
   builds and equals its FMI 2.0 run (input derivatives off) to 1e-12 (bit for bit, measured).
 """
@@ -157,3 +158,18 @@ def test_formation_fmi3_equals_the_fmi2_formation(built, tmp_path):
     assert rel.max() <= 1e-12
     s3 = json.loads((out["fmi3"] / "status.json").read_text())
     assert s3["status"] == "ok" and s3["master"] == "python"
+
+
+def test_ecos_runs_the_fmi3_builds_as_the_fmi2_builds(built, tmp_path):
+    """A third-party host with FMI 3.0 support (ecospy) runs the one-AUV loop of FMI 3.0 builds
+    and gives its run of the FMI 2.0 builds bit for bit (libcosim has no FMI 3.0: docs/fmi3.md)."""
+    from pppauv_cosim.execution.run import setup
+
+    H.need("ecospy")
+    sc3 = one_auv(tmp_path, {k: v + "@3" for k, v in NATIVE.items()}, stop=2.0)
+    s3, s2 = setup(sc3), setup(one_auv(tmp_path, NATIVE, stop=2.0))
+    assert {i.fmu.fmi_version for i in s3.instances.values()} == {"3.0"}
+    a, b = H.run_ecos(s3), H.run_ecos(s2)
+    assert sorted(a) == sorted(b) and len(b["time"]) == 21 and H.finite_series(a)
+    for k, v in b.items():
+        assert np.array_equal(np.asarray(a[k]), np.asarray(v)), k

@@ -125,7 +125,7 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{shown} is not a regular file", "give the path of a .fmu file")
     if not is_zip:
         raise err(f"{shown} is not an FMU (not a zip archive)",
-                  "give a .fmu file exported by an FMI 2.0 tool")
+                  "give a .fmu file exported by an FMI 2.0 or FMI 3.0 tool")
     try:
         with zipfile.ZipFile(path) as zf:
             try:
