@@ -395,3 +395,30 @@ def test_illegal_calls_are_errors_with_a_log_line_and_reset_recovers(fmus, name)
     assert lib.fmi3InstantiateModelExchange(b"me", md.guid.encode(), b"", False, False, None,
                                             cb) is None
     assert any("no Model Exchange interface" in m for m in log), log
+
+
+@pytest.mark.parametrize("name", NATIVE)
+def test_nan_in_any_parameter_is_never_a_silent_nan(fmus, name):
+    """NaN set into each Float64 parameter in turn (initialization mode), then exit and one
+    step: fmi3Error with an error log line, or harmless (every output finite);
+    never NaN outputs with fmi3OK (tests/test_conformance.py's case for the FMI 2.0 builds)."""
+    path = fmus[name + "@3"]
+    p = I3(path)
+    pars = [v for v in p.md.modelVariables if v.causality == "parameter" and v.type == "Float64"]
+    silent, answered, harmless = [], [], []
+    for par in pars:
+        p.fmu.reset()
+        p.fmu.enterInitializationMode(startTime=0.0)
+        p.fmu.setFloat64([par.valueReference], [math.nan])
+        n = len(p.log)
+        st = status(p.fmu.exitInitializationMode)
+        if st == OK:
+            st = status(p.fmu.doStep, 0.0, 0.01)
+        if st == OK:
+            outs = p.fmu.getFloat64(p.outputs)
+            (harmless if all(math.isfinite(x) for x in outs) else silent).append(par.name)
+        else:
+            assert st == ERROR and [m for s, m in p.log[n:] if s >= ERROR], (par.name, st)
+            answered.append(par.name)
+    assert silent == [] and answered, (silent, answered, harmless)
+    p.fmu.freeInstance()
