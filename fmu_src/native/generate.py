@@ -14,6 +14,9 @@ header (model identifier, GUID, capabilities) around them.
   :class:`Variable` per ScalarVariable, value-reference order);
 * :func:`model_description(spec, tw, guid, generation_time="")` -- ``modelDescription.xml``
   (FMI 2.0 co-simulation, the spec's ``canInterpolateInputs`` / ``maxOutputDerivativeOrder``);
+* :func:`model_description3(spec, tw, guid, generation_time="")` -- the FMI 3.0 Co-Simulation
+  ``modelDescription.xml``, converted from the FMI 2.0 one (same variables, value references,
+  units, default experiment, dependencies; plus the independent ``time``, :func:`time_vr`);
 * :func:`c_header(spec, tw, guid)` -- ``<spec.header>``: ``VR_<name>`` (value reference) and
   ``IR_/II_/IB_/IS_<name>`` (index among the Real / Integer / Boolean / String values) per
   variable, the ``Fmi2Var`` table and ``FMI2_GENERATED_FIELDS`` (the generated part of the

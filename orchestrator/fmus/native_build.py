@@ -22,6 +22,12 @@ do not exist (yet) is not available (``available()``) and not built.
   ``fmi2Instantiate``.
 * ``compile_shared(sources, out, platform, include_dirs, cc=None, extra_flags=())`` -- compile
   for one platform (the command and flags are in platforms.py).
+* FMI 3.0: every entry also builds as an FMI 3.0 Co-Simulation FMU under the name ``X@3``
+  (``split_name``, ``file_name``: ``X.fmi3.fmu``; ``available_names((2, 3))`` lists both kinds):
+  ``common/fmi2_slave.c`` compiled with ``-DPPPAUV_FMI3`` as the unexported core of
+  ``common/fmi3_slave.c``, the modelDescription from ``generate.model_description3``, the
+  binaries under ``x86_64-linux`` / ``x86_64-windows``, its own source hash and instantiation
+  token (docs/fmi3.md).
 * ``NativeBuildError`` -- raised with a one-line reason (gcc missing, compile error, platform).
 * ``build_native_plant(dest, log, force)`` etc. -- the NativeAuvPlant shortcuts of issue 4.
 

@@ -21,7 +21,9 @@ one modelDescription for all of them.  This module knows, per platform:
   be PE32+ x86-64, export every FMI 2.0 co-simulation function under its standard name and import
   only Windows system DLLs (KERNEL32, msvcrt, ucrtbase, api-ms-win-*: no libgcc_s/libwinpthread).
   PE files are read with ``pefile`` (the ``win64`` extra) or, without it, ``objdump -p``.
-* ``fmu_platforms(fmu)`` -- the platforms an FMU file carries a binary for.
+* ``fmu_platforms(fmu)`` -- the platforms an FMU file carries a binary for (also for an FMI 3.0
+  FMU, whose folders are ``binaries_folder(platform, 3)``: ``x86_64-linux``, ``x86_64-windows``);
+  ``FMI3_FUNCTIONS``: what an FMI 3.0 native FMU exports (``check_binary(..., fmi_version=3)``).
 * ``stamp_info(platforms)`` -- compilers and flags per platform, for the FMU's build stamp.
 
 Command line: ``python -m pppauv_cosim.fmus.platforms [FMU ...]`` prints the compilers found, and

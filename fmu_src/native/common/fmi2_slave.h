@@ -33,7 +33,8 @@
  *     };
  *
  * Compile fmi2_slave.c together with the model's .c file(s) (orchestrator/native_build.py does:
- * gcc -shared ... -I<fmpy>/c-code -I<generated> fmi2_slave.c model.c).
+ * gcc -shared ... -I<fmpy>/c-code -I<generated> fmi2_slave.c model.c).  The FMI 3.0 build of the
+ * same model adds fmi3_slave.c and -DPPPAUV_FMI3 (fmi2_slave.c is then its unexported core).
  *
  * Values: s->r[], s->i[], s->b[] and the strings are indexed by the per-type index of the
  * generated header (FMI2_R(s, name) = s->r[IR_name]); value references (VR_name) are the
