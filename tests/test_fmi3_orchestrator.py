@@ -1,9 +1,9 @@
 """FMI 3.0 blocks in the orchestrator (docs/fmi3.md):
 
 * a system of FMI 2.0 and FMI 3.0 native blocks runs in the Python master (fmpy's FMU3Slave behind
-  execution.fmu_slaves.FMU3Slave) and gives the all-FMI 2.0 run bit for bit (input derivatives
-  off: FMI 3.0 has none); the compiled loop declines it and says why, the run falls back to the
-  Python master;
+  execution.fmu_slaves.FMU3Slave) and in the compiled loop (cloop.c's cl3_* calls) and gives the
+  all-FMI 2.0 run bit for bit (input derivatives off: FMI 3.0 has none); the output derivatives
+  of an FMI 3.0 source reach an FMI 2.0 target, in both loops alike;
 * the setup checks read the FMI 3.0 modelDescription: types, causality, units (a unit mismatch
   and a connection into an output are refused with one-line errors), the independent ``time`` is
   no connector; no input derivatives are planned into an FMI 3.0 block;
@@ -54,28 +54,47 @@ def status_of(res):
     return json.loads((Path(res.run_dir) / "status.json").read_text())
 
 
-def test_mixed_system_equals_the_fmi2_run_and_falls_back_to_the_python_master(built, tmp_path):
+def test_mixed_system_equals_the_fmi2_run_in_both_loops(built, tmp_path):
     from pppauv_cosim import run_scenario
 
     ref = run_scenario(one_auv(tmp_path / "fmi2", NATIVE), postprocess=False)
     assert ref.ok, ref.message
-    assert status_of(ref)["master"] == "compiled"      # the all-FMI 2.0 system runs in C
-    logs = []
-    mixed = run_scenario(one_auv(tmp_path / "mixed", MIXED), postprocess=False, log=logs.append)
-    assert mixed.ok, mixed.message
-    assert status_of(mixed)["master"] == "python"
-    assert any("FMI 3.0 FMU" in m and "running the Python master" in m for m in logs), logs
-    assert sorted(mixed.series) == sorted(ref.series) and len(mixed.series["time"]) == 31
-    for k, v in ref.series.items():
-        assert np.array_equal(np.asarray(mixed.series[k]), np.asarray(v)), k
-    # asked for the compiled loop by name: a warning, then the Python master
-    logs.clear()
-    forced = run_scenario(one_auv(tmp_path / "forced", MIXED, stop=0.5, master="compiled"),
-                          postprocess=False, log=logs.append)
-    assert forced.ok and status_of(forced)["master"] == "python"
-    assert any(m.startswith("warning: simulation.master = 'compiled': instance auv")
-               and m.endswith("is an FMI 3.0 FMU (the C loop calls the FMI 2.0 functions); "
-                              "running the Python master") for m in logs), logs
+    assert status_of(ref)["master"] == "compiled"
+    for master in ("compiled", "python"):
+        mixed = run_scenario(one_auv(tmp_path / master, MIXED, master=master),
+                             postprocess=False)
+        assert mixed.ok, mixed.message
+        assert status_of(mixed)["master"] == master
+        assert {n: i.fmu.fmi_version for n, i in mixed.system.instances.items()} == {
+            "auv": "3.0", "auv_ctrl": "2.0", "auv_ref": "3.0", "auv_dist": "2.0"}
+        assert sorted(mixed.series) == sorted(ref.series) and len(mixed.series["time"]) == 31
+        for k, v in ref.series.items():
+            assert np.array_equal(np.asarray(mixed.series[k]), np.asarray(v)), (master, k)
+
+
+def test_output_derivatives_of_an_fmi3_source_reach_an_fmi2_plant_in_both_loops(built, tmp_path):
+    """NativeOceanDisturbance@3 (fmi3GetOutputDerivatives) -> NativeAuvPlant (FMI 2.0,
+    canInterpolateInputs): the derivatives are passed, in C as in Python."""
+    from pppauv_cosim import run_scenario
+    from pppauv_cosim.setup.system import check_scenario, derivative_connections
+
+    fmus = dict(NATIVE, disturbance="NativeOceanDisturbance@3", controller="NativePPController@3")
+    sc = one_auv(tmp_path / "plan", fmus)
+    sc["simulation"]["input_derivatives"] = "auto"
+    system = check_scenario(sc)
+    plan = derivative_connections(system.connections, system.instances, system.simulation)
+    assert len(plan) == 5 and {c.src for c in plan} == {"auv_dist"}
+    runs = {}
+    for master in ("compiled", "python", "held"):
+        sc = one_auv(tmp_path / master, fmus, master="python" if master == "held" else master)
+        sc["simulation"]["input_derivatives"] = "off" if master == "held" else "auto"
+        r = run_scenario(sc, postprocess=False)
+        assert r.ok, r.message
+        assert status_of(r)["master"] == ("python" if master == "held" else master)
+        runs[master] = r.series
+    for k, v in runs["python"].items():
+        assert np.array_equal(np.asarray(runs["compiled"][k]), np.asarray(v)), k
+    assert not np.array_equal(runs["python"]["auv.x"], runs["held"]["auv.x"])
 
 
 def test_setup_reads_the_fmi3_model_description(built, tmp_path):
@@ -157,7 +176,7 @@ def test_formation_fmi3_equals_the_fmi2_formation(built, tmp_path):
     rel = np.abs(a3 - a2) / np.maximum(np.abs(a2), 1.0)
     assert rel.max() <= 1e-12
     s3 = json.loads((out["fmi3"] / "status.json").read_text())
-    assert s3["status"] == "ok" and s3["master"] == "python"
+    assert s3["status"] == "ok" and s3["master"] == "compiled"
 
 
 def test_ecos_runs_the_fmi3_builds_as_the_fmi2_builds(built, tmp_path):

@@ -5,7 +5,7 @@ the one-AUV loop under our controller:
 
 * the FMU is clean for ``fmpy validate``;
 * under the native PP controller (inverse_model = "inertia", §6.3 disturbances) the run is ok, in
-  the Python master, and every recorded signal equals the run with the FMI 2.0 build of the same
+  the compiled loop, and every recorded signal equals the run with the FMI 2.0 build of the same
   plant (tests/fmus/simple_auv_plant.c) bit for bit.
 """
 from __future__ import annotations
@@ -117,7 +117,7 @@ def test_the_thirdparty_fmi3_plant_runs_under_our_controller(plants, tmp_path):
     r2 = run_scenario(scenario(plants[1], tmp_path / "fmi2"), postprocess=False)
     assert r3.ok and r2.ok, (r3.message, r2.message)
     assert r3.system.instances["auv"].fmu.fmi_version == "3.0"
-    assert json.loads((Path(r3.run_dir) / "status.json").read_text())["master"] == "python"
+    assert json.loads((Path(r3.run_dir) / "status.json").read_text())["master"] == "compiled"
     assert sorted(r3.series) == sorted(r2.series) and len(r3.series["time"]) == 101
     for k, v in r2.series.items():
         assert np.array_equal(np.asarray(r3.series[k]), np.asarray(v)), k

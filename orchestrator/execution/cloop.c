@@ -23,9 +23,14 @@
  * returns to Python with what happened (instance, call, status, time, step); Python raises the
  * master's own failure exceptions, so status.json is written by the unchanged code.
  *
+ * FMI 3.0 instances: the cl3_* functions below have the FMI 2.0 signatures the loop calls and
+ * call the instance's FMI 3.0 functions (fmi3GetFloat64 ..., fmi3DoStep; Booleans converted),
+ * with a cl_fmi3 record as the component; the loop itself does not know the difference.
+ *
  * Python side: pppauv_cosim.execution.cloop (the ctypes structures mirror the ones below). */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdio.h>
 #include <string.h>
@@ -48,6 +53,83 @@ typedef char *(*format_fn)(double x, char code, int precision, int flags, int *t
 typedef void (*free_fn)(void *p);
 typedef int (*gil_ensure_fn)(void);
 typedef void (*gil_release_fn)(int state);
+
+/* ------------------------------------------------------------------ FMI 3.0 instances */
+
+typedef int (*values3_fn)(void *c, const unsigned int *vr, size_t n, void *v, size_t nv);
+typedef int (*deriv3_fn)(void *c, const unsigned int *vr, size_t n, const int *order, double *v,
+                         size_t nv);
+typedef int (*dostep3_fn)(void *c, double t, double h, bool no_set_prior, bool *event,
+                          bool *terminate, bool *early, double *last);
+
+/* the "component" of an FMI 3.0 instance: its fmi3Instance and FMI 3.0 functions */
+typedef struct {
+    void *inst;
+    values3_fn get_float64, set_float64, get_int32, set_int32, get_boolean, set_boolean;
+    deriv3_fn get_output_derivatives;
+    dostep3_fn do_step;
+} cl_fmi3;
+
+CL_EXPORT int cl3_get_float64(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    return a->get_float64(a->inst, vr, n, v, n);
+}
+
+CL_EXPORT int cl3_set_float64(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    return a->set_float64(a->inst, vr, n, v, n);
+}
+
+CL_EXPORT int cl3_get_int32(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    return a->get_int32(a->inst, vr, n, v, n);
+}
+
+CL_EXPORT int cl3_set_int32(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    return a->set_int32(a->inst, vr, n, v, n);
+}
+
+/* Booleans: the loop's buffers hold fmi2Boolean (int), FMI 3.0 takes bool */
+CL_EXPORT int cl3_get_boolean(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    bool b[n > 0 ? n : 1];
+    int st = a->get_boolean(a->inst, vr, n, b, n);
+    for (size_t i = 0; i < n; i++)
+        ((int *)v)[i] = b[i] ? 1 : 0;
+    return st;
+}
+
+CL_EXPORT int cl3_set_boolean(void *c, const unsigned int *vr, size_t n, void *v)
+{
+    const cl_fmi3 *a = c;
+    bool b[n > 0 ? n : 1];
+    for (size_t i = 0; i < n; i++)
+        b[i] = ((const int *)v)[i] != 0;
+    return a->set_boolean(a->inst, vr, n, b, n);
+}
+
+CL_EXPORT int cl3_get_output_derivatives(void *c, const unsigned int *vr, size_t n,
+                                         const int *order, double *v)
+{
+    const cl_fmi3 *a = c;
+    return a->get_output_derivatives(a->inst, vr, n, order, v, n);
+}
+
+CL_EXPORT int cl3_do_step(void *c, double t, double h, int no_set_prior)
+{
+    const cl_fmi3 *a = c;
+    bool event, terminate, early;
+    double last;
+    return a->do_step(a->inst, t, h, no_set_prior != 0, &event, &terminate, &early, &last);
+}
+
+/* ---------------------------------------------------------------------------------------- */
 
 /* one fmi2Set* or fmi2Get* call: function, value references, count, buffer, kind 0 R, 1 I, 2 B */
 typedef struct {

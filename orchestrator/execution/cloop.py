@@ -23,7 +23,8 @@ drains both after each call into the recorder
 process up to :data:`ROWS_PER_CALL` rows per call. Another recorder gets ``write(t, row)`` per row.
 
 Supported: every FMI function of the loop and the recording a ctypes function pointer (fmpy's
-FMU2Slave), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``, Gauss–Seidel and
+FMU2Slave) or a call of an FMI 3.0 instance (execution.fmu_slaves.FMU3Slave: cloop.c's cl3_*
+functions make it, with a cl_fmi3 record as the component), Real/Integer/Boolean links (gain/offset on Real ones), any ``rate``, Gauss–Seidel and
 Jacobi, observers with ``sample``/``progress``, FMI input derivatives (issue 12: the groups of
 :func:`~.derivatives.install`, read and set in C at the moments and in the order of its wrappers,
 which the C loop bypasses). Not supported, so the Python loop runs: a replaced or wrapped
@@ -76,6 +77,14 @@ _c_int, _c_double, _c_void_p, _c_size_t, _c_ll = (ctypes.c_int, ctypes.c_double,
 class _IO(ctypes.Structure):
     _fields_ = [("fn", _c_void_p), ("comp", _c_void_p), ("vr", _c_void_p), ("n", _c_size_t),
                 ("buf", _c_void_p), ("kind", _c_int), ("slot", _c_int)]
+
+
+class _Fmi3(ctypes.Structure):
+    """cloop.c's cl_fmi3: the component the cl3_* functions get for an FMI 3.0 instance."""
+    _fields_ = [("inst", _c_void_p), ("get_float64", _c_void_p), ("set_float64", _c_void_p),
+                ("get_int32", _c_void_p), ("set_int32", _c_void_p), ("get_boolean", _c_void_p),
+                ("set_boolean", _c_void_p), ("get_output_derivatives", _c_void_p),
+                ("do_step", _c_void_p)]
 
 
 class _Link(ctypes.Structure):
@@ -214,6 +223,12 @@ def _addr(fn):
     return None
 
 
+def _callable_in_c(fn) -> bool:
+    """A C function pointer, or a call of an FMI 3.0 instance (execution.fmu_slaves.FMU3Slave:
+    its FMI 2.0-signature function names the cl3_* function of cloop.c that does it in C)."""
+    return _addr(fn) is not None or getattr(fn, "cl3", None) is not None
+
+
 def unsupported(master) -> str | None:
     """Why the C loop cannot run this master's loop (None: it can)."""
     alg = master.algorithm
@@ -224,7 +239,7 @@ def unsupported(master) -> str | None:
         if derivatives.inner_step(alg) is not type(alg).step:
             return "the algorithm's step is wrapped"
         for g in plan:
-            if _addr(g.get) is None or _addr(g.set) is None:
+            if not _callable_in_c(g.get) or not _callable_in_c(g.set):
                 return "an FMI input-derivative call is not a C function pointer"
     elif getattr(alg.step, "__func__", None) is not type(alg).step:
         return "the algorithm's step is wrapped"
@@ -240,24 +255,21 @@ def unsupported(master) -> str | None:
                 return f"observer {type(ob).__name__} is called after every macro step"
             taps += 1
             tap = ob.step_tap()
-            if tap is not None and any(_addr(g[1]) is None for g in tap["gets"]):
+            if tap is not None and any(not _callable_in_c(g[1]) for g in tap["gets"]):
                 return f"observer {type(ob).__name__}: a getter is not a C function pointer"
     for s in master._ordered:
-        if getattr(s.fmu, "fmi_version", 2) == 3:
-            return (f"instance {s.name} is an FMI 3.0 FMU (the C loop calls the FMI 2.0 "
-                    "functions)")
         if getattr(s, "manip", None) is not None:
             return f"instance {s.name} has an input manipulator"
-        if _addr(derivatives.inner_do_step(s)) is None:
+        if not _callable_in_c(derivatives.inner_do_step(s)):
             return f"instance {s.name}: fmi2DoStep is not a C function pointer"
         for io in list(s.ins) + list(s.outs):
-            if _addr(io[0]) is None:
+            if not _callable_in_c(io[0]):
                 return f"instance {s.name}: an FMI get/set is not a C function pointer"
         for link in s.all_links:
             if link[6] is not None and link[0]._type_ is not ctypes.c_double:
                 return f"instance {s.name}: a gain on a non-Real link"
     for call in master._rec_calls:
-        if _addr(call[1]) is None:
+        if not _callable_in_c(call[1]):
             return "a recording getter is not a C function pointer"
     rec = master.recorder
     if rec is not None and not callable(getattr(rec, "write", None)):
@@ -276,6 +288,7 @@ class CompiledLoop:
         self.master = master
         self.lib = lib
         self._keep = []
+        self._comps: dict = {}
         m = master
         slots = m._ordered
         index = {id(s): i for i, s in enumerate(slots)}
@@ -301,8 +314,6 @@ class CompiledLoop:
         plan = list(getattr(m, "_derivative_plan", None) or [])
         derivs, dstart, dtgt, dv = [], [], [], {}
 
-        def comp_of(s):
-            return s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
 
         for k, g in enumerate(plan):      # derivatives.install's groups, in its order
             gain = None
@@ -310,9 +321,9 @@ class CompiledLoop:
                 ga = (ctypes.c_double * g.n)(*g.gains)
                 self._keep.append(ga)
                 gain = ctypes.addressof(ga)
-            derivs.append(_Deriv(get=_addr(g.get), scomp=comp_of(g.src),
-                                 svr=ctypes.addressof(g.svr), set=_addr(g.set),
-                                 dcomp=comp_of(g.dst), dvr=ctypes.addressof(g.dvr), n=g.n,
+            derivs.append(_Deriv(get=self._fn(g.get), scomp=self._comp(g.src),
+                                 svr=ctypes.addressof(g.svr), set=self._fn(g.set),
+                                 dcomp=self._comp(g.dst), dvr=ctypes.addressof(g.dvr), n=g.n,
                                  order=ctypes.addressof(g.order), sbuf=ctypes.addressof(g.sbuf),
                                  dbuf=ctypes.addressof(g.dbuf), gain=gain,
                                  src=index[id(g.src)], dst=index[id(g.dst)],
@@ -321,23 +332,23 @@ class CompiledLoop:
                 dstart.append(k)
             dv.setdefault(id(g.dst), []).append(k)
         for i, s in enumerate(slots):
-            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+            comp = self._comp(s)
             dv0 = len(dtgt)
             dtgt.extend(dv.get(id(s), []))
             in0 = len(ios)
             for fn, vr, n, buf in s.ins:
-                ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                ios.append(_IO(fn=self._fn(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
                                buf=ctypes.addressof(buf), kind=0, slot=i))
             in1 = out0 = len(ios)
             for fn, vr, n, buf, k in s.outs:
-                ios.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+                ios.append(_IO(fn=self._fn(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
                                buf=ctypes.addressof(buf), kind=_KIND[k], slot=i))
             out1 = len(ios)
             sn = add_links(s.snap_links)
             ft = add_links(s.links)
             al = add_links(s.all_links)
             rb = s.rbuf
-            cslots.append(_Slot(comp=comp, do_step=_addr(derivatives.inner_do_step(s)),
+            cslots.append(_Slot(comp=comp, do_step=self._fn(derivatives.inner_do_step(s)),
                                 # a rate past the run's steps acts as "step at m = 0 only" in
                                 # both loops; clamped so it fits a C long long (never 0)
                                 rate=max(1, min(int(s.rate), int(m.system.simulation.n_steps) + 1)),
@@ -350,8 +361,8 @@ class CompiledLoop:
         recs = []
         self.rec_slots = []
         for s, fn, vr, n, buf, k in m._rec_calls:
-            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
-            recs.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+            comp = self._comp(s)
+            recs.append(_IO(fn=self._fn(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
                             buf=ctypes.addressof(buf), kind=_KIND[k], slot=index[id(s)]))
             self.rec_slots.append(s)
         nconcat = sum(r.n for r in recs)
@@ -424,6 +435,30 @@ class CompiledLoop:
 
         self._rows_np = np.frombuffer(A["rows"], dtype=np.float64).reshape(self.rows_max, nsig + 1)
 
+    def _comp(self, s):
+        """The component the C loop passes for slot ``s``: its fmi2Component, or for an FMI 3.0
+        instance a cl_fmi3 record (its fmi3Instance and FMI 3.0 functions)."""
+        if id(s) in self._comps:
+            return self._comps[id(s)]
+        fns = getattr(s.fmu, "fmi3_functions", None)
+        if fns is None:
+            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
+        else:
+            rec = _Fmi3(inst=ctypes.cast(s.comp, _c_void_p).value,
+                        **{k: _addr(f) for k, f in fns.items()})
+            self._keep.append(rec)
+            comp = ctypes.addressof(rec)
+        self._comps[id(s)] = comp
+        return comp
+
+    def _fn(self, fn):
+        """The C address the loop calls for ``fn``: a ctypes function pointer's, or the cl3_*
+        function an FMI 3.0 instance's call names (:func:`_callable_in_c`)."""
+        addr = _addr(fn)
+        if addr is None and getattr(fn, "cl3", None):
+            addr = ctypes.cast(getattr(self.lib, fn.cl3), _c_void_p).value
+        return addr
+
     def _bind_tap(self, ctx, ob, tap, index):
         """A step observer's block (``ob.step_tap()``, results.online_metrics) filled by C."""
         block, tb = tap["block"], tap["t"]
@@ -431,8 +466,8 @@ class CompiledLoop:
         gets = []
         self.tap_slots = []
         for s, fn, vr, n, buf in tap["gets"]:
-            comp = s.comp if isinstance(s.comp, int) else ctypes.cast(s.comp, _c_void_p).value
-            gets.append(_IO(fn=_addr(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
+            comp = self._comp(s)
+            gets.append(_IO(fn=self._fn(fn), comp=comp, vr=ctypes.addressof(vr), n=n,
                             buf=ctypes.addressof(buf), kind=0, slot=index[id(s)]))
             self.tap_slots.append(s)
         cols = tap["cols"]
@@ -607,8 +642,6 @@ def take_over(master, interrupt, timeout, wall0) -> bool:
                        f"available ({why}); running the Python master")
     elif want == "compiled":
         master.log(f"warning: simulation.master = 'compiled': {why}; running the Python master")
-    elif any(getattr(s.fmu, "fmi_version", 2) == 3 for s in master._ordered):
-        master.log(f"note: {why}; running the Python master")
     master.loop_note = why
     if why is not None:
         return False

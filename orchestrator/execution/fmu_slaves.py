@@ -55,8 +55,9 @@ class FMU3Slave:
     * ``_functions`` holds callables with the FMI 2.0 signatures the hot loop calls
       (``fmi2GetReal(c, vr, n, values)``, ``fmi2DoStep(c, t, h, noSet)``,
       ``fmi2GetRealOutputDerivatives``, ...) on the FMI 3.0 C functions (Booleans converted);
-      they are Python functions, not C function pointers, so the compiled loop
-      (:mod:`.cloop`) declines a system with an FMI 3.0 instance and the Python master runs it;
+      each names the ``cl3_*`` function of execution/cloop.c that makes the same FMI 3.0 call in
+      C, so the compiled loop (:mod:`.cloop`) runs FMI 3.0 instances too (``fmi3_functions``:
+      the C functions it calls);
     * FMU state: ``getFMUstate``/``setFMUstate``/``freeFMUstate``/``serializeFMUstate``/
       ``deSerializeFMUstate`` on the FMI 3.0 ones.
 
@@ -129,16 +130,25 @@ class FMU3Slave:
             b[:n] = [bool(x) for x in values[:n]]
             return sb(c, vr, n, b, n)
 
+        def c_loop(fn, name):      # the cl3_* function of execution/cloop.c doing it in C
+            fn.cl3 = name
+            return fn
+
         self._functions = {
-            "fmi2GetReal": lambda c, vr, n, v: g64(c, vr, n, v, n),
-            "fmi2SetReal": lambda c, vr, n, v: s64(c, vr, n, v, n),
-            "fmi2GetInteger": lambda c, vr, n, v: g32(c, vr, n, v, n),
-            "fmi2SetInteger": lambda c, vr, n, v: s32(c, vr, n, v, n),
-            "fmi2GetBoolean": get_boolean,
-            "fmi2SetBoolean": set_boolean,
-            "fmi2GetRealOutputDerivatives": lambda c, vr, n, order, v: gd(c, vr, n, order, v, n),
-            "fmi2DoStep": lambda c, t, h, no_set: ds(c, t, h, True, *refs),
+            "fmi2GetReal": c_loop(lambda c, vr, n, v: g64(c, vr, n, v, n), "cl3_get_float64"),
+            "fmi2SetReal": c_loop(lambda c, vr, n, v: s64(c, vr, n, v, n), "cl3_set_float64"),
+            "fmi2GetInteger": c_loop(lambda c, vr, n, v: g32(c, vr, n, v, n), "cl3_get_int32"),
+            "fmi2SetInteger": c_loop(lambda c, vr, n, v: s32(c, vr, n, v, n), "cl3_set_int32"),
+            "fmi2GetBoolean": c_loop(get_boolean, "cl3_get_boolean"),
+            "fmi2SetBoolean": c_loop(set_boolean, "cl3_set_boolean"),
+            "fmi2GetRealOutputDerivatives": c_loop(
+                lambda c, vr, n, order, v: gd(c, vr, n, order, v, n), "cl3_get_output_derivatives"),
+            "fmi2DoStep": c_loop(lambda c, t, h, no_set: ds(c, t, h, True, *refs), "cl3_do_step"),
         }
+        #: the FMI 3.0 C functions behind them (execution.cloop's cl_fmi3 record)
+        self.fmi3_functions = {"get_float64": g64, "set_float64": s64, "get_int32": g32,
+                               "set_int32": s32, "get_boolean": gb, "set_boolean": sb,
+                               "get_output_derivatives": gd, "do_step": ds}
 
     # life cycle ----------------------------------------------------------------------------
     def setupExperiment(self, tolerance=None, startTime=0.0, stopTime=None):
