@@ -192,3 +192,20 @@ def test_ecos_runs_the_fmi3_builds_as_the_fmi2_builds(built, tmp_path):
     assert sorted(a) == sorted(b) and len(b["time"]) == 21 and H.finite_series(a)
     for k, v in b.items():
         assert np.array_equal(np.asarray(a[k]), np.asarray(v)), k
+
+
+def test_a_failing_fmi3_block_stops_the_run_cleanly_naming_the_fmi3_call(built, tmp_path):
+    """The plant (FMI 3.0) refuses a step (|theta| reached theta_max): the run stops in both
+    loops with the block, the FMI 3.0 call and the time named, the rows so far kept."""
+    from pppauv_cosim import run_scenario
+
+    for master in ("compiled", "python"):
+        sc = one_auv(tmp_path / master, MIXED, master=master)
+        sc["instances"]["auv"]["parameters"]["theta_max"] = 1e-4
+        r = run_scenario(sc, postprocess=False)
+        st = status_of(r)
+        assert r.status == "failed" and st["master"] == master
+        assert r.message.startswith("auv (NativeAuvPlant): fmi3DoStep returned status Error at "
+                                    "t = "), r.message
+        assert "reached theta_max" in r.message and r.failure.instance == "auv"
+        assert 0 < len(r.series["time"]) < 31 and r.failure.time > 0

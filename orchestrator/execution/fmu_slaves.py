@@ -220,6 +220,21 @@ class FMU3Slave:
         return self.fmu3.deserializeFMUState(serializedState, state)
 
 
+#: the master's names of its calls (FMI 2.0) -> the FMI 3.0 call an FMU3Slave makes
+FMI3_CALLS = {"fmi2GetReal": "fmi3GetFloat64", "fmi2SetReal": "fmi3SetFloat64",
+              "fmi2GetInteger": "fmi3GetInt32", "fmi2SetInteger": "fmi3SetInt32",
+              "fmi2GetRealOutputDerivatives": "fmi3GetOutputDerivatives"}
+
+
+def call_name(fmu, func: str) -> str:
+    """``func`` (the master's name of a call, e.g. ``fmi2DoStep``, ``fmi2Get* (recording)``) as
+    the call the instance ``fmu`` made: the FMI 3.0 name for an :class:`FMU3Slave`."""
+    if getattr(fmu, "fmi_version", 2) != 3 or not func.startswith("fmi2"):
+        return func
+    head, sep, rest = func.partition(" ")
+    return FMI3_CALLS.get(head, "fmi3" + head[4:]) + sep + rest
+
+
 def slave_class(fmi_version: str):
     """The slave class of an FMU of ``fmi_version`` (``"2.0"`` or ``"3.0"``)."""
     return FMU3Slave if str(fmi_version).startswith("3") else FMU2Slave

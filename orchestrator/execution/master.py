@@ -375,14 +375,17 @@ class Master:
             self._phase = ("run", None)
             self._loop(interrupt, timeout, wall0)
         except _StepFail as e:
+            from .fmu_slaves import call_name
+
             e.slot.healthy = False
             tt = e.t if e.t is not None else self.time
+            func = call_name(e.slot.fmu, e.func)      # fmi3DoStep for an FMI 3.0 instance
             failure = RunFailure(
-                f"{e.slot.name} ({e.slot.inst.model_name}): {e.func} returned status "
+                f"{e.slot.name} ({e.slot.inst.model_name}): {func} returned status "
                 f"{_status_name(e.status)} at t = {tt!r}" + _last_log(e.slot),
                 time=tt, fmi_status=e.status, kind="fmi_status",
                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
-                how={"call": e.func, "fmi_status": _status_name(e.status)},
+                how={"call": func, "fmi_status": _status_name(e.status)},
                 **self._slot_fields(e.slot))
         except _NonFinite as e:
             failure = RunFailure(
