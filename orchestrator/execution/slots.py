@@ -107,13 +107,17 @@ def check_status(slot, func, status, t):
     instance, the call and the time (fmu_messages.log; the first ones of each call)."""
     if status > 1:
         raise _StepFail(slot, func, status, t)
+    fmi3 = getattr(slot.fmu, "fmi_version", 2) == 3
+    if fmi3:
+        from .fmu_slaves import call_name
+        func = call_name(slot.fmu, func)
     w = slot.fmi_warnings
     n = w.get(func, 0) + 1
     w[func] = n
     if n == 1:
         slot.first_warning.setdefault(func, t)
     if n <= WARNINGS_LOGGED:
-        line = (f"[WARNING] {func} returned fmi2Warning at t = {t!r}" +
+        line = (f"[WARNING] {func} returned {'fmi3' if fmi3 else 'fmi2'}Warning at t = {t!r}" +
                 (" (later ones are only counted)" if n == WARNINGS_LOGGED else ""))
         slot.log.append(line)
         if _ACTIVE and _ACTIVE[-1].message_sink is not None:
