@@ -127,22 +127,26 @@ def test_fmi3_build_is_clean_with_exactly_the_fmi3_exports_and_no_python(fmus, n
     assert cs.modelIdentifier == name
     assert (cs.canGetAndSetFMUstate, cs.canSerializeFMUstate) == (True, True)   # fmpy's names
     assert not cs.hasEventMode and not cs.providesIntermediateUpdate
+    win = P.find_compiler("win64") is not None      # mingw-w64: the DLL is built too
     with zipfile.ZipFile(fmu) as z:
         bins = sorted(n for n in z.namelist() if n.startswith("binaries/"))
-        assert bins == [f"binaries/x86_64-linux/{name}.so", f"binaries/x86_64-windows/{name}.dll"]
-        so, dll = (z.extract(b, tmp_path) for b in bins)
+        assert bins == [f"binaries/x86_64-linux/{name}.so"] + (
+            [f"binaries/x86_64-windows/{name}.dll"] if win else [])
+        so = z.extract(bins[0], tmp_path)
+        dll = z.extract(bins[1], tmp_path) if win else None
     nm = subprocess.run(["nm", "-D", "--defined-only", so], capture_output=True, text=True,
                         check=True).stdout
     exported = sorted(ln.split()[-1] for ln in nm.splitlines() if ln.split()[1:2] == ["T"])
     assert exported == sorted(P.FMI3_FUNCTIONS) and len(exported) == 75
-    pe = P.pe_info(dll)
-    assert sorted(pe.exports) == sorted(P.FMI3_FUNCTIONS)
     needed = subprocess.run(["objdump", "-p", so], capture_output=True, text=True,
                             check=True).stdout
     libs = [ln.split()[1] for ln in needed.splitlines() if ln.strip().startswith("NEEDED")]
     assert libs and not [x for x in libs if "python" in x.lower()], libs
-    assert all(P.is_system_dll(x) for x in pe.imports), pe.imports
-    assert not [x for x in pe.imports if "python" in x.lower()]
+    if win:
+        pe = P.pe_info(dll)
+        assert sorted(pe.exports) == sorted(P.FMI3_FUNCTIONS)
+        assert all(P.is_system_dll(x) for x in pe.imports), pe.imports
+        assert not [x for x in pe.imports if "python" in x.lower()]
 
 
 @pytest.mark.parametrize("name", NATIVE)
