@@ -209,3 +209,62 @@ def test_a_failing_fmi3_block_stops_the_run_cleanly_naming_the_fmi3_call(built, 
                                     "t = "), r.message
         assert "reached theta_max" in r.message and r.failure.instance == "auv"
         assert 0 < len(r.series["time"]) < 31 and r.failure.time > 0
+
+
+def test_the_fmu3slave_adapter_gets_sets_and_restores_states(built):
+    """execution.fmu_slaves.FMU3Slave: the FMU2Slave calls the master makes, on an FMI 3.0
+    build, give the FMI 2.0 build's answers (the Boolean conversion of the hot-loop call
+    included), and its FMU state calls restore a run."""
+    import ctypes
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import fmi2Boolean, fmi2ValueReference
+
+    from pppauv_cosim.execution.fmu_slaves import FMU2Slave, FMU3Slave, slave_class
+    from pppauv_cosim.execution.slots import _shared_callbacks
+
+    assert slave_class("3.0") is FMU3Slave and slave_class("2.0") is FMU2Slave
+    name = "NativePPController"
+    out = {}
+    for cls, key in ((FMU3Slave, name + "@3"), (FMU2Slave, name)):
+        md = read_model_description(str(built[key]))
+        var = {v.name: v for v in md.modelVariables}
+        f = cls(guid=md.guid, unzipDirectory=extract(str(built[key])),
+                modelIdentifier=name, instanceName="a")
+        f.instantiate(visible=False, callbacks=_shared_callbacks(), loggingOn=False)
+        f.setupExperiment(startTime=0.0, stopTime=1.0)
+        f.enterInitializationMode()
+        f.setString([var["law"].valueReference], ["pp_iftsmc"])
+        bools = [v.valueReference for v in md.modelVariables if v.type == "Boolean"]
+        f.setBoolean(bools[:1], [True])
+        f.exitInitializationMode()
+        ins = [v.valueReference for v in md.modelVariables
+               if v.causality == "input" and v.type in ("Real", "Float64")]
+        reals = [v.valueReference for v in md.modelVariables
+                 if v.causality == "output" and v.type in ("Real", "Float64")]
+        ints = [v.valueReference for v in md.modelVariables if v.type in ("Integer", "Int32")]
+        get_b = f._functions["fmi2GetBoolean"]
+        vr = (fmi2ValueReference * len(bools))(*bools)
+        buf = (fmi2Boolean * len(bools))()
+        assert get_b(f.component, vr, len(bools), buf) == 0
+        rows = []
+        for k in range(20):
+            f.setReal(ins, [0.01 * ((k + j) % 7) for j in range(len(ins))])
+            if k == 10:
+                state = f.getFMUstate()
+                blob = f.serializeFMUstate(state)
+            f.doStep(0.01 * k, 0.01)
+            rows.append(f.getReal(reals) + f.getInteger(ints))
+        f.setFMUstate(f.deSerializeFMUstate(blob))
+        f.freeFMUstate(state)
+        again = []
+        for k in range(10, 20):
+            f.setReal(ins, [0.01 * ((k + j) % 7) for j in range(len(ins))])
+            f.doStep(0.01 * k, 0.01)
+            again.append(f.getReal(reals) + f.getInteger(ints))
+        assert again == rows[10:]
+        out[key] = (rows, list(buf), f.getString([var["law"].valueReference]))
+        f.terminate()
+        f.freeInstance()
+    assert out[name + "@3"] == out[name]
+    assert out[name][1][0] == 1 and ctypes.sizeof(fmi2Boolean) == 4

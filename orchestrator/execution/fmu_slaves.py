@@ -198,7 +198,8 @@ class FMU3Slave:
         self.fmu3.setBoolean(vr, values)
 
     def getString(self, vr):
-        return self.fmu3.getString(vr)
+        """bytes, as FMU2Slave.getString (fmpy's FMU3Slave decodes)."""
+        return [x.encode("utf-8") if isinstance(x, str) else x for x in self.fmu3.getString(vr)]
 
     def setString(self, vr, values):
         self.fmu3.setString(vr, values)
