@@ -268,3 +268,28 @@ def test_the_fmu3slave_adapter_gets_sets_and_restores_states(built):
         f.freeInstance()
     assert out[name + "@3"] == out[name]
     assert out[name][1][0] == 1 and ctypes.sizeof(fmi2Boolean) == 4
+
+
+def test_setup_reads_the_same_block_from_both_builds(built):
+    """Per native block: the FmuInfo setup makes of the FMI 3.0 build equals the FMI 2.0 build's
+    (variables as the master handles them, no-feedthrough outputs, the pppauv-cosim annotation:
+    sampled and the String choices, the units' SI base units), ``time`` aside."""
+    from pppauv_cosim.fmus.build import ensure_built
+    from pppauv_cosim.fmus.native_build import available_names
+    from pppauv_cosim.setup.fmu_files import read_fmu
+
+    names = list(available_names())
+    paths = ensure_built(names=names + [n + "@3" for n in names], log=None)
+
+    def err(msg, hint=""):
+        raise AssertionError(msg)
+
+    for n in names:
+        a = read_fmu("x", f"builtin:{n}@3", paths[n + "@3"], n + "@3", err)
+        b = read_fmu("x", f"builtin:{n}", paths[n], n, err)
+        assert (a.fmi_version, b.fmi_version) == ("3.0", "2.0")
+        assert a.variables.pop("time").causality == "independent"
+        assert a.variables == b.variables, n
+        assert (a.no_feedthrough, a.choices, a.sampled, a.base_units) == (
+            b.no_feedthrough, b.choices, b.sampled, b.base_units), n
+    assert read_fmu("x", "c", paths["NativePPController@3"], "c", err).sampled

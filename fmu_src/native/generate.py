@@ -7,8 +7,11 @@ ModelStructure.  None of that is typed here: :func:`twin` instantiates the twin'
 (in a child interpreter, so that its modules never enter the calling process) and returns its own
 ``to_xml()`` (the XML the pythonfmu FMU ships, UnitDefinitions and InitialUnknowns included)
 together with the exact start values of its attributes; the generator copies the twin's
-``UnitDefinitions``, ``ModelVariables`` and ``ModelStructure`` elements verbatim and writes a new
-header (model identifier, GUID, capabilities) around them.
+``UnitDefinitions``, ``ModelVariables`` and ``ModelStructure`` elements verbatim, and its ``DefaultExperiment`` and
+``VendorAnnotations`` (the block's string choices, whether it is sampled) when it has them, and
+writes a new header (model identifier, GUID, capabilities) around them. A block added to the
+registry thus gets the twin's units (with their BaseUnits), dependencies, DefaultExperiment and
+choices without a line here.
 
 * :func:`twin(spec)` -> :class:`Twin` -- the twin's variables (``Twin.variables``: one
   :class:`Variable` per ScalarVariable, value-reference order);
@@ -191,10 +194,15 @@ def model_description(spec, tw: Twin, guid: str, generation_time: str = "") -> s
     cats = ET.SubElement(root, "LogCategories")
     for name, text in LOG_CATEGORIES:
         ET.SubElement(cats, "Category", {"name": name, "description": text})
-    start, stop, step = spec.default_experiment
-    ET.SubElement(root, "DefaultExperiment", {"startTime": repr(float(start)),
-                                              "stopTime": repr(float(stop)),
-                                              "stepSize": repr(float(step))})
+    if getattr(spec, "default_experiment", None) is not None:
+        start, stop, step = spec.default_experiment
+        ET.SubElement(root, "DefaultExperiment", {"startTime": repr(float(start)),
+                                                  "stopTime": repr(float(stop)),
+                                                  "stepSize": repr(float(step))})
+    elif src.find("DefaultExperiment") is not None:
+        root.append(copy.deepcopy(src.find("DefaultExperiment")))
+    if src.find("VendorAnnotations") is not None:
+        root.append(copy.deepcopy(src.find("VendorAnnotations")))
     root.append(copy.deepcopy(src.find("ModelVariables")))
     root.append(copy.deepcopy(src.find("ModelStructure")))
     ET.indent(root, "  ")
@@ -224,8 +232,8 @@ def model_description3(spec, tw: Twin, guid: str, generation_time: str = "") -> 
     of :func:`model_description` (so both carry the same variables, value references, start
     values, units, default experiment and dependencies): ``guid`` -> ``instantiationToken``;
     ScalarVariable -> Float64 / Int32 / Boolean / String; ModelStructure indices -> value
-    references; the independent variable ``time`` (:func:`time_vr`); no event mode, no
-    intermediate update, no early return."""
+    references; VendorAnnotations -> Annotations; the independent variable ``time``
+    (:func:`time_vr`); no event mode, no intermediate update, no early return."""
     src = ET.fromstring(model_description(spec, tw, guid, generation_time))
     attrs = {k: v for k, v in src.attrib.items()
              if k not in ("fmiVersion", "guid", "numberOfEventIndicators")}
@@ -300,6 +308,12 @@ def model_description3(spec, tw: Twin, guid: str, generation_time: str = "") -> 
             if u.get("dependenciesKind") is not None:
                 a["dependenciesKind"] = u.get("dependenciesKind")
             ET.SubElement(ms, tag, a)
+    va = src.find("VendorAnnotations")     # FMI 3.0: <Annotations><Annotation type="tool">
+    if va is not None and len(va):
+        anns = ET.SubElement(root, "Annotations")
+        for tool in va.findall("Tool"):
+            ann = ET.SubElement(anns, "Annotation", {"type": tool.get("name")})
+            ann.extend(copy.deepcopy(list(tool)))
     ET.indent(root, "  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 

@@ -25,13 +25,20 @@ Design:
   killed (SIGKILL); ``simulation.timeout`` -- a stop request first (the worker stops cleanly at
   the next macro step and writes its results itself), SIGKILL after ``grace`` seconds if it is
   stuck; Ctrl-C / SIGTERM to the supervisor -- the same (a second Ctrl-C kills at once). The
-  worker is in its own process group (terminal signals reach only the supervisor) and gets
+  worker is in its own session (terminal signals reach only the supervisor) and gets
   SIGTERM if the supervisor dies (Linux ``PR_SET_PDEATHSIG``; elsewhere a watchdog thread).
+* **descendants** (:mod:`pppauv_cosim.execution.reaper`): processes an FMU starts end with the
+  run -- the worker ends its process tree before it exits, the supervisor kills the tree with
+  the worker and then whatever is left in the worker's session; the supervisor never waits on
+  the pipe (a descendant may hold it), only on the worker's exit.
 * **after a death or a kill**: ``timeseries.partial.csv`` (the worker hands every row to the OS
   at once) is cut after its last complete row and renamed to ``timeseries.csv``; ``status.json``
   is written atomically naming the block (instance and model), the phase, the macro step and
   time, and how it ended (``kind`` = ``worker_died`` with the signal or exit code, ``step_timeout``,
   ``timeout`` or ``interrupted``), with the FMU's last log lines.
+* **FMU output**: what the FMUs write to stdout/stderr in the worker goes to ``fmu_output.log``
+  in the run folder (lines tagged with the instance being called, bounded by
+  ``MAX_FMU_OUTPUT_BYTES``), never to the command's own output.
 * if the worker finished the run (final ``status.json``) and died later -- e.g. in
   ``fmi2FreeInstance`` or a plot -- the results stand; ``status.json`` gets ``worker_exit``.
 """
@@ -56,6 +63,7 @@ _CRASH_TMP = ".worker_crash.log"  # written by the worker; renamed by the superv
 EXIT_INTERNAL = 70     # the worker caught an internal error (reported in its summary)
 EXIT_ORPHAN = 71       # the worker ended itself after its supervisor died
 GRACE = 2.0            # seconds between a stop request and SIGKILL
+_PUMP = None           # the worker's thread copying FMU stdout/stderr into the run folder
 
 
 def available() -> bool:
@@ -122,27 +130,44 @@ def _send(fd, obj) -> None:
         pass   # the supervisor is gone
 
 
-def _arm_parent_death(ppid, beat) -> None:
-    """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread ends the worker if it
-    is still inside the simulation a while after that (e.g. stuck in an FMU call)."""
-    from .heartbeat import HB_PHASE, HB_STOP, HB_STOP_SIG, PHASES, STOP_SIGNAL, parent_death_signal
+def _arm_parent_death(ppid, beat, on_orphan=None, grace: float = GRACE) -> None:
+    """SIGTERM (a clean stop) when the supervisor dies; a watchdog thread sees the supervisor
+    gone too (also where the signal cannot be asked for) and, if the simulation does not move
+    on for ``grace`` seconds after that (e.g. stuck in an FMU call, where no signal handler
+    runs), calls ``on_orphan`` -- which writes the run's final files -- and ends the worker."""
+    from .heartbeat import (HB_INST, HB_PHASE, HB_STEP, HB_STOP, HB_STOP_SIG, PHASES,
+                            STOP_SIGNAL, parent_death_signal)
 
     parent_death_signal(signal.SIGTERM)
     run_code = PHASES.index("run")
 
+    def key():
+        return (int(beat[HB_PHASE]), int(beat[HB_STEP]), int(beat[HB_INST]))
+
     def watch():
-        gone_at = None
+        gone = False
+        last, still = None, 0
+        tick = 0.1
         while True:
-            time.sleep(0.5)
-            if os.getppid() == ppid:
-                continue
-            if gone_at is None:
-                gone_at = time.monotonic()
+            time.sleep(tick if gone else 0.25)
+            if not gone:
+                if os.getppid() == ppid:
+                    continue
+                gone = True
                 if not beat[HB_STOP]:
                     beat[HB_STOP_SIG] = int(signal.SIGTERM)
                     beat[HB_STOP] = STOP_SIGNAL
-            elif time.monotonic() - gone_at > 10.0 and beat[HB_PHASE] <= run_code:
-                os._exit(EXIT_ORPHAN)
+            if int(beat[HB_PHASE]) > run_code:
+                return           # the worker is writing the results itself
+            k = key()
+            last, still = (k, 0) if k != last else (last, still + 1)
+            # counted in polls, not clock time: a stopped (SIGSTOP) worker gets its chance again
+            if still * tick > grace:
+                try:
+                    if on_orphan is not None:
+                        on_orphan()
+                finally:
+                    os._exit(EXIT_ORPHAN)
 
     threading.Thread(target=watch, daemon=True, name="pppauv-parent-watch").start()
     if os.getppid() != ppid:    # died before prctl took effect
@@ -150,13 +175,35 @@ def _arm_parent_death(ppid, beat) -> None:
         beat[HB_STOP] = STOP_SIGNAL
 
 
+def _orphan_finish(system, run_dir, meta, beat, wall0):
+    """The worker's own last word when its supervisor died and the run is stuck: the partial
+    time series cut and renamed, ``status.json`` ``interrupted`` naming the block and time."""
+    from . import heartbeat as HB
+
+    snapshot = {k: beat[i] for k, i in (("phase", HB.HB_PHASE), ("step", HB.HB_STEP),
+                                        ("time", HB.HB_TIME), ("inst", HB.HB_INST),
+                                        ("rows", HB.HB_ROWS))}
+    text = (f"interrupted: the supervising process ended and the worker did not stop within "
+            f"{GRACE} s")
+    killed = ("interrupted", {"signal": "SIGTERM", "supervisor_died": True}, text)
+    _finish(system, run_dir, meta, EXIT_ORPHAN << 8, killed, snapshot, [],
+            time.perf_counter() - wall0, os.getpid())
+
+
 def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int:
+    from . import heartbeat as HB
     from .heartbeat import HB_PID
 
     try:
-        os.setpgid(0, 0)     # terminal signals go to the supervisor only
+        os.setsid()          # terminal signals go to the supervisor only; the session is the run's
     except OSError:
-        pass
+        try:
+            os.setpgid(0, 0)
+        except OSError:
+            pass
+    from .reaper import become_subreaper
+
+    become_subreaper()       # an FMU's orphaned children stay in this process's tree
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # interrupts come through the heartbeat
     from .heartbeat import HB_STOP, HB_STOP_SIG, STOP_SIGNAL
 
@@ -164,10 +211,18 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         beat[HB_STOP_SIG] = signum
         beat[HB_STOP] = STOP_SIGNAL
 
-    signal.signal(signal.SIGTERM, on_term)
+    for sig in HB.STOP_SIGNALS:
+        if sig != signal.SIGINT:
+            signal.signal(sig, on_term)
     crash = _crash_log(run_dir)
     beat[HB_PID] = os.getpid()
-    _arm_parent_death(ppid, beat)
+    global _PUMP
+    try:
+        _PUMP = _capture_output(run_dir, beat, list(system.order))
+    except OSError:
+        _PUMP = None
+    wall0 = time.perf_counter()
+    _arm_parent_death(ppid, beat, lambda: _orphan_finish(system, run_dir, meta, beat, wall0))
     try:    # for operators and tests: which process runs the FMUs (only the worker writes now)
         from ..results.recording import read_json, write_json_atomic
 
@@ -178,7 +233,7 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         pass
     res = execute(system, run_dir, meta, emit=lambda msg="": _send(wfd, {"emit": str(msg)}),
                   postprocess=postprocess, beat=beat, flush_seconds=0.0,
-                  signals=(signal.SIGTERM,))
+                  signals=tuple(x for x in HB.STOP_SIGNALS if x != signal.SIGINT))
     _send(wfd, {"result": {"status": res.status, "message": res.message,
                            "steps_done": res.steps_done, "wall_time": res.wall_time,
                            "warnings": list(res.warnings)}})
@@ -192,6 +247,91 @@ def _worker(system, run_dir, meta, beat, wfd, postprocess, ppid, execute) -> int
         except Exception:
             pass
     return res.exit_code
+
+
+OUTPUT_LOG = "fmu_output.log"  # what the FMUs write to stdout/stderr in the worker
+
+
+def _capture_output(run_dir, beat, order):
+    """The worker's stdout and stderr (only FMUs write there) into ``fmu_output.log``: each line
+    prefixed with the instance being called when it was read (``-`` between calls), up to
+    ``MAX_FMU_OUTPUT_BYTES`` (then one note; the rest is read and dropped, so a writer never
+    blocks). Returns the pump thread."""
+    from .. import limits
+    from .heartbeat import HB_INST
+
+    r, w = os.pipe()
+    os.dup2(w, 1)
+    os.dup2(w, 2)
+    os.close(w)
+    cap = limits.get("MAX_FMU_OUTPUT_BYTES")
+    path = Path(run_dir) / OUTPUT_LOG
+    state = {"fh": None, "bytes": 0, "dropped": 0}
+
+    def put(data: bytes) -> None:
+        if state["dropped"] or (cap and state["bytes"] + len(data) > cap):
+            if not state["dropped"]:
+                put_raw(f"[pppauv-cosim] {OUTPUT_LOG} truncated here after {state['bytes']} "
+                        f"bytes ({limits.describe('MAX_FMU_OUTPUT_BYTES')})\n".encode())
+            state["dropped"] += len(data)
+            return
+        put_raw(data)
+        state["bytes"] += len(data)
+
+    def put_raw(data: bytes) -> None:
+        try:
+            if state["fh"] is None:
+                state["fh"] = open(path, "ab", buffering=0)
+            state["fh"].write(data)
+        except OSError:
+            state["dropped"] += len(data)
+
+    def pump():
+        pending = b""
+        while True:
+            try:
+                chunk = os.read(r, 1 << 16)
+            except InterruptedError:
+                continue
+            except OSError:
+                break
+            if not chunk:
+                break
+            idx = int(beat[HB_INST])
+            tag = (order[idx] if 0 <= idx < len(order) else "-").encode("utf-8", "replace")
+            lines = (pending + chunk).split(b"\n")
+            pending = lines.pop()
+            if len(pending) > 65536:       # a very long line: written in pieces
+                lines.append(pending)
+                pending = b""
+            if lines:
+                put(b"".join(tag + b": " + ln + b"\n" for ln in lines))
+        if pending:
+            put(b"-: " + pending + b"\n")
+        if state["fh"] is not None:
+            try:
+                state["fh"].close()
+            except OSError:
+                pass
+        os.close(r)
+
+    t = threading.Thread(target=pump, daemon=True, name="pppauv-fmu-output")
+    t.start()
+    return t
+
+
+def _end_capture(thread) -> None:
+    """Close this process's stdout/stderr (the pump then reads to the end) and let it finish."""
+    if thread is None:
+        return
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        os.close(null)
+    except OSError:
+        return
+    thread.join(2.0)
 
 
 def _crash_log(run_dir):
@@ -224,6 +364,14 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
                 f.flush()
             except Exception:
                 pass
+        try:                 # what the FMUs started ends with the run
+            from .reaper import kill_tree, reap
+
+            kill_tree(os.getpid())
+            reap()
+            _end_capture(_PUMP)
+        except BaseException:
+            pass
         os._exit(code)   # no interpreter finalization (pythonfmu: use-after-free at exit)
 
 
@@ -231,8 +379,52 @@ def _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execu
 # supervisor side
 
 
+class _Output:
+    """The supervisor's terminal output (worker messages, the progress bar or lines) written by a
+    thread of its own from a bounded queue: a terminal or pipe that nobody reads blocks that
+    thread, never the watch loop (a full queue drops what does not fit, counted)."""
+
+    def __init__(self, size: int = 1000):
+        import queue
+
+        self.q = queue.Queue(maxsize=size)
+        self.dropped = 0
+        self.t = threading.Thread(target=self._run, daemon=True, name="pppauv-output")
+        self.t.start()
+
+    def _run(self):
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception:
+                pass
+
+    def post(self, fn, *args) -> None:
+        import queue
+
+        try:
+            self.q.put_nowait((fn, args))
+        except queue.Full:
+            self.dropped += 1
+
+    def close(self, timeout: float = 1.0) -> bool:
+        """Let the thread write what is queued (up to ``timeout`` s); whether it finished."""
+        import queue
+
+        try:
+            self.q.put(None, timeout=timeout)
+        except queue.Full:
+            return False
+        self.t.join(timeout)
+        return not self.t.is_alive()
+
+
 class _Signals(SignalScope):
-    """SIGINT/SIGTERM to the supervisor: counted, handled by the watch loop."""
+    """SIGINT/SIGTERM/SIGHUP to the supervisor: counted, handled by the watch loop."""
 
     def __init__(self):
         super().__init__()
@@ -245,12 +437,14 @@ class _Signals(SignalScope):
 
 
 def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, postprocess=True,
-                   show_bar=False, grace: float = GRACE, poll: float = 0.05, show_text=False):
+                   show_bar=False, grace: float = GRACE, poll: float = 0.05, show_text=False,
+                   early=None):
     """Run ``system`` in a forked worker (see the module docstring); returns a RunResult.
 
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
-    import the run layer)."""
-    from . import heartbeat as HB, slots as S
+    import the run layer); ``early``: the heartbeat of the signal handler that was in place
+    before (a stop signal it caught is handled as one that arrives now)."""
+    from . import heartbeat as HB, reaper, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
@@ -267,12 +461,15 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
     # the handlers are in place before the fork: no signal is lost in between (the worker
     # replaces them: SIGINT ignored, SIGTERM a clean stop)
     with _Signals() as sigs:
+        if early is not None and early[HB.HB_STOP]:
+            sigs.count, sigs.last = 1, int(early[HB.HB_STOP_SIG]) or int(signal.SIGTERM)
         wall0 = time.perf_counter()
         ppid = os.getpid()
         pid = os.fork()
         if pid == 0:   # pragma: no cover - the worker (coverage does not follow os._exit)
             _worker_main(system, run_dir, meta, beat, rfd, wfd, postprocess, ppid, execute)
         os.close(wfd)
+        out = _Output()
         bar = None
         if show_bar:
             try:
@@ -311,30 +508,27 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 except ValueError:
                     continue
                 if "emit" in obj:
-                    emit(obj["emit"])
+                    out.post(emit, obj["emit"])
                 else:
                     messages.append(obj)
 
+        reading = True         # until EOF: the worker (or a descendant) may close its end
         try:
             while True:
                 try:
-                    ready, _, _ = select.select([rfd], [], [], poll)
+                    ready, _, _ = select.select([rfd] if reading else [], [], [], poll)
                 except InterruptedError:
                     ready = []
-                eof = False
                 if ready:
                     chunk = os.read(rfd, 1 << 16)
                     if chunk:
                         buf += chunk
                         handle_lines()
                     else:
-                        eof = True
+                        reading = False
                 done_pid, st = os.waitpid(pid, os.WNOHANG)
                 if done_pid == pid:
                     wstatus = st
-                    break
-                if eof:
-                    _, wstatus = os.waitpid(pid, 0)
                     break
                 now = time.monotonic()
                 phase = int(beat[HB.HB_PHASE])
@@ -343,10 +537,13 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 if key != last_key:
                     last_key, last_change = key, now
                 if bar is not None and step > bar_pos and phase <= run_code:
-                    bar.update(step - bar_pos)
+                    out.post(bar.update, step - bar_pos)
                     bar_pos = step
+                if bar is not None and phase > run_code:     # the post-processing lines follow
+                    bar.close()
+                    bar = None
                 if lines is not None and phase == run_code:
-                    lines.update(step)
+                    out.post(lines.update, step)
                 if killed is not None:
                     continue
                 if sigs.count > handled and phase != writing_code:
@@ -372,25 +569,19 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                         and now - stop_at > grace:
                     kind, how = stop_kind
                     killed = (kind, dict(how, forced=True, grace_s=grace), None)
-                if killed is not None:
-                    try:
-                        os.kill(pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
+                if killed is not None:      # the worker and everything it started
+                    reaper.kill_tree(pid, include_self=True)
         finally:
             if wstatus is None:        # an exception here: never leave the worker behind
+                reaper.kill_tree(pid, include_self=True)
                 try:
-                    os.kill(pid, signal.SIGKILL)
                     _, wstatus = os.waitpid(pid, 0)
-                except (ProcessLookupError, ChildProcessError):
+                except ChildProcessError:
                     wstatus = 0
-            if bar is not None:
-                try:
-                    bar.close()
-                except Exception:
-                    pass
-            try:
-                while True:            # what the worker wrote before it ended
+            reaper.kill_session(pid)   # descendants left by a worker that was killed
+            try:                       # what the worker wrote before it ended (never waits:
+                os.set_blocking(rfd, False)    # a descendant may still hold the pipe)
+                while True:
                     chunk = os.read(rfd, 1 << 16)
                     if not chunk:
                         break
@@ -399,6 +590,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 pass
             os.close(rfd)
     handle_lines()
+    if bar is not None:
+        out.post(bar.close)
+    out.close()                # a blocked terminal: the thread is left to it
     wall = time.perf_counter() - wall0
     snapshot = {k: beat[i] for k, i in (("phase", HB.HB_PHASE), ("step", HB.HB_STEP),
                                         ("time", HB.HB_TIME), ("inst", HB.HB_INST),
@@ -589,7 +783,8 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
             text = f"{_ended_text(how_exit)} {doing}{where}"
     else:
         kind, how, text = killed
-        how = dict(how, killed_by_supervisor="SIGKILL")
+        if not how.get("supervisor_died"):
+            how = dict(how, killed_by_supervisor="SIGKILL")
         if kind == "step_timeout":
             text = (f"step_timeout: no progress for more than simulation.step_timeout = "
                     f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")
