@@ -398,7 +398,12 @@ def test_illegal_calls_are_errors_with_a_log_line_and_reset_recovers(fmus, name)
     lib.fmi3InstantiateModelExchange.restype = ctypes.c_void_p
     assert lib.fmi3InstantiateModelExchange(b"me", md.guid.encode(), b"", False, False, None,
                                             cb) is None
-    assert any("no Model Exchange interface" in m for m in log), log
+    assert any("has no Model Exchange interface" in m for m in log), log
+    lib.fmi3InstantiateCoSimulation.restype = ctypes.c_void_p
+    assert lib.fmi3InstantiateCoSimulation(b"ev", md.guid.encode(), b"", False, False, True,
+                                           False, None, 0, None, cb, None) is None
+    assert any("ev: fmi3InstantiateCoSimulation: " + name + " has no event mode" in m
+               for m in log), log
 
 
 @pytest.mark.parametrize("name", NATIVE)

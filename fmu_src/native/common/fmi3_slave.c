@@ -149,12 +149,13 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                    categories));
 }
 
+/* an instantiation refused: "<instance>: <function>: <model>: <why>" (no instance to log on) */
 static void refuse_instance(fmi3String name, fmi3InstanceEnvironment env,
-                            fmi3LogMessageCallback log, const char *what) {
+                            fmi3LogMessageCallback log, const char *fn, const char *why) {
     char msg[FMI2_MSG];
     if (!log) return;
-    snprintf(msg, sizeof msg, "%s: %s is an FMI 3.0 Co-Simulation FMU only (%s)",
-             name && name[0] ? name : "?", M->model_identifier, what);
+    snprintf(msg, sizeof msg, "%s: %s: %s %s", name && name[0] ? name : "?", fn,
+             M->model_identifier, why);
     log(env, fmi3Error, "logStatusError", msg);
 }
 
@@ -165,7 +166,8 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3LogMessageCallback logMessage) {
     (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
     refuse_instance(instanceName, instanceEnvironment, logMessage,
-                    "fmi3InstantiateModelExchange: no Model Exchange interface");
+                    "fmi3InstantiateModelExchange", "has no Model Exchange interface (an FMI 3.0 "
+                    "Co-Simulation FMU only)");
     return NULL;
 }
 
@@ -177,7 +179,8 @@ fmi3Instance fmi3InstantiateScheduledExecution(
     (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
     (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
     refuse_instance(instanceName, instanceEnvironment, logMessage,
-                    "fmi3InstantiateScheduledExecution: no Scheduled Execution interface");
+                    "fmi3InstantiateScheduledExecution", "has no Scheduled Execution interface "
+                    "(an FMI 3.0 Co-Simulation FMU only)");
     return NULL;
 }
 
@@ -192,14 +195,14 @@ fmi3Instance fmi3InstantiateCoSimulation(
     (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
     if (eventModeUsed) {
         refuse_instance(instanceName, instanceEnvironment, logMessage,
-                        "fmi3InstantiateCoSimulation: eventModeUsed = true, but the FMU has no "
-                        "event mode (hasEventMode = false)");
+                        "fmi3InstantiateCoSimulation", "has no event mode (hasEventMode = "
+                        "false): instantiate it with eventModeUsed = false");
         return NULL;
     }
     Inst *I = (Inst *)calloc(1, sizeof *I);
     if (!I) {
         refuse_instance(instanceName, instanceEnvironment, logMessage,
-                        "fmi3InstantiateCoSimulation: out of memory");
+                        "fmi3InstantiateCoSimulation", "cannot be instantiated: out of memory");
         return NULL;
     }
     I->env = instanceEnvironment;
