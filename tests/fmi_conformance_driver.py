@@ -10,6 +10,11 @@ status], ...], "log": [...], ...}`` as soon as it is done (flushed), so a crash 
 reports the cases before it; the test then sees the missing line and fails that case only.
 The last line is ``{"end": true}``.
 
+An FMI 3.0 FMU (the native blocks' FMI 3.0 builds) runs through the orchestrator's
+``pppauv_cosim.execution.fmu_slaves.FMU3Slave`` (fmpy's FMU3Slave behind the FMU2Slave calls used
+here: setupExperiment's times reach fmi3EnterInitializationMode, getReal is fmi3GetFloat64 ...),
+freed with a raw fmi3FreeInstance; the cases and their answers are the same.
+
 The process ends with ``os._exit(0)`` after the last line: pythonfmu 0.7.0 corrupts the heap
 during interpreter finalization (../shared/HOSTS.md: a use-after-free at exit); measured here,
 the output-only pythonfmu FMUs abort at exit in about 4 of 10 processes *after* every FMI call
@@ -61,8 +66,11 @@ class Instance:
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._cb, self._logger = cb, logger
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        cls = FMU2Slave
+        if md.fmiVersion == "3.0":
+            from pppauv_cosim.execution.fmu_slaves import FMU3Slave as cls
+        self.fmu = cls(guid=md.guid, unzipDirectory=unzipdir,
+                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.calls = []
         self.worst = OK
 
@@ -84,7 +92,16 @@ class Instance:
 
 
 def _vars(md, causality):
-    return [v for v in md.modelVariables if v.causality == causality and v.type == "Real"]
+    return [v for v in md.modelVariables
+            if v.causality == causality and v.type in ("Real", "Float64")]
+
+
+def free_instance(f):
+    """fmi2FreeInstance / fmi3FreeInstance as a raw call (no fmpy dlclose between instances)."""
+    if hasattr(f, "fmu3"):
+        f.fmu3.fmi3FreeInstance(f.component)
+    else:
+        f.fmi2FreeInstance(f.component)
 
 
 def run_case(path, md, d, case):
@@ -156,7 +173,7 @@ def run_case(path, md, d, case):
         if inst.worst < ERROR and case != "dostep_after_terminate":
             inst.call("terminate", f.terminate)
         # fmi2FreeInstance is allowed in every state but fatal (raw call: no fmpy dlclose)
-        f.fmi2FreeInstance(f.component)
+        free_instance(f)
         out["freed"] = True
     out["calls"] = inst.calls
     out["log"] = inst.log
@@ -168,7 +185,7 @@ def nan_every_parameter(path, md, d):
     Returns the parameters for which every call said fmi2OK and yet an output is not finite
     (a silent NaN), and the answers of the others."""
     outs = [v.valueReference for v in md.modelVariables
-            if v.causality == "output" and v.type == "Real"]
+            if v.causality == "output" and v.type in ("Real", "Float64")]
     silent, answered, harmless = [], {}, []
     inst = Instance(path, md, d)
     f = inst.fmu
@@ -186,7 +203,7 @@ def nan_every_parameter(path, md, d):
         else:
             answered[p.name] = [c for c in inst.calls if c[1] not in (OK, None)][0]
         if inst.worst < FATAL:
-            f.fmi2FreeInstance(f.component)
+            free_instance(f)
     return {"nan_every_parameter": True, "silent": silent, "answered": answered,
             "harmless": harmless, "log_lines": len(inst.log)}
 
@@ -213,7 +230,7 @@ def memory(path, md, d, n):
         f.exitInitializationMode()
         f.doStep(0.0, 0.01)
         f.terminate()
-        f.fmi2FreeInstance(f.component)
+        free_instance(f)
 
     for _ in range(max(10, n // 10)):   # warm-up: imports, caches, allocator pools
         cycle()

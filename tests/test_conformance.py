@@ -65,6 +65,11 @@ from pppauv_cosim.fmus.native_build import available_names  # noqa: E402
 
 NATIVE = list(available_names())
 NAMES = PYTHONFMU + NATIVE
+#: the FMI 3.0 builds of the native blocks (docs/fmi3.md): the child-process cases below
+#: (illegal calls, NaN parameters, instantiate/free memory) run over them too; the rest of their
+#: conformance, over fmpy's FMU3Slave, is in tests/test_fmi3.py
+NATIVE3 = [n + "@3" for n in NATIVE]
+DRIVEN = NAMES + NATIVE3
 BIN = Path(sys.executable).parent
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 
@@ -105,13 +110,13 @@ MEMORY_CYCLES = {"pythonfmu": 200, "native": 2000}
 
 
 def kind(name):
-    return "native" if name in NATIVE else "pythonfmu"
+    return "native" if name in NATIVE or name in NATIVE3 else "pythonfmu"
 
 
 @pytest.fixture(scope="module")
 def five():
     from pppauv_cosim.fmus.build import ensure_built
-    return ensure_built(names=NAMES, log=None)
+    return ensure_built(names=DRIVEN, log=None)
 
 
 # ---------------------------------------------------------------------------------- helpers
@@ -283,7 +288,7 @@ def test_two_interleaved_instances_equal_their_solo_runs(five, name):
 
 # -------------------------------------------------------------------------- memory per cycle
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DRIVEN)
 def test_repeated_instantiate_free_memory_per_cycle(five, name, capsys):
     k = kind(name)
     res = subprocess.run([sys.executable, str(DRIVER), str(five[name]), "memory",
@@ -366,7 +371,7 @@ def driven(path, name) -> dict:
 
 
 @pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DRIVEN)
 def test_illegal_call_is_answered_not_crashing(five, name, case):
     r = driven(five[name], name)[case]
     assert "crashed" not in r, r.get("crashed")
@@ -390,7 +395,7 @@ def test_illegal_call_is_answered_not_crashing(five, name, case):
         assert r["answer"][1] == DISCARD
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DRIVEN)
 def test_nan_in_any_parameter_is_never_a_silent_nan(five, name):
     """NaN set into each Real parameter in turn: answered with a non-OK status, or harmless
     (every output finite); never NaN outputs with fmi2OK."""
