@@ -124,3 +124,49 @@ def test_the_thirdparty_fmi3_plant_runs_under_our_controller(plants, tmp_path):
     # the loop closed: the controller moved the plant (its tracking errors shrink)
     e = np.abs(np.asarray(r3.series["auv_ctrl.e_x"]))
     assert np.all(np.isfinite(e)) and e[-1] < 0.5 * e[0]
+
+
+def test_fmi3_types_the_master_does_not_handle_are_refused_at_setup(plants, tmp_path):
+    """A Float32 output or an FMI 3.0 enumeration of a user's block: setup refuses to connect or
+    set it with one line naming the variable and its type (nothing reaches the master)."""
+    from pppauv_cosim.errors import ScenarioError
+    from pppauv_cosim.setup.system import check_scenario
+
+    md = _model_description3("{" + str(uuid.uuid4()) + "}").replace(
+        '  </ModelVariables>',
+        '    <Float32 name="f32_out" valueReference="60" causality="output" '
+        'variability="continuous"/>\n'
+        '    <Float32 name="f32_in" valueReference="61" causality="input" '
+        'variability="continuous" start="0"/>\n'
+        '    <Enumeration name="mode" valueReference="62" declaredType="Mode" '
+        'causality="parameter" variability="fixed" start="1"/>\n  </ModelVariables>').replace(
+        '  <DefaultExperiment', '  <TypeDefinitions>\n    <EnumerationType name="Mode">\n'
+        '      <Item name="a" value="1"/><Item name="b" value="2"/>\n'
+        '    </EnumerationType>\n  </TypeDefinitions>\n  <DefaultExperiment').replace(
+        '    <Output valueReference="12"/>', '    <Output valueReference="60"/>\n'
+        '    <Output valueReference="12"/>').replace(
+        '    <InitialUnknown valueReference="12"/>', '    <InitialUnknown valueReference="60"/>\n'
+        '    <InitialUnknown valueReference="12"/>')
+    fmu = _compile(HERE / "fmus" / "simple_auv_plant3.c", tmp_path, "SimpleAuvPlant3",
+                   "x86_64-linux", md)
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(fmu)) == []
+
+    def scenario(**edit):
+        sc = copy.deepcopy(H.ONE_AUV)
+        sc["fmus"].update(plant=str(fmu), controller="builtin:NativePPController")
+        sc["instances"]["auv2"] = {"fmu": "plant"}
+        sc["outputs"] = {"directory": str(tmp_path / "runs"), "signals": ["auv.x"]}
+        sc.update(edit)
+        return sc
+
+    info = check_scenario(scenario()).instances["auv"].fmu
+    assert info.variables["f32_out"].type == "Float32"
+    assert info.variables["mode"].type == "Enumeration (Int64)"
+    with pytest.raises(ScenarioError, match=r"'auv.f32_out' is Float32, a type pppauv-cosim "
+                                            r"does not connect"):
+        check_scenario(scenario(connections=[{"from": "auv.f32_out", "to": "auv2.f32_in"}]))
+    sc = scenario()
+    sc["instances"]["auv2"]["parameters"] = {"mode": 2}
+    with pytest.raises(ScenarioError, match=r"'mode' has unsupported type Enumeration \(Int64\)"):
+        check_scenario(sc)

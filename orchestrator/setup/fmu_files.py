@@ -3,7 +3,9 @@ archive checked (setup.archives) and its modelDescription parsed with fmpy, the 
 checked for this machine (ELF/Mach-O/PE architecture), and the ``builtin:`` FMUs located or built
 (fmus.build). FMI 2.0 and FMI 3.0 Co-Simulation FMUs are read; an FMI 3.0 variable's type is named
 as the FMI 2.0 type the master handles it as (Float64 -> Real, Int32 -> Integer; Boolean, String
-as they are; the other FMI 3.0 types keep their names and cannot be connected or set). :mod:`.system` builds the checked system structure from these.
+as they are); the other FMI 3.0 types keep their names (an enumeration: ``Enumeration (Int64)``),
+which :mod:`.system` refuses to connect or set. :mod:`.system` builds the checked system
+structure from these.
 
 May import: errors, limits, setup.archives, setup.scenario (types), fmus (lazily); fmpy.
 """
@@ -109,8 +111,9 @@ def _fmpy_platform(fmi_version: str = "2.0"):
     return plat, fmpy.sharedLibraryExtension
 
 
-#: FMI 3.0 variable type -> the FMI 2.0 type the master handles it as
-FMI3_TYPES = {"Float64": "Real", "Int32": "Integer"}
+#: FMI 3.0 variable type -> the FMI 2.0 type the master handles it as (an FMI 3.0 enumeration is
+#: an Int64: not an FMI 2.0 Integer)
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Enumeration (Int64)"}
 
 
 def _parse_start(v, type_: str):

@@ -441,6 +441,11 @@ def build_system(scenario: Scenario, log=None) -> System:
                                  "remove one of the two connections")
         st = "Integer" if sv.type == "Enumeration" else sv.type
         dt = "Integer" if dv.type == "Enumeration" else dv.type
+        for ref, t in ((sref, sv.type), (dref, dv.type)):
+            if t not in ("Real", "Integer", "Enumeration", "Boolean", "String"):
+                raise scenario.error(key, f"'{ref}' is {t}, a type pppauv-cosim does not "
+                                     "connect", "connect Real (FMI 3.0 Float64), Integer (Int32), "
+                                     "Boolean or String variables")
         if st != dt:
             raise scenario.error(key, f"type mismatch: '{sref}' is {sv.type}, '{dref}' is {dv.type}",
                                  "connect variables of the same type")
