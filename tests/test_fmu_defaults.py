@@ -274,6 +274,66 @@ def test_terminate_before_initialization_is_refused(built, name):
     f.free()
 
 
+def _to_state(f, state):
+    if state == "instantiated":
+        return
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    if state == "initialization mode":
+        return
+    f.fmu.exitInitializationMode()
+    f.fmu.doStep(0.0, 0.01)
+    if state == "terminated":
+        f.fmu.terminate()
+
+
+def _first_real_parameter(f):
+    return next(v for v in f.md.modelVariables if v.causality == "parameter" and v.type == "Real")
+
+
+CALLS = {
+    "fmi2GetReal": lambda f: f.fmu.getReal([f.var[f.outputs[0]].valueReference]),
+    "fmi2SetReal": lambda f: f.fmu.setReal([_first_real_parameter(f).valueReference], [1.25]),
+    "fmi2SetupExperiment": lambda f: f.fmu.setupExperiment(startTime=0.0),
+    "fmi2EnterInitializationMode": lambda f: f.fmu.enterInitializationMode(),
+    "fmi2ExitInitializationMode": lambda f: f.fmu.exitInitializationMode(),
+    "fmi2DoStep": lambda f: f.fmu.doStep(0.0, 0.01),
+    "fmi2Terminate": lambda f: f.fmu.terminate(),
+}
+STATES = ("instantiated", "initialization mode", "step complete", "terminated")
+
+
+@pytest.mark.parametrize("native", list(TWINS))
+def test_twins_refuse_the_same_calls_in_every_fmi_state(built, native):
+    """FMI 2.0 co-simulation state machine: in each state, each call is either accepted by both
+    twins or refused by both with an error-status log line, and a refused set changes nothing.
+    The native FMU answers a refusal with fmi2Error; the pythonfmu FMU with fmi2OK (fmi2Discard
+    for doStep), the statuses pythonfmu 0.7.0 can give without an exception."""
+    refused = []
+    for state in STATES:
+        for call, fn in CALLS.items():
+            got = []
+            for name in (TWINS[native], native):
+                f = Inst(built[name], "sm", logging=True)
+                _to_state(f, state)
+                par = _first_real_parameter(f).name
+                before = f.get(par) if state != "instantiated" else None
+                f.log.clear()
+                st = status(fn, f)
+                errs = [m for s_, m in f.log if s_ >= 3]
+                if errs and call == "fmi2SetReal" and before is not None:
+                    assert f.get(par) == before, (name, state)       # nothing was set
+                got.append((st, bool(errs)))
+                f.free()
+            (st_p, err_p), (st_n, err_n) = got
+            assert err_p == err_n == (st_n == 3), (state, call, got)
+            if err_p:
+                assert st_p == (2 if call == "fmi2DoStep" else 0), (state, call, got)
+                refused.append(f"{call} in {state}")
+    assert "fmi2Terminate in instantiated" in refused and "fmi2SetReal in step complete" in refused
+    assert "fmi2DoStep in step complete" not in refused and len(refused) >= 12
+
+
 # ------------------------------------------------------------------------ setup checks
 
 def test_check_refuses_a_profile_outside_the_fmus_choices(tmp_path, capsys):

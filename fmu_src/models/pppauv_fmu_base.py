@@ -122,6 +122,7 @@ class PppauvSlave(Fmi2Slave):
         self._real_getters = {}  # tuple of value references -> itemgetter over __dict__
         self._real_names = {}    # tuple of value references -> tuple of Real names
         self._inputs_get = None  # itemgetter over the Real inputs (built on the first doStep)
+        self._fixed_of = {}      # tuple of names -> the first fixed parameter among them, or ""
 
     # ------------------------------------------------------------------ declaration
     def _var(self, kind, name, causality, start, description, unit=None, vmin=None, vmax=None,
@@ -139,7 +140,7 @@ class PppauvSlave(Fmi2Slave):
               "variability": _VARI[variability]}
         self.register_variable(_KINDS[kind](name, **kw))
         self._meta[name] = {"kind": kind, "causality": causality, "unit": unit, "min": vmin,
-                            "max": vmax}
+                            "max": vmax, "variability": variability}
         if kind == "Real" and causality == "input":
             self._inputs_real.append(name)
 
@@ -232,13 +233,39 @@ class PppauvSlave(Fmi2Slave):
             self._failed = msg
         self.log(f"[{self.instance_name}] {msg}", Fmi2Status.error)
 
+    # FMI 2.0 co-simulation state machine, as the native twins' framework (common/fmi2_slave.c)
+    # enforces it: a call outside its states is refused with an error-status log line naming
+    # the call and the state, and changes nothing. pythonfmu 0.7.0 can only answer fmi2OK (or
+    # fmi2Discard for doStep) without an exception, which it would report as fmi2Fatal.
+    _STATE_NAMES = {"instantiated": "instantiated", "initialization": "initialization mode",
+                    "step": "step complete", "terminated": "terminated"}
+
+    def _state(self) -> str:
+        """The FMI 2.0 state: instantiated | initialization mode | step complete | error |
+        terminated (error: initialization or a step failed)."""
+        if self._failed is not None and self._phase != "terminated":
+            return "error"
+        return self._STATE_NAMES.get(self._phase, self._phase)
+
+    def _allowed(self, fn, states) -> bool:
+        st = self._state()
+        if st in states:
+            return True
+        self._error(f"{fn} is not allowed in state '{st}' (FMI 2.0 co-simulation state machine)",
+                    sticky=False)
+        return False
+
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._start_time = float(start_time)
+        if self._allowed("fmi2SetupExperiment", ("instantiated",)):
+            self._start_time = float(start_time)
 
     def enter_initialization_mode(self):
-        self._phase = "initialization"
+        if self._allowed("fmi2EnterInitializationMode", ("instantiated",)):
+            self._phase = "initialization"
 
     def exit_initialization_mode(self):
+        if not self._allowed("fmi2ExitInitializationMode", ("initialization mode",)):
+            return
         # pythonfmu 0.7.0 turns a Python exception into fmi2Fatal, and a later fmi2FreeInstance
         # then segfaults (measured: 5 of 5 test sessions). So the error is logged with status
         # error here and every following doStep is refused with fmi2Discard, naming it again.
@@ -307,17 +334,9 @@ class PppauvSlave(Fmi2Slave):
         return True
 
     def terminate(self):
-        """fmi2Terminate: legal after initialization (step complete, or a step or the
-        initialization failed), as in the native twins' FMI 2.0 state machine. Anywhere else the
-        call is refused with an error-status log line and changes nothing (pythonfmu 0.7.0
-        returns fmi2OK for it: an exception here would be fmi2Fatal)."""
-        if self._phase == "step" or self._failed is not None:
+        """fmi2Terminate: legal after initialization (step complete, or error)."""
+        if self._allowed("fmi2Terminate", ("step complete", "error")):
             self._phase = "terminated"
-            return
-        state = {"instantiated": "instantiated", "initialization": "initialization mode",
-                 "terminated": "terminated"}.get(self._phase, self._phase)
-        self._error(f"fmi2Terminate is not allowed in state '{state}' (FMI 2.0 co-simulation "
-                    "state machine)", sticky=False)
 
     def reset(self):
         """fmi2Reset: back to the instantiated state with the start values."""
@@ -354,8 +373,11 @@ class PppauvSlave(Fmi2Slave):
         initialization mode the outputs are first computed from the values set so far (they
         are InitialUnknowns). Every Real variable holds a Python float (declared with float(),
         set from C as floats, computed by float arithmetic)."""
-        if self._phase == "initialization":
-            self._preview()
+        if self._phase != "step":
+            if self._phase == "initialization":
+                self._preview()
+            elif self._phase == "instantiated":     # values are returned all the same
+                self._allowed("fmi2GetReal", ())
         get = self._real_getters.get(tuple(vrs))
         if get is None:
             names = self._names_tuple(vrs, "Real")
@@ -366,11 +388,49 @@ class PppauvSlave(Fmi2Slave):
         names = self._real_names.get(tuple(vrs))
         if names is None:
             names = self._real_names[tuple(vrs)] = self._names_tuple(vrs, "Real")
+        if self._phase != "initialization" and not self._settable("fmi2SetReal", names):
+            return
         self.__dict__.update(zip(names, values))
+
+    def _settable(self, fn, names) -> bool:
+        """Outside initialization mode: a set is refused (nothing set) after initialization
+        failed, after fmi2Terminate, and for a fixed parameter once initialized."""
+        if not self._allowed(fn, ("instantiated", "initialization mode", "step complete")):
+            return False
+        if self._phase == "step":
+            fixed = self._fixed_of.get(names)
+            if fixed is None:
+                meta = self._meta
+                fixed = self._fixed_of[names] = next(
+                    (n for n in names if meta[n]["causality"] == "parameter"
+                     and meta[n]["variability"] == "fixed"), "")
+            if fixed:
+                vr = next(vr for vr, v in self.vars.items() if v.name == fixed)
+                self._error(f"{fn}: '{fixed}' (value reference {vr}) is a fixed parameter: it "
+                            "can only be set before fmi2ExitInitializationMode", sticky=False)
+                return False
+        return True
+
+    def set_integer(self, vrs, values):
+        if self._phase == "initialization" or self._settable(
+                "fmi2SetInteger", self._names_tuple(vrs, "Integer")):
+            super().set_integer(vrs, values)
+
+    def set_boolean(self, vrs, values):
+        if self._phase == "initialization" or self._settable(
+                "fmi2SetBoolean", self._names_tuple(vrs, "Boolean")):
+            super().set_boolean(vrs, values)
+
+    def set_string(self, vrs, values):
+        if self._phase == "initialization" or self._settable(
+                "fmi2SetString", self._names_tuple(vrs, "String")):
+            super().set_string(vrs, values)
 
     def get_integer(self, vrs):
         if self._phase == "initialization":
             self._preview()
+        elif self._phase == "instantiated":
+            self._allowed("fmi2GetInteger", ())
         g = self.__dict__
         return [int(g[n]) for n in self._names_tuple(vrs, "Integer")]
 
