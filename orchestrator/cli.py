@@ -10,6 +10,8 @@
                                                  build the built-in FMUs into ./build
     pppauv-cosim scenarios                       list the shipped scenarios
     pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
+    pppauv-cosim plot RUN_DIR [FIGURE ...]       re-draw a finished run's figures
+    pppauv-cosim compare RUN_A RUN_B ...         overlay runs, metrics side by side
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
 
 Exit status: 0 ok, 1 run failed, 2 setup error (one line: file, key, fix), 130 interrupted.
@@ -23,13 +25,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 import os
+import signal
 import sys
+import threading
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
-SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck")
+SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck",
+               "plot", "compare")
 LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.interop.export_ssp",
-        "crosscheck": "pppauv_cosim.interop.crosscheck"}
+        "crosscheck": "pppauv_cosim.interop.crosscheck",
+        "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
 PROG = "pppauv-cosim"
 
 
@@ -61,7 +67,10 @@ def _parser():
                      help="with --out: replace an earlier run folder")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar, no summary")
     run.add_argument("--no-postprocess", action="store_true",
-                     help="skip metrics and plots after the run")
+                     help="skip metrics, figures and report.html after the run")
+    run.add_argument("--no-plots", action="store_true",
+                     help="metrics and report.html, no figures (shorthand for --set "
+                          "plots.enabled=false; `pppauv-cosim plot RUN_DIR` draws them later)")
     run.add_argument("--animate", action="store_true",
                      help="also write the formation as an animation (formation.gif; "
                           "--set plots.animation_format=\"mp4\" for MP4 with ffmpeg)")
@@ -96,6 +105,18 @@ def _err(text):
 
 def _warn(text):
     print(text if text.startswith("warning:") else f"warning: {text}", file=sys.stderr)
+
+
+def _run_log(quiet):
+    """Messages of a run: warnings always, ``progress:`` lines (post-processing) unless quiet."""
+    def log(text=""):
+        text = str(text)
+        if text.startswith("progress: "):
+            if not quiet:
+                print(text, file=sys.stderr, flush=True)
+            return
+        _warn(text)
+    return log
 
 
 def _warn_all(warnings):
@@ -135,6 +156,8 @@ def _overrides(args):
         ov.append(f"simulation.real_time={args.real_time!r}")
     if getattr(args, "animate", False):
         ov.append("plots.animate=true")
+    if getattr(args, "no_plots", False):
+        ov.append("plots.enabled=false")
     return ov
 
 
@@ -175,7 +198,7 @@ def _cmd_run(args) -> int:
         system = setup(args.scenario, _overrides(args), log=_info_log(args.quiet))
     _warn_all(system.warnings)
     res = run_system(system, out_dir=args.out, overwrite=args.overwrite, quiet=args.quiet,
-                     log=_warn, postprocess=not args.no_postprocess,
+                     log=_run_log(args.quiet), postprocess=not args.no_postprocess,
                      argv=[PROG] + list(getattr(args, "_argv", [])),
                      isolate=not args.in_process)
     sim = system.simulation
@@ -300,7 +323,7 @@ def _cmd_init(args) -> int:
 def _cmd_lazy(name, rest) -> int:
     import importlib
 
-    mod = LAZY[name]
+    mod, _, fn = LAZY[name].partition(":")
     try:
         m = importlib.import_module(mod)
     except ModuleNotFoundError as exc:
@@ -308,12 +331,35 @@ def _cmd_lazy(name, rest) -> int:
             _err(f"`{PROG} {name}` is not available yet ({mod} is missing)")
             return EXIT_SETUP
         raise
-    rc = m.main(list(rest))
+    rc = getattr(m, fn or "main")(list(rest))
     return int(rc or 0)
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP outside a run (a run turns them into a clean stop itself)."""
+
+
+def _terminate(signum, frame):
+    raise _Terminated(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
-    """Entry point; returns the exit status (never raises for user errors)."""
+    """Entry point; returns the exit status (never raises for user errors). SIGTERM and SIGHUP
+    end it like Ctrl-C (run folders finalized, temporary folders removed, exit 130)."""
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            sig = getattr(signal, name, None)
+            if sig is not None and signal.getsignal(sig) in (signal.SIG_DFL, None):
+                old[sig] = signal.signal(sig, _terminate)
+    try:
+        return _main(argv)
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def _main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     from .startup import single_threaded_blas
 
@@ -349,9 +395,11 @@ def main(argv=None) -> int:
     except ScenarioError as exc:
         _err(str(exc))
         return EXIT_SETUP
-    except KeyboardInterrupt:
-        _finalize_runs("interrupted", "interrupted (Ctrl-C)")
-        print(f"{PROG}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        how = f"interrupted ({exc.args[0]})" if isinstance(exc, _Terminated) and exc.args \
+            else "interrupted (Ctrl-C)"
+        _finalize_runs("interrupted", how)
+        print(f"{PROG}: {how}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except RecursionError:     # hostile nesting that slipped past the limits
         _finalize_runs("error", "RecursionError: input nested too deeply")
