@@ -33,9 +33,10 @@ from pppauv_cosim.fmu_src.pppmath.channel_core import CHOICES, FMU_PARAMETER_NAM
 from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES
 from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS, base_unit
 
-TWINS = {"NativeAuvPlant": "AuvPlant", "NativePPController": "PPController",
-         "NativeFormationReference": "FormationReference",
-         "NativeOceanDisturbance": "OceanDisturbance"}
+from pppauv_cosim.fmus.native_build import REGISTRY, available_names  # noqa: E402
+
+#: native FMU -> its pythonfmu twin, every block of the registry
+TWINS = {s.name: s.twin.split(":")[1] for s in REGISTRY if s.name in available_names()}
 NAMES = list(TWINS.values()) + list(TWINS)
 CH = ("x", "y", "z", "theta", "psi")
 WARNING = 1
