@@ -178,7 +178,11 @@ def test_both_controller_twins_accept_each_choice_and_refuse_others(built, var):
         f.fmu.enterInitializationMode()
         f.set({fname: "no_such_choice"})
         status(f.fmu.exitInitializationMode)
-        assert any("'no_such_choice'" in m for m in f.errors()), (name, f.errors())
+        msg = next((m for m in f.errors() if "'no_such_choice'" in m), None)
+        assert msg is not None, (name, f.errors())
+        # the refusal names the allowed values: the C core's list is the table's
+        listed = re.findall(r"'([a-z0-9_]+)'", msg.split("is not one of", 1)[1])
+        assert set(listed) == set(CHOICES[var]), (name, msg)
         f.free()
 
 
