@@ -44,14 +44,27 @@ def fmpy_defaults(fmu):
     return len(r), step, errors
 
 
-def c_host_defaults(host, fmu, tmp: Path, n: int = 20):
+def python_env() -> dict:
+    """What a C host needs for a pythonfmu FMU: libpython preloaded, this interpreter's
+    site-packages on PYTHONPATH (numpy)."""
+    import os
+    import sysconfig
+
+    lib = os.path.join(sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("LDLIBRARY"))
+    return dict(os.environ, LD_PRELOAD=lib, PYTHONPATH=sysconfig.get_paths()["purelib"])
+
+
+def c_host_defaults(host, fmu, tmp: Path, n: int = 20, step: float | None = None,
+                    env: dict | None = None, log: bool = False):
+    """The C host on ``fmu`` for n steps of the DefaultExperiment's stepSize (or ``step``)."""
     de = default_experiment(fmu)
     d = Path(tmp) / Path(fmu).stem
     with zipfile.ZipFile(fmu) as z:
         z.extractall(d)
-    args = [str(host), "-n", str(n), "-h", repr(de["stepSize"]), "-t",
-            repr(de.get("startTime", 0.0)), f"m={d}"]
-    return subprocess.run(args, capture_output=True, text=True, timeout=300)
+    h = de["stepSize"] if step is None else step
+    args = [str(host), "-n", str(n), "-h", repr(h), "-t", repr(de.get("startTime", 0.0)),
+            *(["-l"] if log else []), f"m={d}"]
+    return subprocess.run(args, capture_output=True, text=True, timeout=300, env=env)
 
 
 def main(argv=None) -> int:

@@ -87,6 +87,22 @@ def test_c_host_runs_20_default_experiment_steps(built, chost, name, tmp_path):
     assert "steps = 20 of 20, t = 0.2" in r.stdout, r.stdout[-500:]
 
 
+@pytest.mark.parametrize("step", [None, 0.2])
+@pytest.mark.parametrize("name", ["PPController", "NativePPController"])
+def test_both_controllers_in_the_c_host(built, chost, name, step, tmp_path):
+    """20 steps of the DefaultExperiment's step, and of 0.2 s (FMUComplianceChecker's default
+    for a 100 s experiment): no call fails; at 0.2 s the raise is logged. The pythonfmu
+    controller runs with libpython preloaded; pythonfmu 0.7.0 may abort the process at exit
+    after the last call (SIGABRT in its interpreter finalization), which is all it may do."""
+    env = HD.python_env() if not name.startswith("Native") else None
+    r = HD.c_host_defaults(chost, built[name], tmp_path, n=20, step=step, env=env, log=True)
+    ok_exit = (0,) if env is None else (0, -6)
+    assert r.returncode in ok_exit, r.stderr[-2000:]
+    assert "steps = 20 of 20" in r.stdout and "returned status" not in r.stderr, r.stderr[-2000:]
+    if step == 0.2:
+        assert "floor_policy 'raise'" in r.stderr and "for h = 0.2 s" in r.stderr
+
+
 # ------------------------------------------------------------------------ modelDescriptions
 
 @pytest.mark.parametrize("name", NAMES)
