@@ -73,6 +73,7 @@ COLUMNS = (
     "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "residual_pred",
     "residual_pred_ratio", "residual_model", "sup_hold_dot", "ud_source",
     "error_source", "missing", "source",
+    "slot_error_max", "slot_error_rms",     # SPEC §13.1, results.link_metrics (formation followers)
 )
 #: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
 WINDOW_COLUMNS = ("window_start", "window_end", "vehicle", "channel", "settling_time", "iae",
@@ -557,6 +558,7 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "source": "recorded samples",
                 "ud_source": ch["ud_source"], "error_source": ch["err_src"],
                 "missing": _fmt_missing(ch["missing"]),
+                "slot_error_max": None, "slot_error_rms": None,   # filled by link_metrics
             })
     return rows
 
@@ -767,6 +769,8 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     windows = apply_online(rows, system)
     apply_band_prediction(rows, system)
     comp = comparison_rows(rows, system, settings)
+    from . import link_metrics
+    link_lines, link_doc = link_metrics.apply(run_dir, rows, series, system)
     write_csv(run_dir / METRICS_CSV, rows, COLUMNS)
     if windows is not None:
         write_csv(run_dir / METRICS_WINDOWS_CSV, windows, WINDOW_COLUMNS)
@@ -791,11 +795,12 @@ def compute_and_write(run_dir, series, system, settings: Mapping | None = None,
     doc = {"settings": resolved, "vehicles": vehicles, "rows": rows,
            "windows": windows,
            "comparison": comp or None, "varied_parameters": varied_parameters(system),
+           "formation_link": link_doc,
            "files": {"metrics": METRICS_CSV, "comparison": COMPARISON_CSV if comp else None,
                      "windows": METRICS_WINDOWS_CSV if windows is not None else None,
                      "summary": SUMMARY_TXT}}
     write_json_atomic(run_dir / METRICS_JSON, doc)
-    text = summary_text(rows, comp, system, settings)
+    text = summary_text(rows, comp, system, settings) + "".join(x + "\n" for x in link_lines)
     (run_dir / SUMMARY_TXT).write_text(text, encoding="utf-8")
     if echo:
         print(text, end="")

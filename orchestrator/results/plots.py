@@ -9,6 +9,8 @@
 * ``control_<vehicle>.png`` -- τ (generalized forces) and U (virtual control) per channel;
 * ``disturbance_<vehicle>.png`` -- Ûd against the plant's dist_* per channel, and the residual
   Ud − Ûd when the true disturbance is known;
+* ``slot_error.png`` -- a formation's slot error against the actual leader with the packet
+  arrivals and losses of each follower's acoustic link (:mod:`.link_metrics`);
 * ``comparison.png`` -- when the vehicles' controllers differ (e.g. ``law`` or ``observer``): the
   error of every vehicle per channel (linear and log |e|) and, where known, the residual.
 
@@ -362,6 +364,8 @@ def make_plots(run_dir, series, system, settings=None) -> list:
     if vehicles and formation_roles(system)[0] is not None:
         for kind in ("frame", "distances", "top"):
             jobs.append((f"formation_{kind}.png", plot_formation, (vehicles, kind)))
+        from .link_metrics import plot_slot_error
+        jobs.append(("slot_error.png", plot_slot_error, (vehicles,)))
     if vehicles and get_param("plots", "animate", settings=ctx.settings):
         fmt = str(get_param("plots", "animation_format", settings=ctx.settings))
         jobs.append((f"formation.{fmt}", plot_animation, (vehicles,)))
