@@ -100,6 +100,12 @@ def link_of(system, vehicle):
     return None if c is None else c.src
 
 
+def has_link(system) -> bool:
+    """Whether a follower of the formation is fed by an AcousticLink."""
+    _, followers = _roles(system)
+    return any(link_of(system, v) is not None for v in followers)
+
+
 def link_stats(series, system) -> dict:
     """{follower: {link, sent, received, lost, max_age}} for the followers fed by a link."""
     _, followers = _roles(system)
@@ -198,7 +204,8 @@ def plot_slot_error(ctx, vehicles, path: Path):
     if not errs:
         return None
     events = link_events(ctx.series, ctx.system)
-    fig, axes = _figure(len(errs), 1, width=11.0, height_per_row=2.4)
+    fig, axes = _figure(len(errs), 1, width=11.0, height_per_row=2.4, cache=None,
+                        key="slot_error")
     axes = np.atleast_1d(axes).ravel()
     for ax, (name, e) in zip(axes, errs.items()):
         ctx.line(ax, ctx.t, e, lw=0.8, label=f"{name}: e_slot vs the actual leader")
