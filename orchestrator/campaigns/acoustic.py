@@ -13,7 +13,8 @@ Campaign: reads every run record (``runs/*/sweep_run.json``) and the run's ``met
 * **margin exits**: the followers' envelope margin exits (SPEC §12.3), summed over the followers,
   the largest over the seeds;
 * **peak |U|**: the largest |U_*| of the followers (virtual control, η̈ units: m/s² in x y z),
-  over the channels x y z;
+  over the channels x y z: over the whole run (the metrics' ``max_abs_U``: the initial transient)
+  and over the after-window (from ``timeseries.csv``);
 * **lost** / **max age**: packets lost of those sent (all followers and seeds) and the largest age
   of the packet in use, s;
 * failed runs are counted in the "runs" column (ok/all) and left out of the numbers.
@@ -57,6 +58,9 @@ def run_row(rec: dict, run_dir: Path) -> dict:
     srms = [_float(r.get("slot_error_rms")) for r in rows if r["channel"] == "x"]
     exits = [_float(r.get("margin_exits")) for r in rows if r["channel"] == "x"]
     peak_u = [_float(r.get("max_abs_U")) for r in rows if r["channel"] in ("x", "y", "z")]
+    after = next((_float(r.get("after_t")) for r in rows), None)
+    out.update(peak_U_after=_peak_after(run_dir / "timeseries.csv",
+                                        sorted({r["vehicle"] for r in rows}), after))
     out.update(slot_max=max((x for x in smax if x is not None), default=None),
                slot_rms=(sum(x for x in srms if x is not None) / len(srms)) if srms else None,
                margin_exits=sum(x for x in exits if x is not None),
@@ -72,6 +76,24 @@ def run_row(rec: dict, run_dir: Path) -> dict:
                    max_age=max((s["max_age"] for s in links.values() if s["max_age"] is not None),
                                default=None))
     return out
+
+
+def _peak_after(ts: Path, followers, after):
+    """max |U_x|, |U_y|, |U_z| of the followers' controllers over t >= after (timeseries.csv)."""
+    if after is None or not ts.is_file():
+        return None
+    with open(ts, encoding="utf-8") as fh:
+        rd = csv.reader(fh)
+        head = next(rd)
+        cols = [i for i, n in enumerate(head)
+                if any(n == f"{f}_ctrl.U_{c}" for f in followers for c in "xyz")]
+        if not cols:
+            return None
+        peak = 0.0
+        for row in rd:
+            if float(row[0]) >= after:
+                peak = max(peak, max(abs(float(row[i])) for i in cols))
+    return peak
 
 
 def collect(folder: Path) -> list:
@@ -105,6 +127,7 @@ def group(rows: list) -> list:
                     "blend_time": rs[0]["blend_time"], "runs": f"{len(ok)}/{len(rs)}",
                     "slot_max": mx("slot_max"), "slot_rms": sum(rms) / len(rms) if rms else None,
                     "margin_exits": mx("margin_exits"), "peak_U": mx("peak_U"),
+                    "peak_U_after": mx("peak_U_after"),
                     "lost_share": lost / sent if sent else None, "max_age": mx("max_age"),
                     "failures": [r["error"] for r in rs if r["status"] != "ok"]})
     return out
@@ -116,8 +139,9 @@ def _f(x, fmt="{:.3g}"):
 
 def table(groups: list, h: float = 0.01) -> str:
     head = ("| formation | T [s] | loss | T_b [s] | runs ok | slot error max [m] | "
-            "slot error RMS [m] | margin exits | peak \\|U\\| [m/s²] | lost | max age [s] |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "slot error RMS [m] | margin exits | peak \\|U\\| [m/s²] | peak \\|U\\| after [m/s²] | "
+            "lost | max age [s] |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for g in groups:
         if g["mode"] == "virtual":
@@ -130,7 +154,8 @@ def table(groups: list, h: float = 0.01) -> str:
                                                  else 1.0, "{:g}")
         lines.append(f"| {first} | {T} | {loss} | {tb} | {g['runs']} | {_f(g['slot_max'])} | "
                      f"{_f(g['slot_rms'])} | {_f(g['margin_exits'], '{:.0f}')} | "
-                     f"{_f(g['peak_U'])} | {_f(g['lost_share'], '{:.0%}')} | "
+                     f"{_f(g['peak_U'])} | {_f(g['peak_U_after'])} | "
+                     f"{_f(g['lost_share'], '{:.0%}')} | "
                      f"{_f(g['max_age'], '{:.3g}')} |")
     fails = [(g, e) for g in groups for e in g["failures"]]
     text = head + "\n".join(lines) + "\n"

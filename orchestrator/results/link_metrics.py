@@ -12,13 +12,13 @@
 * :func:`apply` -- the metrics hook: fills ``slot_error_max`` and ``slot_error_rms`` (over the
   rows' after-window) in every row of a follower, writes ``link.csv``, returns the summary lines
   and the JSON block;
-* :func:`plot_slot_error` -- ``slot_error.png``: e_slot of every follower over time with the
-  packet arrivals (ticks) and the losses (crosses) of its link.
+* the figure ``slot_error.png`` (e_slot of every follower with its link's arrivals and losses)
+  is :func:`pppauv_cosim.results.plots.plot_slot_error`.
 
 Samples are the recorded (decimated) series, so an arrival time in ``link.csv`` is the first
 recorded time at or after the delivery.
 
-May import: numpy, matplotlib, results.metrics, results.figures.
+May import: the standard library, numpy (no other results module: metrics and plots import this).
 """
 from __future__ import annotations
 
@@ -27,8 +27,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-
-from . import metrics as M
 
 LINK_CSV = "link.csv"
 LINK_COLUMNS = ("time", "receiver", "event", "packet_time", "age", "packets_sent",
@@ -40,19 +38,56 @@ def _arr(series, key):
     return None if v is None else np.asarray(v, dtype=float)
 
 
+def _value(system, inst_name, var):
+    inst = (getattr(system, "instances", None) or {}).get(inst_name) if inst_name else None
+    if inst is None:
+        return None
+    try:
+        return inst.value(var)
+    except Exception:
+        return None
+
+
+def _source(system, inst_name, var):
+    try:
+        return system.source_of(inst_name, var)
+    except Exception:
+        return None
+
+
 def _roles(system):
-    from .figures import formation_roles
-    return formation_roles(system)
+    """(leader, followers): the leader is the vehicle whose reference has side 0 (as
+    results.figures.formation_roles); (None, []) for fewer than two vehicles."""
+    vs = list(getattr(system, "vehicles", []) or [])
+    if len(vs) < 2:
+        return None, []
+    leader = next((v for v in vs if _value(system, v.reference, "side") is not None
+                   and int(_value(system, v.reference, "side")) == 0), None)
+    if leader is None:
+        return None, []
+    return leader, [v for v in vs if v is not leader]
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def _n(v, digits=3) -> str:
+    return "-" if v is None else f"{v:.{digits}g}"
 
 
 def slot_of(system, vehicle):
     """(a, b) [m] of the follower's slot in the leader's course frame, or None."""
     ref = vehicle.reference
-    a, b = M._value(system, ref, "a"), M._value(system, ref, "b")
-    if a is not None and b is not None and M._value(system, ref, "L_time") is not None:
+    a, b = _value(system, ref, "a"), _value(system, ref, "b")
+    if a is not None and b is not None and _value(system, ref, "L_time") is not None:
         return float(a), float(b)
-    side = M._value(system, ref, "side")
-    R_f, beta = M._value(system, ref, "R_f"), M._value(system, ref, "beta_f")
+    side = _value(system, ref, "side")
+    R_f, beta = _value(system, ref, "R_f"), _value(system, ref, "beta_f")
     if side is None or R_f is None or beta is None or int(side) == 0:
         return None
     return -float(R_f) * math.cos(float(beta)), int(side) * float(R_f) * math.sin(float(beta))
@@ -96,7 +131,7 @@ def slot_errors(series, system) -> dict:
 
 def link_of(system, vehicle):
     """Name of the AcousticLink instance feeding the follower's reference, or None."""
-    c = M._source(system, vehicle.reference, "L_time")
+    c = _source(system, vehicle.reference, "L_time")
     return None if c is None else c.src
 
 
@@ -162,7 +197,7 @@ def write_link_csv(path, rows) -> Path:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(LINK_COLUMNS)
         for r in rows:
-            w.writerow([M._cell(r.get(c)) for c in LINK_COLUMNS])
+            w.writerow([_cell(r.get(c)) for c in LINK_COLUMNS])
     return path
 
 
@@ -185,46 +220,12 @@ def apply(run_dir, rows: list, series, system):
             r["slot_error_rms"] = res[r["vehicle"]]["rms"]
     stats = link_stats(series, system)
     lines = [f"slot error vs the actual leader (SPEC §13.1) over t >= {after:.6g} s: "
-             + "; ".join(f"{n} max {M._n(x['max'], 3)} m, RMS {M._n(x['rms'], 3)} m"
+             + "; ".join(f"{n} max {_n(x['max'], 3)} m, RMS {_n(x['rms'], 3)} m"
                          for n, x in res.items())]
     if stats:
         write_link_csv(Path(run_dir) / LINK_CSV, link_events(series, system))
         lines.append("acoustic links (" + LINK_CSV + "): " + "; ".join(
             f"{n}: sent {s['sent']}, received {s['received']}, lost {s['lost']}, max age "
-            f"{M._n(s['max_age'], 3)} s" for n, s in stats.items()))
+            f"{_n(s['max_age'], 3)} s" for n, s in stats.items()))
     return lines, {"after_t": after, "slot_error": res, "links": stats or None,
                    "file": LINK_CSV if stats else None}
-
-
-def plot_slot_error(ctx, vehicles, path: Path):
-    """slot_error.png: e_slot per follower with its link's arrivals and losses."""
-    from .plots import _figure, _save
-
-    errs = slot_errors(ctx.series, ctx.system)
-    if not errs:
-        return None
-    events = link_events(ctx.series, ctx.system)
-    fig, axes = _figure(len(errs), 1, width=11.0, height_per_row=2.4, cache=None,
-                        key="slot_error")
-    axes = np.atleast_1d(axes).ravel()
-    for ax, (name, e) in zip(axes, errs.items()):
-        ctx.line(ax, ctx.t, e, lw=0.8, label=f"{name}: e_slot vs the actual leader")
-        ax.set_yscale("log")
-        ax.set_ylabel("e_slot [m]")
-        rec = [r["time"] for r in events if r["receiver"] == name and r["event"] == "received"]
-        lost = [r["time"] for r in events if r["receiver"] == name and r["event"] == "lost"]
-        if rec or lost:
-            tw = ax.twinx()
-            if rec:
-                tw.plot(rec, np.ones(len(rec)), "|", color="tab:green", ms=8,
-                        label="packet arrivals")
-            if lost:
-                tw.plot(lost, np.zeros(len(lost)), "x", color="tab:red", ms=4, label="lost")
-            tw.set_ylim(-0.5, 1.5)
-            tw.set_yticks([0, 1], ["lost", "arrived"])
-            tw.legend(loc="upper right", fontsize=7)
-        ax.legend(loc="upper left", fontsize=7)
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    fig.subplots_adjust(right=0.93)
-    return _save(fig, path, ctx.dpi)

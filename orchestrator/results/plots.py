@@ -614,6 +614,40 @@ def detail_vehicles(system, settings=None, rows=None) -> list:
     return [v for v in vehicles if v.name in picked][:nmax]
 
 
+def plot_slot_error(ctx, vehicles, path: Path):
+    """slot_error.png: e_slot per follower with its link's arrivals and losses."""
+    from .link_metrics import link_events, slot_errors
+
+    errs = slot_errors(ctx.series, ctx.system)
+    if not errs:
+        return None
+    events = link_events(ctx.series, ctx.system)
+    fig, axes = _figure(len(errs), 1, width=11.0, height_per_row=2.4, cache=None,
+                        key="slot_error")
+    axes = np.atleast_1d(axes).ravel()
+    for ax, (name, e) in zip(axes, errs.items()):
+        ctx.line(ax, ctx.t, e, lw=0.8, label=f"{name}: e_slot vs the actual leader")
+        ax.set_yscale("log")
+        ax.set_ylabel("e_slot [m]")
+        rec = [r["time"] for r in events if r["receiver"] == name and r["event"] == "received"]
+        lost = [r["time"] for r in events if r["receiver"] == name and r["event"] == "lost"]
+        if rec or lost:
+            tw = ax.twinx()
+            if rec:
+                tw.plot(rec, np.ones(len(rec)), "|", color="tab:green", ms=8,
+                        label="packet arrivals")
+            if lost:
+                tw.plot(lost, np.zeros(len(lost)), "x", color="tab:red", ms=4, label="lost")
+            tw.set_ylim(-0.5, 1.5)
+            tw.set_yticks([0, 1], ["lost", "arrived"])
+            tw.legend(loc="upper right", fontsize=7)
+        ax.legend(loc="upper left", fontsize=7)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.subplots_adjust(right=0.93)
+    return _save(fig, path, ctx.dpi)
+
+
 def plan(system, settings=None, rows=None) -> list:
     """[(file name, figure function, args)] of a run's figures, by scenario kind."""
     st = M.merged_settings(system, settings)
@@ -626,7 +660,7 @@ def plan(system, settings=None, rows=None) -> list:
         jobs.append(("formation_errors.png", plot_formation_errors, (vehicles,)))
         for fk in ("frame", "distances", "top"):
             jobs.append((f"formation_{fk}.png", plot_formation, (vehicles, fk)))
-        from .link_metrics import has_link, plot_slot_error
+        from .link_metrics import has_link
         if has_link(system):
             jobs.append(("slot_error.png", plot_slot_error, (vehicles,)))
     if kind == "comparison":
