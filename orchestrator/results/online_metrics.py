@@ -53,6 +53,9 @@ COUNTERS = ("violations", "margin_exits", "rearms")
 #: the plant's state outputs η, ν (FMU-CONTRACT §1), for the τ-hold term
 STATE = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
 
+#: values per numpy block of the observer (its rows adapt to the number of signals)
+BLOCK_VALUES = 1_000_000
+
 #: metric columns this observer computes (it replaces the sample-based values of these)
 ONLINE_COLUMNS = (
     "settling_time", "iae", "max_abs_e", "max_abs_e_after_settling", "max_abs_e_after",
@@ -293,6 +296,11 @@ class OnlineMetrics:
         self.gain = np.array([g for _, _, g, _ in cols])
         self.offset = np.array([o for _, _, _, o in cols])
         self._own_calls = [(s, fn, vr, n, buf) for s, fn, vr, n, buf, _, _ in self._own.values()]
+        # rows per block: at most BLOCK_VALUES values in the block and the per-block arrays of
+        # _flush (about 16 of rows x vehicles x channels), so memory stays flat for large
+        # formations (the results do not depend on the block size)
+        width = len(cols) + 16 * len(self.vinfo) * len(CHANNELS)
+        self.chunk = max(64, min(self.chunk, BLOCK_VALUES // max(1, width)))
         self.block = np.empty((self.chunk, len(cols)))
         self.tblock = np.empty(self.chunk)
         self.nrow = 0
