@@ -177,6 +177,10 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
     assert "success rate 33.3 %" in (out / "summary.txt").read_text()
     for png in ("settling_time_hist.png", "metric_vs_parameters.png", "trajectories_xy.png"):
         assert (out / "plots" / png).stat().st_size > 1000
+    report = (out / "report.html").read_text()      # the campaign's page: tables and plots
+    for png in ("settling_time_hist.png", "metric_vs_parameters.png", "trajectories_xy.png"):
+        assert f'src="plots/{png}"' in report
+    assert "<h2>results.csv</h2>" in report
     assert wall < 60
 
     # resume: the same command runs nothing and leaves every record untouched

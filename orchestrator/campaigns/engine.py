@@ -1,7 +1,7 @@
 """Campaigns: execution on Dask -- a ``LocalCluster`` by default or ``--scheduler``; one task per run,
 progress, resume, interruption; :func:`run_campaign` (the public API).
 
-May import: campaigns.{spec,folders,worker,tables,plots}; dask.distributed (lazily)."""
+May import: campaigns.{spec,folders,worker,tables,plots}, results.report; dask.distributed (lazily)."""
 from __future__ import annotations
 
 import os
@@ -117,6 +117,12 @@ def run_campaign(scenario, overrides=(), out=None, workers=None, scheduler=None,
                 make_plots(c, rows)
             except Exception as exc:  # plots never fail the campaign
                 emit(f"warning: plots failed: {type(exc).__name__}: {exc}")
+        try:
+            from ..results.report import write_campaign_report
+
+            write_campaign_report(c.folder, rows)
+        except Exception as exc:  # nor does the report
+            emit(f"warning: report.html failed: {type(exc).__name__}: {exc}")
         return CampaignResult(folder=c.folder, rows=rows, summary=summary, text=text,
                               ran=len(todo), skipped=skipped, interrupted=interrupted,
                               wall_time=time.perf_counter() - wall0, exec_time=exec_time,

@@ -313,10 +313,11 @@ def write_campaign_report(folder, rows=None) -> Path:
                                       [[_e(c) for c in r] for r in shown], left=1) +
                          (f'<p class="small">… {more} more rows in <a href="{_e(name)}">'
                           f"{_e(name)}</a></p>" if more > 0 else "")))
-    figs = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".png")
+    figs = sorted(p.relative_to(folder).as_posix() for d in (folder, folder / "plots")
+                  if d.is_dir() for p in d.iterdir() if p.suffix.lower() == ".png")
     if figs:
         sections.append(("plots", "".join(
-            f'<figure><img src="{_e(p.name)}" alt="{_e(p.name)}"><figcaption>{_e(p.name)}'
+            f'<figure><img src="{_e(p)}" alt="{_e(p)}"><figcaption>{_e(p)}'
             "</figcaption></figure>" for p in figs)))
     sections.append(("files", _files_block(folder)))
     return _write(folder / REPORT, _page(f"campaign {folder.name}", sections))
