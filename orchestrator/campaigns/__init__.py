@@ -13,6 +13,8 @@ scenario, the ``[sweep]`` section says what changes from run to run. Schema (eve
     name = "<file stem>"    # campaign folder name: <directory>/<name>
     metric = "settling_time"  # the metric of the plots and of the worst case (a results column)
     run_plots = false       # also make each run's own plots (slow)
+    fork = true             # each run process a fork of the warm Dask worker (false: a fresh
+                            # interpreter per run, about 0.3 s more a run)
     max_trajectories = 500  # runs drawn in the x-y overlay
 
     [sweep.random]          # KEY = { DIST = [a, b] }; KEY is any dotted scenario key

@@ -299,7 +299,7 @@ def _task(c: Campaign, r: RunPlan) -> dict:
     return {"campaign": str(c.folder.resolve()), "run_id": r.run_id, "index": r.index,
             "values": r.values, "overrides": ov,
             "data": c.run_base if c.run_base is not None else c.base, "label": c.file,
-            "timeout": c.spec.timeout, "run_plots": c.spec.run_plots,
+            "timeout": c.spec.timeout, "run_plots": c.spec.run_plots, "fork": c.spec.fork,
             "root": str(ROOT)}
 
 

@@ -33,6 +33,7 @@ SWEEP_KEYS = {
     "name": "campaign folder name",
     "metric": "metric of the plots and the worst case",
     "run_plots": "make each run's own plots too",
+    "fork": "start each run process as a fork of the warm worker (false: a fresh interpreter)",
     "max_trajectories": "runs drawn in the x-y trajectory overlay",
     "random": "table KEY = { uniform | normal | loguniform | integers | choice = ... }",
     "grid": "table KEY = [values] (a value may be an inline table, set as a whole)",
@@ -89,6 +90,7 @@ class SweepSpec:
     name: str | None = None
     metric: str = "settling_time"
     run_plots: bool = False
+    fork: bool = True
     max_trajectories: int = 500
     random: dict = field(default_factory=dict)     # key -> Dist
     grid: dict = field(default_factory=dict)       # key -> [values]
@@ -286,6 +288,7 @@ def parse_sweep(table, ctx: _Ctx, stem: str) -> SweepSpec:
     s.name = typed("name", "str", stem)
     s.metric = typed("metric", "str", "settling_time")
     s.run_plots = typed("run_plots", "bool", False)
+    s.fork = typed("fork", "bool", True)
     s.max_trajectories = typed("max_trajectories", "int", 500)
     if s.runs is not None and not 1 <= s.runs <= MAX_RUNS:
         raise ctx.err("sweep.runs", f"must be between 1 and {MAX_RUNS}, got {s.runs}")

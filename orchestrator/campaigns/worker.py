@@ -104,10 +104,13 @@ def execute_run(task: dict) -> dict:
     t0 = time.perf_counter()
     timed_out = False
     with open(work / LOG, "wb") as logfh:
-        proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.campaigns", "--run-one",
-                                 str(work / REQUEST)], stdin=subprocess.DEVNULL, stdout=logfh,
-                                stderr=subprocess.STDOUT, env=env, cwd=str(camp),
-                                start_new_session=True)
+        if task.get("fork", True) and hasattr(os, "fork"):
+            proc = _ForkedRun(work / REQUEST, logfh, env, camp)
+        else:
+            proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.campaigns", "--run-one",
+                                     str(work / REQUEST)], stdin=subprocess.DEVNULL,
+                                    stdout=logfh, stderr=subprocess.STDOUT, env=env,
+                                    cwd=str(camp), start_new_session=True)
         rec["pid"] = proc.pid
         try:
             rc = proc.wait(timeout=timeout if timeout > 0 else None)
@@ -157,6 +160,114 @@ def execute_run(task: dict) -> dict:
     write_json_atomic(run_dir / RECORD, rec)
     shutil.rmtree(work, ignore_errors=True)
     return rec
+
+
+def _warm_imports():
+    """What every run process needs, imported once in the Dask worker: a forked run process
+    starts with it (about 0.3 s of imports less per run than a fresh interpreter)."""
+    from ..execution import run  # noqa: F401
+    from ..results import metrics, online_metrics, recording  # noqa: F401
+    from ..setup import scenario  # noqa: F401
+
+
+_WARM: set = set()
+
+
+def _warm_setup(request):
+    """Set the scenario up once in the Dask worker (not run): the forked run processes then
+    find its FMUs' parsed modelDescriptions in the cache of setup.fmu_files; the git commit is
+    looked up once as well."""
+    try:
+        req = json.loads(Path(request).read_text(encoding="utf-8"))
+        key = json.dumps(req.get("data"), sort_keys=True, default=str)[:100000]
+        if key in _WARM:
+            return
+        from ..execution import run as R
+        from ..setup.scenario import load_scenario
+
+        R.setup(load_scenario(req["data"], req["overrides"]), log=lambda msg="": None)
+        R.remember_git_commit()
+        _WARM.add(key)
+    except Exception:
+        pass        # the run process reports what is wrong
+
+
+class _ForkedRun:
+    """The run process as a fork of this (warm) worker process instead of a fresh interpreter:
+    the same request file, log file, environment, working folder and own session (killed with
+    its process group on a timeout); the child runs :func:`run_one` and leaves with
+    ``os._exit``. ``wait(timeout)`` and ``pid`` as subprocess.Popen."""
+
+    def __init__(self, request, logfh, env, cwd):
+        _warm_imports()
+        _warm_setup(request)
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except Exception:
+                pass
+        pid = os.fork()
+        if pid == 0:     # pragma: no cover - the run process (coverage does not follow _exit)
+            code = EXIT_FAILED
+            try:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(sig, signal.SIG_DFL)        # not the Dask worker's handlers
+                os.setsid()
+                fd = logfh.fileno()
+                devnull = os.open(os.devnull, os.O_RDONLY)
+                os.dup2(devnull, 0)
+                os.dup2(fd, 1)
+                os.dup2(fd, 2)
+                os.environ.clear()
+                os.environ.update(env)
+                os.chdir(cwd)
+                import tempfile
+
+                tempfile.tempdir = None          # TMPDIR of this run
+                code = run_one(request)
+            except BaseException:
+                import traceback
+
+                traceback.print_exc()
+            finally:
+                try:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                except Exception:
+                    pass
+                os._exit(code)
+        self.pid = pid
+        self.returncode = None
+
+    def poll(self):
+        if self.returncode is None:
+            done, status = os.waitpid(self.pid, os.WNOHANG)
+            if done == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout=None):
+        if self.returncode is not None:
+            return self.returncode
+        if timeout is None:
+            _, status = os.waitpid(self.pid, 0)
+            self.returncode = os.waitstatus_to_exitcode(status)
+            return self.returncode
+        deadline = time.monotonic() + timeout
+        delay = 0.001
+        while self.poll() is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise subprocess.TimeoutExpired(["run_one"], timeout)
+            time.sleep(min(delay, left))
+            delay = min(delay * 2, 0.02)
+        return self.returncode
+
+    def kill(self):
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def _log_tail(path: Path, n=300) -> str:

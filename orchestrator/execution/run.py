@@ -33,9 +33,19 @@ def _versions() -> dict:
     return package_versions()
 
 
+_GIT_COMMIT: list = []
+
+
+def remember_git_commit() -> None:
+    """Look the commit up once for this process and the runs it forks (a campaign worker)."""
+    _GIT_COMMIT[:] = [_git_commit()]
+
+
 def _git_commit() -> str | None:
     """The checkout's commit, + "-dirty" when orchestrator/ or fmu_src/ differ from it (None
     outside a git checkout, e.g. an installed wheel). One ``git status`` call (~5 ms)."""
+    if _GIT_COMMIT:
+        return _GIT_COMMIT[0]
     try:
         import subprocess
 

@@ -91,6 +91,11 @@ def _num(x):
         return None
 
 
+#: parsed modelDescriptions by (file, size, mtime): a campaign's forked run processes share the
+#: parse of their warm parent (fmpy's parse with validation is most of a setup)
+_MD_CACHE: dict = {}
+
+
 def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuInfo:
     """Check an FMU file and read its modelDescription. ``err(message, hint)`` makes the error."""
     from fmpy import read_model_description
@@ -155,16 +160,28 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   "export it as FMI 2.0 Co-Simulation")
     warn = None
     try:
-        md = read_model_description(str(path), validate=True)
-    except Exception as exc:  # fmpy ValidationError, XML errors, ...
-        first = " ".join(str(exc).split())
+        st = path.stat()
+        ckey = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        ckey = None
+    if ckey is not None and ckey in _MD_CACHE:
+        md, warn = _MD_CACHE[ckey]
+    else:
         try:
-            md = read_model_description(str(path), validate=False)
-            warn = first
-        except Exception as exc2:
-            raise err(f"{shown}: cannot read modelDescription.xml: "
-                      f"{' '.join(str(exc2).split())[:300]}",
-                      "the XML is broken; re-export the FMU")
+            md = read_model_description(str(path), validate=True)
+        except Exception as exc:  # fmpy ValidationError, XML errors, ...
+            first = " ".join(str(exc).split())
+            try:
+                md = read_model_description(str(path), validate=False)
+                warn = first
+            except Exception as exc2:
+                raise err(f"{shown}: cannot read modelDescription.xml: "
+                          f"{' '.join(str(exc2).split())[:300]}",
+                          "the XML is broken; re-export the FMU")
+        if ckey is not None:
+            if len(_MD_CACHE) >= 64:
+                _MD_CACHE.clear()
+            _MD_CACHE[ckey] = (md, warn)
     if md.fmiVersion != "2.0":
         raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0",
                   "export it as FMI 2.0 Co-Simulation")
