@@ -19,6 +19,14 @@ smdo with low-pass τ > 0           (τ + h_eff)·sup|U̇d_i| + γ_o·h/τ (lag 
 none                               sup|Ud_i|
 =================================  ====================================================
 
+These are what the setup check's floor uses (:func:`floor`, before the run). The band
+prediction after the run (:func:`predicted_band`) knows more of the run: for the switching
+observers it decides per channel from inf|Ud| and sup|Ud| of the window (the raw SMDO's band
+is γ_o + sup|Ud|; the explicit FT-SMDO chatters only while |Ud| ≤ γ_o and is a lag 1/f'(s)
+off its sliding mode), and it declines ("cannot predict: <reason>") where the model is not
+good to 10 % (a filtered SMDO whose switching ripple is not small, an SMDO without sliding
+mode).
+
 **τ held (every input treatment).** The controller's inverse gives τ_k with
 applied_U(x_k, τ_k) = U_k; over the step τ_k is held while the state moves, so the plant's
 η̈(t) − U_d(t) = U_k + (t − t_k)·Ṁ with Ṁ = d/dt applied_U(x(t), τ_k)
@@ -138,10 +146,12 @@ def plant_tau_limits(system, plant: str | None):
     return np.array(out)
 
 
-def hold_rates(system, vehicle: str, samples: dict | None):
+def hold_rates(system, vehicle: str, samples: dict | None, tau_key: str = "tau"):
     """Ṁ (n, 5) [unit/s³] of the τ-hold term at the hold samples of one vehicle (the online
     metrics' ``hold_samples``: η, ν, τ, U_d, current per row), with the plant's own model; None
-    for a plant outside the AuvPlant family or without samples."""
+    for a plant outside the AuvPlant family or without samples. ``tau_key`` = "tau_mean": with
+    the grid interval's mean τ (Ṁ is affine in τ: the τ-hold term an observer slower than the
+    step sees when τ chatters)."""
     import numpy as np
 
     v = next((x for x in getattr(system, "vehicles", []) or [] if x.name == vehicle), None)
@@ -149,7 +159,7 @@ def hold_rates(system, vehicle: str, samples: dict | None):
     if veh is None or samples is None:
         return None
     lim = plant_tau_limits(system, v.plant)
-    tau = np.clip(samples["tau"], -lim, lim)       # what the plant applies (its own clamp)
+    tau = np.clip(samples[tau_key], -lim, lim)     # what the plant applies (its own clamp)
     eta, nu, tau = samples["eta"].tolist(), samples["nu"].tolist(), tau.tolist()
     ud, cur = samples["ud"].tolist(), samples["current"].tolist()
     out = np.empty((len(eta), 5))
@@ -164,18 +174,82 @@ def hold_rates(system, vehicle: str, samples: dict | None):
 def _controller_params(inst):
     return {"observer": str(_val(inst, "observer", "ftsmdo_implicit")),
             "gamma_o": float(_val(inst, "gamma_o", 3.2)), "a1": float(_val(inst, "a1", 15.0)),
+            "a2": float(_val(inst, "a2", 0.1)),
+            "expo": float(_val(inst, "obs_m", 3)) / float(_val(inst, "obs_n", 5)),
             "omega0": float(_val(inst, "eso_omega0", 5.0)),
             "lpf_tau": float(_val(inst, "smdo_lpf_tau", 0.0))}
 
 
-def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold=None):
+#: a prediction whose unmodelled part may exceed this fraction of it is declined
+PRED_TOL = 0.10
+
+
+def explicit_lag(ud, a1: float, a2: float, gamma_o: float, expo: float):
+    """1/f'(s) [s] of the explicit FT-SMDO off its sliding mode (|Ud| > γ_o): s sits at the
+    equilibrium f(s) = a1 s + a2 sig^{m/n}(s) + γ_o sgn(s) = Ud and Ûd follows Ud through
+    ṡ = Ud − f(s), a first-order lag with gain f'(s) = a1 + a2 (m/n)|s|^{m/n−1} (numpy array
+    of |Ud| [unit/s²] in, array out; Newton on the monotone a1 σ + a2 σ^{m/n} = |Ud| − γ_o)."""
+    import numpy as np
+
+    rhs = np.maximum(np.abs(np.asarray(ud, dtype=float)) - gamma_o, 0.0)
+    sig = rhs / a1
+    for _ in range(60):
+        f = a1 * sig + a2 * sig ** expo - rhs
+        d = a1 + a2 * expo * np.where(sig > 0, sig, 1.0) ** (expo - 1.0)
+        sig = np.maximum(sig - f / d, 0.5 * sig)
+    with np.errstate(divide="ignore"):
+        return 1.0 / (a1 + a2 * expo * sig ** (expo - 1.0))
+
+
+def _hold_max(c, hold, h):
+    """max over the hold grid's interval corners of |c·U̇d − ½h·Ṁ| (c scalar or per interval),
+    or None when no interval is finite."""
+    import numpy as np
+
+    if len(hold) == 2:                 # (U̇d, Ṁ) at the grid points only
+        lo = hi = np.asarray(hold[0], dtype=float)
+    else:                              # (min U̇d, max U̇d over each grid interval, Ṁ)
+        lo, hi = (np.asarray(x, dtype=float) for x in hold[:2])
+    mdot = np.asarray(hold[-1], dtype=float)
+    # Ṁ over an interval: between its value at the interval's start and at the next one
+    k0 = 0.5 * h * mdot
+    k1 = np.r_[k0[1:], k0[-1:]] if k0.size else k0
+    c = np.broadcast_to(np.asarray(c, dtype=float), lo.shape)
+    cand = [np.abs(c * u - kk) for u in (lo, hi) for kk in (k0, k1)]
+    ok = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(k0) & np.isfinite(k1) & np.isfinite(c)
+    if not np.any(ok):
+        return None
+    return float(max(np.max(x[ok]) for x in cand))
+
+
+def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold=None,
+                   ud_min=None, ud=None, hold_slow=None):
     """(predicted half-band of Ud − Ûd [unit/s²], model text) of one vehicle's channel, or
-    (None, reason). ``ud_dot``/``ud_max``: sup|U̇d|, sup|Ud| measured over the residual window.
-    ``hold``: (min U̇d, max U̇d, Ṁ) of the channel per interval of the hold grid of that
-    window (the extremes of U̇d over every step of the interval, Ṁ at its start; arrays), or
-    (U̇d, Ṁ) at the grid points, or None; with it the band is max|c·U̇d − ½h·Ṁ| + k over the
-    intervals' corners (Ṁ between the interval's two grid points; the τ-hold term, module
-    docstring)."""
+    (None, reason): "cannot predict: ..." where the model does not hold to ``PRED_TOL``.
+    ``ud_dot``/``ud_max``/``ud_min``: sup|U̇d|, sup|Ud|, inf|Ud| measured over the residual
+    window. ``hold``: (min U̇d, max U̇d, Ṁ) of the channel per interval of the hold grid of
+    that window (the extremes of U̇d over every step of the interval, Ṁ at its start; arrays),
+    or (U̇d, Ṁ) at the grid points, or None; ``ud``: Ud at those grid points; ``hold_slow``:
+    the same with Ṁ of the interval's mean τ (for the explicit FT-SMDO off its sliding mode: a
+    first-order lag of 1/f' ≈ 7 steps does not see the step-rate part of Ṁ that the other
+    channels' chattering puts into τ). With ``hold`` a
+    lag model's band is max|c·U̇d − ½h·Ṁ| over the intervals' corners (Ṁ between the
+    interval's two grid points; the τ-hold term, module docstring).
+
+    Per observer (``h_eff`` = h held, ½h ramp; U* = sup|Ud| of the window):
+
+    * ftsmdo_implicit, eso, filtered smdo: the lag models of :func:`lag_model`; the filtered
+      SMDO only while its switching ripple γ_o·h/τ is below ``PRED_TOL`` of the lag part
+      (the ripple lies between 0 and twice that, the switching pattern decides where);
+    * smdo raw: Ûd = ±γ_o switches in both directions all the time, so the band is γ_o + U*
+      (needs γ_o > U*; else no sliding mode, SPEC §5.1);
+    * ftsmdo_explicit, decided per channel from inf|Ud| and sup|Ud|: |Ud| ≤ γ_o throughout:
+      it chatters, s within one step of 0, band γ_o + U* + a1·h·(γ_o − U*) (the a1 s term of
+      the largest negative s, h(γ_o − U*)); |Ud| > γ_o throughout: it does not chatter, a lag
+      with c(t) = 1/f'(s(Ud(t))) (:func:`explicit_lag`) − ½h for a ramp input (the explicit
+      form's Ûd_k sees the step ahead); crossing ±γ_o: the chattering band at the crossing,
+      2γ_o;
+    * none: U*."""
     v = next((x for x in getattr(system, "vehicles", []) or [] if x.name == vehicle), None)
     if v is None or not v.controller:
         return None, None
@@ -187,29 +261,59 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold
     if ud_dot is None:
         return None, "true Ud unknown"
     p = _controller_params(inst)
+    obs, g = p["observer"], p["gamma_o"]
     tr = input_treatment(system, v.plant, channel)
     h = float(system.simulation.step) * int(getattr(inst, "rate", 1) or 1)
-    c, k, text = lag_model(p["observer"], h, tr, gamma_o=p["gamma_o"], a1=p["a1"],
-                           omega0=p["omega0"], lpf_tau=p["lpf_tau"], ud_max=ud_max)
-    if c is not None and hold is not None:
+    head = f"{obs}, U_d {tr}"
+
+    def cannot(why):
+        return None, f"cannot predict ({head}): {why}"
+
+    if obs == "smdo":
+        if ud_max is None:
+            return cannot("sup|Ud| unknown")
+        if g <= ud_max:
+            return cannot(f"gamma_o = {g:g} <= sup|Ud| = {ud_max:.4g}: no sliding mode "
+                          "(SPEC 5.1: the SMDO diverges)")
+        if p["lpf_tau"] <= 0.0:
+            return g + float(ud_max), f"{head}: gamma_o + sup|Ud| (raw switching)"
+        ripple = g * h / p["lpf_tau"]
+        lag = (p["lpf_tau"] + (h if tr == HELD else 0.5 * h)) * float(ud_dot)
+        if ripple > PRED_TOL * lag:
+            return cannot(f"filtered switching ripple gamma_o*h/tau_lpf = {ripple:.3g} is "
+                          f"{100 * ripple / lag:.1f} % of the lag part {lag:.3g}: the band lies "
+                          f"between {lag:.3g} and {lag + 2 * ripple:.3g}, the switching "
+                          "pattern decides where")
+    if obs == "ftsmdo_explicit":
+        if ud_max is None:
+            return cannot("sup|Ud| unknown")
+        if ud_max <= g:
+            val = g + ud_max + p["a1"] * h * (g - ud_max)
+            return val, f"{head}: |Ud| <= gamma_o, chattering: gamma_o + sup|Ud| + a1*h*(gamma_o - sup|Ud|)"
+        if ud_min is None:
+            return cannot("inf|Ud| over the window unknown (online metrics needed)")
+        if ud_min <= g:
+            return 2.0 * g, f"{head}: Ud crosses +-gamma_o, chattering there: 2*gamma_o"
+        if hold is None or ud is None:
+            return cannot("|Ud| > gamma_o, a lag set by Ud(t): needs the hold samples "
+                          "(online metrics, an AuvPlant plant)")
         import numpy as np
 
-        if len(hold) == 2:                 # (U̇d, Ṁ) at the grid points only
-            lo = hi = np.asarray(hold[0], dtype=float)
-        else:                              # (min U̇d, max U̇d over each grid interval, Ṁ)
-            lo, hi = (np.asarray(x, dtype=float) for x in hold[:2])
-        mdot = np.asarray(hold[-1], dtype=float)
-        # Ṁ over an interval: between its value at the interval's start and at the next one
-        k0 = 0.5 * h * mdot
-        k1 = np.r_[k0[1:], k0[-1:]] if k0.size else k0
-        cand = [np.abs(c * u - kk) for u in (lo, hi) for kk in (k0, k1)]
-        ok = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(k0) & np.isfinite(k1)
-        if np.any(ok):
-            val = float(max(np.max(x[ok]) for x in cand)) + k
-            return val, (f"{p['observer']}, U_d {tr}, tau held: max|{text.replace('sup|dUd|', 'dUd')}"
-                         f" - h/2*dM|")
+        c = explicit_lag(ud, p["a1"], p["a2"], g, p["expo"]) - (0.0 if tr == HELD else 0.5 * h)
+        val = _hold_max(c, hold_slow if hold_slow is not None else hold, h)
+        if val is None:
+            return cannot("no finite hold samples")
+        return val, (f"{head}, tau held: |Ud| > gamma_o, no chattering: max|c(Ud)*dUd - h/2*dM|,"
+                     f" c = 1/f'(s){'' if tr == HELD else ' - h/2'} in "
+                     f"[{float(np.nanmin(c)):.4g}, {float(np.nanmax(c)):.4g}] s")
+    c, k, text = lag_model(obs, h, tr, gamma_o=g, a1=p["a1"], omega0=p["omega0"],
+                           lpf_tau=p["lpf_tau"], ud_max=ud_max)
+    if c is not None and hold is not None:
+        val = _hold_max(c, hold, h)
+        if val is not None:
+            return val + k, f"{head}, tau held: max|{text.replace('sup|dUd|', 'dUd')} - h/2*dM|"
     val = k if c is None else c * float(ud_dot) + k
-    return val, f"{p['observer']}, U_d {tr}: {text}"
+    return val, f"{head}: {text}"
 
 
 def floor(cfg, h: float, treatment_of) -> tuple[list, list, list, float]:

@@ -109,3 +109,112 @@ def test_the_residual_window_ends_at_an_event_that_changes_what_the_observer_see
     assert until(ev(0, "p", "current_speed", 30000, "input")) == pytest.approx(300.0)
     assert until(ev(0, "c", "x", 500, "input"), ev(1, "c", "nom_X_uu", 200)) == pytest.approx(2.0)
     assert until(ev(0, "c", "current_known", 700)) == pytest.approx(7.0)
+
+
+def _fake_system(params, step=0.01, ramp=False):
+    class Inst:
+        model_name = "PPController"
+
+        def value(self, name):
+            return params.get(name)
+
+    class Veh:
+        name, controller, plant = "v", "c", "p"
+
+    class Sim:
+        pass
+
+    Sim.step = step
+
+    class Sys:
+        vehicles = [Veh()]
+        instances = {"c": Inst()}
+        simulation = Sim()
+        derivative_links = {("p", "dist_x")} if ramp else set()
+
+    return Sys()
+
+
+def test_switching_observers_band_and_regimes():
+    """Raw SMDO: γ_o + sup|Ud|; explicit FT-SMDO per channel by inf|Ud|, sup|Ud| against γ_o;
+    a filtered SMDO whose ripple is not small, or a SMDO without sliding mode, is declined."""
+    smdo = _fake_system({"observer": "smdo", "gamma_o": 3.2})
+    assert floor_model.predicted_band(smdo, "v", "x", 0.5, 2.0)[0] == pytest.approx(5.2)
+    pred, why = floor_model.predicted_band(smdo, "v", "x", 0.5, 3.5)
+    assert pred is None and why.startswith("cannot predict") and "sliding" in why
+    filt = _fake_system({"observer": "smdo", "gamma_o": 2.1, "smdo_lpf_tau": 0.5})
+    pred, why = floor_model.predicted_band(filt, "v", "x", 0.07, 2.0)
+    assert pred is None and "ripple" in why           # 0.042 against a lag part of 0.035
+    pred, _ = floor_model.predicted_band(filt, "v", "x", 7.0, 2.0)   # ripple 1 % of the lag
+    assert pred == pytest.approx(0.51 * 7.0 + 2.1 * 0.01 / 0.5)
+
+    ex = _fake_system({"observer": "ftsmdo_explicit", "gamma_o": 0.2, "a1": 15.0, "a2": 0.1,
+                       "obs_m": 3, "obs_n": 5})
+    # |Ud| inside ±γ_o throughout: chattering band γ_o + U* + a1 h (γ_o − U*)
+    pred, text = floor_model.predicted_band(ex, "v", "x", 0.05, 0.1, ud_min=0.0)
+    assert pred == pytest.approx(0.2 + 0.1 + 15 * 0.01 * 0.1) and "chattering" in text
+    # crossing ±γ_o: 2γ_o
+    assert floor_model.predicted_band(ex, "v", "x", 0.05, 1.0, ud_min=0.0)[0] == pytest.approx(0.4)
+    # outside throughout: a lag with c = 1/f'(s) at the grid's Ud, needs the hold samples
+    pred, why = floor_model.predicted_band(ex, "v", "x", 0.05, 1.0, ud_min=0.5)
+    assert pred is None and "hold samples" in why
+    ud = np.array([1.0, 1.6])
+    udot = (np.array([0.05, -0.05]), np.array([0.05, -0.05]), np.zeros(2))
+    c = floor_model.explicit_lag(ud, 15.0, 0.1, 0.2, 0.6)
+    # c = 1/f'(s) at the root s of f(s) = 15 s + 0.1 s^(3/5) + 0.2 = Ud
+    s = (1.0 / c - 15.0) / 0.06
+    s = s ** (1 / -0.4)
+    assert 15.0 * s + 0.1 * s ** 0.6 + 0.2 == pytest.approx(ud, rel=1e-9)
+    pred, text = floor_model.predicted_band(ex, "v", "x", 0.05, 1.6, ud_min=1.0, hold=udot,
+                                            ud=ud)
+    assert pred == pytest.approx(0.05 * float(np.max(c))) and "no chattering" in text
+    ramp = _fake_system({"observer": "ftsmdo_explicit", "gamma_o": 0.2, "a1": 15.0, "a2": 0.1,
+                         "obs_m": 3, "obs_n": 5}, ramp=True)
+    pr, _ = floor_model.predicted_band(ramp, "v", "x", 0.05, 1.6, ud_min=1.0, hold=udot, ud=ud)
+    assert pr == pytest.approx(pred - 0.05 * 0.005)   # the ramp input: c − h/2
+
+
+NATIVE = ['fmus.plant="builtin:NativeAuvPlant"', 'fmus.controller="builtin:NativePPController"',
+          'fmus.reference="builtin:NativeFormationReference"',
+          'fmus.disturbance="builtin:NativeOceanDisturbance"']
+
+
+def _check_rows(doc):
+    """Every channel with a known Ud: predicted within 10 % or declined with a reason."""
+    n_pred = 0
+    for r in doc["rows"]:
+        if r["residual_band_after"] is None:
+            continue
+        if r["residual_pred"] is None:
+            assert r["residual_model"].startswith("cannot predict"), r["residual_model"]
+            continue
+        n_pred += 1
+        assert r["residual_pred_ratio"] == pytest.approx(1.0, abs=0.10), (
+            r["vehicle"], r["channel"], r["residual_model"])
+    return n_pred
+
+
+@pytest.mark.parametrize("treatment", ["auto", "off"])       # U_d ramp / held
+def test_observer_study_band_predicted_or_declined(fmus, tmp_path, monkeypatch, treatment):
+    _, doc = _formation(tmp_path, "observer_comparison.toml", monkeypatch, *NATIVE,
+                        f'simulation.input_derivatives="{treatment}"')
+    assert _check_rows(doc) >= 15           # implicit, explicit, ESO: every channel predicted
+    smdo = [r for r in doc["rows"] if r["vehicle"] == "smdo"]
+    assert all("ripple" in r["residual_model"] for r in smdo)   # 0.042 ripple, ~0.03 lag
+
+
+@pytest.mark.parametrize("gamma_o", [0.2, 3.2])
+def test_explicit_ftsmdo_in_the_62_loop(fmus, tmp_path, monkeypatch, gamma_o):
+    """The paper's γ_o = 0.2: U_d,θ stays outside ±γ_o after 200 s (a lag, band ~0.0035), the
+    other channels cross it (2γ_o); γ_o = 3.2 > sup|Ud|: it chatters in every channel."""
+    p = "instances.pp_iftsmc_ctrl.parameters"
+    _, doc = _formation(tmp_path, "controller_comparison.toml", monkeypatch, *NATIVE,
+                        f'{p}.observer="ftsmdo_explicit"', f"{p}.gamma_o={gamma_o}",
+                        f'{p}.floor_policy="warn"')
+    assert _check_rows(doc) == 20
+    th = next(r for r in doc["rows"] if r["vehicle"] == "pp_iftsmc" and r["channel"] == "theta")
+    if gamma_o == 0.2:
+        assert th["inf_Ud_after"] > 0.2 and "no chattering" in th["residual_model"]
+        assert th["residual_band_after"] < 0.01
+    else:
+        assert "chattering" in th["residual_model"] and th["residual_band_after"] > 5.0

@@ -70,7 +70,8 @@ COLUMNS = (
     "channel_violations", "channel_margin_exits", "channel_rearms",
     "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "residual_until_t",
     "sup_Ud_dot", "sup_Ud",
-    "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "residual_pred",
+    "residual_band", "residual_band_after", "sup_Ud_dot_after", "sup_Ud_after", "inf_Ud",
+    "inf_Ud_after", "residual_pred",
     "residual_pred_ratio", "residual_model", "sup_hold_dot", "ud_source",
     "error_source", "missing", "source",
 )
@@ -552,6 +553,7 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "residual_until_t": info["ud_until"] if r is not None else None,
                 "sup_Ud_dot": None, "sup_Ud": None, "residual_band": None,
                 "residual_band_after": None, "sup_Ud_dot_after": None, "sup_Ud_after": None,
+                "inf_Ud": None, "inf_Ud_after": None,
                 "residual_pred": None,
                 "residual_pred_ratio": None, "residual_model": None, "sup_hold_dot": None,
                 "source": "recorded samples",
@@ -683,6 +685,11 @@ def _table(header: list, body: list) -> list:
     return out
 
 
+def _declined(row) -> bool:
+    """The floor model declined this channel's prediction (``residual_model`` says why)."""
+    return str(row.get("residual_model") or "").startswith("cannot predict")
+
+
 def summary_text(rows: list, comparison: list, system, settings=None) -> str:
     """Short human-readable summary of :func:`compute_metrics` rows: per vehicle the settling
     times, max|e| in the "after" window, max|U|, the envelope counters and the observer residual
@@ -728,14 +735,20 @@ def summary_text(rows: list, comparison: list, system, settings=None) -> str:
         body = [[n, " ".join(f"{'[' + _n(r['residual_lo'], 2) + ', ' + _n(r['residual_hi'], 2) + ']':>20}"
                              for r in rs), rs[0]["ud_source"]] for n, rs in known]
         lines += ["  " + x for x in _table(["vehicle", "band", "true Ud"], body)]
-        pred = [(n, rs) for n, rs in known if rs[0].get("residual_pred") is not None]
+        pred = [(n, rs) for n, rs in known if any(r.get("residual_pred") is not None
+                                                   or _declined(r) for r in rs)]
         if pred:
             lines.append("  predicted half-band (floor model, SPEC §12.1) and (measured/predicted, "
                          f"t >= {r0['after_t']:.6g} s):")
             for n, rs in pred:
+                ok = [r for r in rs if not _declined(r)]
                 lines.append(f"  {n:<12} " + " ".join(
+                    f"{'n/a':>8} {'':7}" if _declined(r) else
                     f"{_n(r.get('residual_pred'), 2):>8} ({_n(r.get('residual_pred_ratio'), 3)})"
-                    for r in rs) + f"  [{rs[0].get('residual_model')}]")
+                    for r in rs) + (f"  [{ok[0].get('residual_model')}]" if ok else ""))
+                for r in rs:
+                    if _declined(r):
+                        lines.append(f"    {r['channel']}: {r['residual_model']}")
     for n, rs in band:
         if rs[0]["residual_lo"] is None:
             lines.append(f"  {n}: no residual band ({rs[0]['ud_source']})")
@@ -826,7 +839,7 @@ def apply_online(rows: list, system) -> list | None:
                 r[k] = o[k]
         if r.get("residual_lo") is None:
             for k in ("sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
-                      "sup_Ud_after"):
+                      "sup_Ud_after", "inf_Ud", "inf_Ud_after"):
                 r[k] = None
         r["source"] = "online (every macro step)"
     return ob.window_rows() if ob.windows else None
@@ -854,20 +867,23 @@ def apply_band_prediction(rows: list, system) -> None:
                 smp = (ob.hold_samples(vehicle) if ob is not None
                        and hasattr(ob, "hold_samples") else None)
                 md = floor_model.hold_rates(system, vehicle, smp) if smp is not None else None
+                ms = (floor_model.hold_rates(system, vehicle, smp, "tau_mean")
+                      if md is not None else None)
             except Exception as exc:      # the lag-only prediction then, never a lost metrics.csv
                 failed[vehicle] = f"{type(exc).__name__}: {exc}"
-                smp = md = None
-            hold[vehicle] = (smp, md) if md is not None else None
+                smp = md = ms = None
+            hold[vehicle] = (smp, md, ms) if md is not None else None
         if hold[vehicle] is None:
-            return None, None
-        smp, md = hold[vehicle]
+            return None, None, None, None
+        smp, md, ms = hold[vehicle]
         j = CHANNELS.index(channel)
         m = smp["tc"] >= t_from
         if not np.any(m):
-            return None, None
+            return None, None, None, None
         mj = md[m, j]
         sup = float(np.nanmax(np.abs(mj))) if np.any(np.isfinite(mj)) else None
-        return (smp["ud_dot_lo"][m, j], smp["ud_dot_hi"][m, j], mj), sup
+        lo, hi = smp["ud_dot_lo"][m, j], smp["ud_dot_hi"][m, j]
+        return (lo, hi, mj), sup, smp["ud"][m, j], (lo, hi, ms[m, j])
 
     for r in rows:
         r.setdefault("sup_Ud_dot", None)
@@ -877,12 +893,14 @@ def apply_band_prediction(rows: list, system) -> None:
         steady = r.get("residual_band_after") is not None and r.get("sup_Ud_dot_after")
         udd = r.get("sup_Ud_dot_after") if steady else r.get("sup_Ud_dot")
         udm = r.get("sup_Ud_after") if steady else r.get("sup_Ud")
+        udn = r.get("inf_Ud_after") if steady else r.get("inf_Ud")
         band = r.get("residual_band_after") if steady else r["residual_band"]
         t_from = r.get("after_t") if steady else r.get("residual_after_t")
-        hs, r["sup_hold_dot"] = (hold_of(r["vehicle"], r["channel"], t_from)
-                                 if udd is not None and t_from is not None else (None, None))
+        hs, r["sup_hold_dot"], ud, slow = (hold_of(r["vehicle"], r["channel"], t_from)
+                                           if udd is not None and t_from is not None
+                                           else (None, None, None, None))
         pred, model = floor_model.predicted_band(system, r["vehicle"], r["channel"], udd, udm,
-                                                 hold=hs)
+                                                 hold=hs, ud_min=udn, ud=ud, hold_slow=slow)
         if r["vehicle"] in failed and model:
             model += f" (tau-hold term failed: {failed[r['vehicle']]})"
         r["residual_pred"], r["residual_model"] = pred, model

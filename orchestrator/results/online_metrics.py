@@ -58,7 +58,7 @@ ONLINE_COLUMNS = (
     "settling_time", "iae", "max_abs_e", "max_abs_e_after_settling", "max_abs_e_after",
     "max_abs_w", "rho_final", "max_abs_tau", "max_abs_U", "residual_lo", "residual_hi",
     "residual_rms", "sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
-    "sup_Ud_after", "violations", "rearms", "margin_exits", "channel_violations",
+    "sup_Ud_after", "inf_Ud", "inf_Ud_after", "violations", "rearms", "margin_exits", "channel_violations",
     "channel_margin_exits", "channel_rearms",
 )
 
@@ -88,6 +88,7 @@ class _Acc:
         self.rn = np.zeros(n)
         self.supd = np.full(n, -np.inf)
         self.supud = np.full(n, -np.inf)
+        self.infud = np.full(n, np.inf)
 
     def feed(self, t, tc, E, U, TAUV, W, RHO, R, RDOT, UDS):
         m = (t >= self.a) & (t <= self.b)
@@ -136,6 +137,8 @@ class _Acc:
                 self.rn += np.sum(ok, axis=0)
                 self.supud = np.fmax(self.supud, np.max(np.where(ok, np.abs(UDS[mr]), -np.inf),
                                                         axis=0))
+                self.infud = np.fmin(self.infud, np.min(np.where(ok, np.abs(UDS[mr]), np.inf),
+                                                        axis=0))
                 d = RDOT[mr]
                 self.supd = np.fmax(self.supd, np.max(np.where(np.isfinite(d), np.abs(d), -np.inf),
                                                       axis=0))
@@ -163,6 +166,7 @@ class _Acc:
             "residual_rms": float(math.sqrt(self.rss[j] / rn)) if rn else None,
             "sup_Ud_dot": self._f(self.supd[j]) if rn else None,
             "sup_Ud": self._f(self.supud[j]) if rn else None,
+            "inf_Ud": self._f(self.infud[j]) if rn else None,
         }
 
 
@@ -522,7 +526,8 @@ class OnlineMetrics:
         grid (every ``metrics.hold_grid`` s of row time; controller time tc ≥ the earlier of
         the residual and the "after" window's start, before the residual window's end) with
         (tc, η|ν, τ, U_d, U̇_d, current, interval), and per grid interval [g, g + grid) the min
-        and max of U̇_d over **every** step in it (so a U̇_d faster than the grid is not missed)."""
+        and max of U̇_d over **every** step in it (so a U̇_d faster than the grid is not missed)
+        and the sum of τ and the number of steps (the interval's mean τ)."""
         k = max(1, int(round(self.hold_grid / self.h)))
         step = np.rint((t - self.t0) / self.h).astype(np.int64)
         iid = step // k
@@ -548,8 +553,11 @@ class OnlineMetrics:
             ids = iid[win]
             rd = RD[win, sl]
             first = _run_starts(ids)
+            tv = TV[win, sl]
             hp["lohi"].append(np.column_stack((ids[first], np.fmin.reduceat(rd, first, axis=0),
-                                               np.fmax.reduceat(rd, first, axis=0))))
+                                               np.fmax.reduceat(rd, first, axis=0),
+                                               np.add.reduceat(tv, first, axis=0),
+                                               np.diff(np.r_[first, ids.size]))))
             m = grid & win
             if not np.any(m):
                 continue
@@ -567,7 +575,8 @@ class OnlineMetrics:
         """The hold-grid rows of ``vehicle`` (see :meth:`_keep_hold`) as arrays: ``tc`` (n,),
         ``eta``, ``nu``, ``tau``, ``ud``, ``ud_dot`` (n, 5), ``current`` (n, 2) [speed m/s,
         direction rad], ``ud_dot_lo``/``ud_dot_hi`` (n, 5): min/max of U̇_d over every step of
-        the grid interval a row starts [unit/s³]; None when the observer did not collect them."""
+        the grid interval a row starts [unit/s³], ``tau_mean`` (n, 5): the mean τ over those
+        steps (what an observer slower than the step sees of a τ that chatters); None when the observer did not collect them."""
         vi = next((x for x in getattr(self, "vinfo", []) if x["name"] == vehicle), None)
         if not self.ok or vi is None or vi.get("hold") is None or not vi["hold"]["chunks"]:
             return None
@@ -577,12 +586,15 @@ class OnlineMetrics:
         ids = lh[first, 0]
         lo = np.fmin.reduceat(lh[:, 1:6], first, axis=0)
         hi = np.fmax.reduceat(lh[:, 6:11], first, axis=0)
+        tmean = (np.add.reduceat(lh[:, 11:16], first, axis=0)
+                 / np.add.reduceat(lh[:, 16:17], first, axis=0))
         pos = np.clip(np.searchsorted(ids, a[:, 28]), 0, len(ids) - 1)
         found = (ids[pos] == a[:, 28])[:, None]
         return {"tc": a[:, 0], "eta": a[:, 1:6], "nu": a[:, 6:11], "tau": a[:, 11:16],
                 "ud": a[:, 16:21], "ud_dot": a[:, 21:26], "current": a[:, 26:28],
                 "ud_dot_lo": np.where(found, lo[pos], a[:, 21:26]),
-                "ud_dot_hi": np.where(found, hi[pos], a[:, 21:26])}
+                "ud_dot_hi": np.where(found, hi[pos], a[:, 21:26]),
+                "tau_mean": np.where(found, tmean[pos], a[:, 11:16])}
 
     def finish(self, status):
         self.finished = status
@@ -610,7 +622,7 @@ class OnlineMetrics:
                 if d["Ud"] is None or d["Ud_hat"] is None:
                     for key in ("residual_lo", "residual_hi", "residual_rms", "sup_Ud_dot",
                                 "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
-                                "sup_Ud_after"):
+                                "sup_Ud_after", "inf_Ud", "inf_Ud_after"):
                         r[key] = None
                 cnt_to = (counts_to or {}).get(vi["ctrl"], {})
                 cnt_from = (counts_from or {}).get(vi["ctrl"], {}) if counts_from else {}
@@ -633,6 +645,7 @@ class OnlineMetrics:
             r["residual_band_after"] = (max(abs(lo), abs(hi)) if lo is not None and hi is not None
                                         else None)
             r["sup_Ud_dot_after"], r["sup_Ud_after"] = a["sup_Ud_dot"], a["sup_Ud"]
+            r["inf_Ud_after"] = a["inf_Ud"]
             r["after_t"] = self.t_after
             r["residual_after_t"] = self.t_res
         return rows
