@@ -74,6 +74,11 @@ def test_online_agrees_with_samples_at_every_step(two_intervals):
         assert o["residual_hi"] == pytest.approx(r["residual_hi"], rel=0.05)
     x = doc["rows"][0]
     assert x["max_abs_U"] == pytest.approx(5.19, abs=0.01)
+    # ∫U² dt: U is held over every step, so it is Σ U_k² h over the controller's samples
+    sig = M.vehicle_signals(res.series, res.system, res.system.vehicles[0])
+    for c, o in zip(("x", "y", "z", "theta", "psi"), doc["rows"]):
+        u = np.asarray(sig["channels"][c]["U"], dtype=float)
+        assert o["int_U2"] == pytest.approx(0.01 * float(np.nansum(u * u)), rel=1e-9), c
 
 
 def test_interval_01_differs_for_sample_based(two_intervals):

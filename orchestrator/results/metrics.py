@@ -66,7 +66,7 @@ SUMMARY_TXT = "summary.txt"
 COLUMNS = (
     "vehicle", "channel", "unit", "tol", "settling_time", "iae", "max_abs_e",
     "max_abs_e_after_settling", "after_t", "max_abs_e_after", "max_abs_w", "rho_final",
-    "tau", "max_abs_tau", "max_abs_U", "violations", "rearms", "margin_exits",
+    "tau", "max_abs_tau", "max_abs_U", "int_U2", "violations", "rearms", "margin_exits",
     "channel_violations", "channel_margin_exits", "channel_rearms",
     "residual_lo", "residual_hi", "residual_rms", "residual_after_t", "residual_until_t",
     "sup_Ud_dot", "sup_Ud",
@@ -77,7 +77,7 @@ COLUMNS = (
 )
 #: columns of metrics_windows.csv (metrics.windows: the metrics restricted to each window)
 WINDOW_COLUMNS = ("window_start", "window_end", "vehicle", "channel", "settling_time", "iae",
-                  "max_abs_e", "max_abs_e_after_settling", "max_abs_w", "max_abs_U",
+                  "max_abs_e", "max_abs_e_after_settling", "max_abs_w", "max_abs_U", "int_U2",
                   "max_abs_tau", "residual_lo", "residual_hi", "residual_rms", "violations",
                   "margin_exits", "rearms", "channel_violations", "channel_margin_exits",
                   "channel_rearms")
@@ -541,6 +541,7 @@ def compute_metrics(series: Mapping[str, Any], system, settings: Mapping | None 
                 "tau": TAU[c],
                 "max_abs_tau": max_abs(ch["tau"]) if ch["tau"] is not None else None,
                 "max_abs_U": max_abs(ch["U"]) if ch["U"] is not None else None,
+                "int_U2": None,                    # online only (U held over every step)
                 "violations": info["violations"], "rearms": info["rearms"],
                 "margin_exits": info["margin_exits"],
                 "channel_violations": info["channel_violations"][c],

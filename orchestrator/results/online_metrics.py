@@ -56,7 +56,7 @@ STATE = ("x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r")
 #: metric columns this observer computes (it replaces the sample-based values of these)
 ONLINE_COLUMNS = (
     "settling_time", "iae", "max_abs_e", "max_abs_e_after_settling", "max_abs_e_after",
-    "max_abs_w", "rho_final", "max_abs_tau", "max_abs_U", "residual_lo", "residual_hi",
+    "max_abs_w", "rho_final", "max_abs_tau", "max_abs_U", "int_U2", "residual_lo", "residual_hi",
     "residual_rms", "sup_Ud_dot", "sup_Ud", "residual_band_after", "sup_Ud_dot_after",
     "sup_Ud_after", "inf_Ud", "inf_Ud_after", "violations", "rearms", "margin_exits", "channel_violations",
     "channel_margin_exits", "channel_rearms",
@@ -67,8 +67,9 @@ class _Acc:
     """Reductions of one time range [a, b] (row time t for e, τ; controller time for U, w, ρ,
     residual) over C channels, fed block by block."""
 
-    def __init__(self, a, b, ncol, tol, res_from=-math.inf):
+    def __init__(self, a, b, ncol, tol, res_from=-math.inf, h=0.0):
         self.a, self.b = a, b
+        self.h = h                           # macro step: U is held over it (∫U² = Σ U_k² h)
         self.tol = tol                       # (C,)
         self.res_from = res_from             # residual counted for controller time >= this
         n = ncol
@@ -79,6 +80,7 @@ class _Acc:
         self.last_t = None
         self.last_abs = None
         self.maxU = np.full(n, -np.inf)
+        self.u2 = np.zeros(n)
         self.maxtau = np.full(n, -np.inf)
         self.maxw = np.full(n, -np.inf)
         self.rho_last = np.full(n, np.nan)
@@ -125,6 +127,7 @@ class _Acc:
         mc = (tc >= self.a) & (tc <= self.b)
         if np.any(mc):
             self.maxU = np.fmax(self.maxU, np.max(np.abs(U[mc]), axis=0))
+            self.u2 += self.h * np.sum(np.where(np.isfinite(U[mc]), U[mc] * U[mc], 0.0), axis=0)
             self.rho_last = RHO[mc][-1].copy()
             self.maxw = np.fmax(self.maxw, np.fmax.reduce(np.abs(W[mc]), axis=0))
             mr = mc & (tc >= self.res_from)
@@ -158,6 +161,7 @@ class _Acc:
             "max_abs_e": self._f(self.maxe[j]),
             "max_abs_e_after_settling": float(self.runmax[j]) if settled else None,
             "max_abs_U": self._f(self.maxU[j]),
+            "int_U2": float(self.u2[j]) if np.isfinite(self.maxU[j]) else None,
             "max_abs_tau": self._f(self.maxtau[j]),
             "max_abs_w": self._f(self.maxw[j]),
             "rho_final": None if math.isnan(self.rho_last[j]) else float(self.rho_last[j]),
@@ -308,9 +312,11 @@ class OnlineMetrics:
         # accumulators: per range, one per vehicle with a column per channel
         tol = np.array([(self.tol_a if c in ANGLES else self.tol_p) for c in CHANNELS])
         nveh, C = len(self.vinfo), len(CHANNELS)
-        self.acc_all = [_Acc(-math.inf, math.inf, C, tol, res_from=self.t_res) for _ in range(nveh)]
-        self.acc_after = [_Acc(self.t_after, math.inf, C, tol) for _ in range(nveh)]
-        self.acc_win = [[_Acc(a, b, C, tol, res_from=a) for _ in range(nveh)]
+        h = self.h
+        self.acc_all = [_Acc(-math.inf, math.inf, C, tol, res_from=self.t_res, h=h)
+                        for _ in range(nveh)]
+        self.acc_after = [_Acc(self.t_after, math.inf, C, tol, h=h) for _ in range(nveh)]
+        self.acc_win = [[_Acc(a, b, C, tol, res_from=a, h=h) for _ in range(nveh)]
                         for a, b in self.windows]
         self.counts_at = {}        # window edge time -> {ctrl: {counter: value}}
         self._edges = sorted({x for w in self.windows for x in w})
@@ -615,7 +621,8 @@ class OnlineMetrics:
                 if d["meas"] is None and d["e"] is None:
                     for key in ("settling_time", "iae", "max_abs_e", "max_abs_e_after_settling"):
                         r[key] = None
-                for key, sig in (("max_abs_U", "U"), ("max_abs_tau", "tau"), ("rho_final", "rho"),
+                for key, sig in (("max_abs_U", "U"), ("int_U2", "U"), ("max_abs_tau", "tau"),
+                                 ("rho_final", "rho"),
                                  ("max_abs_w", "rho")):
                     if d[sig] is None:
                         r[key] = None
