@@ -114,6 +114,9 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
                postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
     """Run a checked system; record into a new run folder. See :func:`run_scenario`.
 
+    ``postprocess``: True = the online metrics, metrics files and plots; "metrics" = without
+    the plots; False = neither.
+
     ``isolate=True``: run the FMUs in a worker process supervised by this one
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
     process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
@@ -332,7 +335,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                        warnings=warnings)
     if failure is None and write_error is None and postprocess:
         beat[HB_PHASE] = _PHASE_CODE["postprocess"]
-        post = _postprocess(run_dir, series, system, emit)
+        post = _postprocess(run_dir, series, system, emit, plots=postprocess != "metrics")
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
@@ -371,15 +374,17 @@ def _sha_or_none(recording, path):
         return None
 
 
-def _postprocess(run_dir, series, system, emit) -> list:
-    """Call pppauv_cosim.results.metrics.compute_and_write and pppauv_cosim.results.plots.make_plots if those
-    modules exist. Returns error messages (a failing hook never fails the run)."""
+def _postprocess(run_dir, series, system, emit, plots=True) -> list:
+    """Call pppauv_cosim.results.metrics.compute_and_write and (``plots``)
+    pppauv_cosim.results.plots.make_plots if those modules exist. Returns error messages (a
+    failing hook never fails the run)."""
     import importlib
     import importlib.util
 
     errors = []
-    for mod, fn in (("pppauv_cosim.results.metrics", "compute_and_write"),
-                    ("pppauv_cosim.results.plots", "make_plots")):
+    hooks = (("pppauv_cosim.results.metrics", "compute_and_write"),
+             ("pppauv_cosim.results.plots", "make_plots"))
+    for mod, fn in hooks if plots else hooks[:1]:
         try:
             if importlib.util.find_spec(mod) is None:
                 continue
