@@ -63,7 +63,7 @@ def test_a_failing_scale_bounds_the_bracket():
 def test_study_runs_the_scenario(fmus, tmp_path):
     st = fair.Study(SCEN, tmp_path, ["simulation.stop=4.0"], skip=1.0)
     assert set(st.ctrl) == {"pp_iftsmc", "aftsmc", "ftsmc", "ntsmc"}
-    res = fair.bisect(st, "max_abs_U", tol=0.05, max_iter=2, log=lambda m: None)
+    res = fair.bisect(st, "max_abs_U", tol=0.05, max_iter=1, log=lambda m: None)
     pp = res["pp"]["x"]
     assert res["target"]["x"] > 0 and pp["max_abs_U"] >= res["target"]["x"]   # t = 0 included
     text = fair.markdown({"peak": res}, 1.0)

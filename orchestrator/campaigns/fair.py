@@ -8,7 +8,8 @@ The base scenario holds one AUV per law (a ``*_ctrl`` instance with ``parameters
 that makes L's effort in c equal PP-IFTSMC's, by bisection on log s:
 
 * ``peak``: max|U_c| over t ≥ ``skip`` (the metrics window [skip, stop]: the first second, where
-  every law answers the initial error with its largest U, is left out);
+  every law answers the initial error with its largest U, is left out; ``--until`` ends the
+  window before the run's end, e.g. at the end of the transient);
 * ``energy``: ∫U_c² dt over the same window (the online metrics' ``int_U2``).
 
 The scale multiplies the law's reaching gains: AFTSMC k1 and k2, FTSMC φ and γ_F, NTSMC φ
@@ -72,7 +73,8 @@ class Study:
     """The runs of one study: ``run(scales)`` for {law: scale} returns the metrics rows of
     the run keyed (vehicle, channel) and the window rows keyed the same."""
 
-    def __init__(self, scenario: Path, out: Path, overrides=(), skip: float = 1.0):
+    def __init__(self, scenario: Path, out: Path, overrides=(), skip: float = 1.0,
+                 until: float | None = None):
         self.scenario = Path(scenario)
         self.data = tomllib.loads(self.scenario.read_text(encoding="utf-8"))
         self.ctrl = controllers(self.data)
@@ -89,6 +91,7 @@ class Study:
         self.out = Path(out)
         self.overrides = list(overrides)
         self.skip = float(skip)
+        self.until = until
         self.runs = []
 
     def overrides_for(self, scales: dict) -> list:
@@ -107,7 +110,8 @@ class Study:
         sets = self.overrides + self.overrides_for(scales)
         sim = load_scenario(self.data, sets).simulation
         stop = sim.start + sim.n_steps * sim.step
-        sc = load_scenario(self.data, sets + [f"metrics.windows=[[{self.skip!r}, {stop!r}]]"])
+        end = min(stop, float(self.until)) if self.until is not None else stop
+        sc = load_scenario(self.data, sets + [f"metrics.windows=[[{self.skip!r}, {end!r}]]"])
         system = setup(sc, log=lambda msg="": None)
         run_dir = self.out / "runs" / f"{len(self.runs):04d}"
         res = run_system(system, out_dir=run_dir, overwrite=True, quiet=True,
@@ -211,12 +215,13 @@ def _fmt(x, digits=3):
     return f"{x:.{digits}g}"
 
 
-def markdown(results: dict, skip: float) -> str:
+def markdown(results: dict, skip: float, until: float | None = None) -> str:
     """The tables of :func:`bisect`'s results per criterion (module doc)."""
     out = []
     for crit, res in results.items():
         key, text = CRITERIA[crit]
-        out.append(f"**Equal {text.replace('skip', f'{skip:g} s')}** (per channel x y z theta psi)\n")
+        text = text.replace("skip", f"{skip:g} s") + (f" and <= {until:g} s" if until else "")
+        out.append(f"**Equal {text}** (per channel x y z theta psi)\n")
         out.append("| law | gain scale | effort / PP-IFTSMC's | " + " | ".join(t for _, t in METRICS)
                    + " |")
         out.append("|---|---|---|" + "---|" * len(METRICS))
@@ -277,12 +282,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="campaigns/fair_comparison")
     p.add_argument("--criterion", choices=("peak", "energy", "both"), default="both")
     p.add_argument("--skip", type=float, default=1.0, help="effort over t >= SKIP s (1)")
+    p.add_argument("--until", type=float, default=None,
+                   help="effort over t <= UNTIL s (default: the run's end)")
     p.add_argument("--tol", type=float, default=0.005, help="relative effort match (0.005)")
     p.add_argument("--max-iter", type=int, default=18)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     a = p.parse_args(argv)
     try:
-        study = Study(Path(a.scenario), Path(a.out), a.overrides, a.skip)
+        study = Study(Path(a.scenario), Path(a.out), a.overrides, a.skip, a.until)
         results = {}
         for crit in (("peak", "energy") if a.criterion == "both" else (a.criterion,)):
             print(f"{crit}: bisection on the gain scale of {', '.join(GAINS)}")
@@ -299,7 +306,7 @@ def main(argv=None) -> int:
     (out / "fair.json").write_text(json.dumps({"scenario": str(a.scenario), "skip": a.skip,
                                                "runs": study.runs, "results": doc},
                                               indent=1, default=str), encoding="utf-8")
-    text = markdown(results, a.skip)
+    text = markdown(results, a.skip, a.until)
     (out / "fair.md").write_text(text, encoding="utf-8")
     figure(results, out / "fair.png")
     print(text)
