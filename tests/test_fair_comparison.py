@@ -67,6 +67,6 @@ def test_study_runs_the_scenario(fmus, tmp_path):
     pp = res["pp"]["x"]
     assert res["target"]["x"] > 0 and pp["max_abs_U"] >= res["target"]["x"]   # t = 0 included
     text = fair.markdown({"peak": res}, 1.0)
-    assert "| FTSMC |" in text and "| PP-IFTSMC | 1 |" in text
+    assert "| FTSMC |" in text and "(its own) | 1 | 1 |" in text
     fair.figure({"peak": res}, tmp_path / "fair.png")
     assert (tmp_path / "fair.png").stat().st_size > 0

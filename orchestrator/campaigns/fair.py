@@ -154,6 +154,7 @@ def bisect(study: Study, key: str, tol: float = 0.005, max_iter: int = 18, log=p
     for law in laws:
         for c in CHANNELS:
             note(law, c, 1.0, rows, win)
+    at1 = {k: b["value"] / b["target"] for k, b in best.items()}     # the gains as given
     pp_rows = {c: rows[(pp, c)] for c in CHANNELS}
     for it in range(max_iter):
         todo = {c: {} for c in CHANNELS}
@@ -193,7 +194,7 @@ def bisect(study: Study, key: str, tol: float = 0.005, max_iter: int = 18, log=p
         worst = max(best.items(), key=lambda kv: kv[1]["err"])
         log(f"  {key}: round {it + 1}: worst relative mismatch {worst[1]['err']:.2e} "
             f"({worst[0][0]} {worst[0][1]}, scale {worst[1]['scale']:.4g})")
-    return {"target": target, "pp": pp_rows, "best": best}
+    return {"target": target, "pp": pp_rows, "best": best, "at1": at1}
 
 
 def _num(x):
@@ -222,16 +223,17 @@ def markdown(results: dict, skip: float, until: float | None = None) -> str:
         key, text = CRITERIA[crit]
         text = text.replace("skip", f"{skip:g} s") + (f" and <= {until:g} s" if until else "")
         out.append(f"**Equal {text}** (per channel x y z theta psi)\n")
-        out.append("| law | gain scale | effort / PP-IFTSMC's | " + " | ".join(t for _, t in METRICS)
-                   + " |")
-        out.append("|---|---|---|" + "---|" * len(METRICS))
+        out.append("| law | effort / PP-IFTSMC's at the given gains | gain scale | effort / "
+                   "PP-IFTSMC's | " + " | ".join(t for _, t in METRICS) + " |")
+        out.append("|---|---|---|---|" + "---|" * len(METRICS))
         pp = res["pp"]
-        out.append(f"| PP-IFTSMC | 1 | {' '.join(_fmt(res['target'][c]) for c in CHANNELS)} "
-                   "(its own) | " + " | ".join(" ".join(_fmt(pp[c][m]) for c in CHANNELS)
-                                              for m, _ in METRICS) + " |")
+        out.append(f"| PP-IFTSMC | {' '.join(_fmt(res['target'][c]) for c in CHANNELS)} (its "
+                   "own) | 1 | 1 | " + " | ".join(" ".join(_fmt(pp[c][m]) for c in CHANNELS)
+                                                  for m, _ in METRICS) + " |")
         for law in GAINS:
             b = [res["best"][(law, c)] for c in CHANNELS]
-            out.append(f"| {law.upper()} | {' '.join(_fmt(x['scale']) for x in b)} | "
+            out.append(f"| {law.upper()} | {' '.join(_fmt(res['at1'][(law, c)], 4) for c in CHANNELS)}"
+                       f" | {' '.join(_fmt(x['scale']) for x in b)} | "
                        f"{' '.join(_fmt(x['value'] / x['target'], 4) for x in b)} | "
                        + " | ".join(" ".join(_fmt(x['row'][m]) for x in b) for m, _ in METRICS)
                        + " |")
@@ -301,7 +303,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     doc = {crit: {"target": r["target"],
                   "pp": {c: r["pp"][c] for c in CHANNELS},
-                  "best": {f"{law}.{c}": v for (law, c), v in r["best"].items()}}
+                  "best": {f"{law}.{c}": v for (law, c), v in r["best"].items()},
+                  "at1": {f"{law}.{c}": v for (law, c), v in r["at1"].items()}}
            for crit, r in results.items()}
     (out / "fair.json").write_text(json.dumps({"scenario": str(a.scenario), "skip": a.skip,
                                                "runs": study.runs, "results": doc},
