@@ -24,3 +24,10 @@ def test_table_has_a_column_per_step_and_the_limit():
     row = text.splitlines()[2]
     assert row.startswith("| v | max|U| |") and row.rstrip().endswith("| 5 5 5 5 5 |")
     assert "h = 0.01" in text and "h → 0" in text
+
+
+def test_a_metric_that_vanishes_with_h_reads_zero():
+    steps = [0.01, 0.005, 0.002]
+    runs = {h: {("v", c): {"b": 0.57 * h + 1e-3 * h * h - 1e-7} for c in C.CHANNELS}
+            for h in steps}
+    assert C.table(steps, runs, ["b"]).splitlines()[2].rstrip().endswith("| ≈0 ≈0 ≈0 ≈0 ≈0 |")

@@ -7,7 +7,8 @@ continuous limit (docs/fidelity.md, "Step convergence").
 Runs SCENARIO once per step h (``simulation.step``; every other setting as in the file, so ρ∞
 stays what the file sets) and prints, per vehicle and metric, the five channels' values per h
 and their limit h → 0: the value v0 of v(h) = v0 + a·h + b·h² through the three finest steps
-(with two steps, v0 + a·h). τ and U_d are held over each step in the co-simulation (README
+(with two steps, v0 + a·h); "≈0" where a positive metric's limit is below 5 % of its value at
+the finest step (it vanishes with h). τ and U_d are held over each step in the co-simulation (README
 "Deviations"), so the differences between the columns are the sampled-data effect; the limit is
 the continuous-time loop the paper analyses. The metrics are the online ones (every macro step).
 
@@ -67,6 +68,18 @@ def _f(x):
     return "never" if math.isinf(x) else f"{x:.4g}"
 
 
+def _lim_text(steps, vals) -> str:
+    """The limit as text; "≈0" for a positive metric whose limit is below 5 % of its finest
+    value (it vanishes with h, e.g. a band ∝ h: the fit's sign there is noise)."""
+    v0 = limit(steps, vals)
+    if v0 is None:
+        return "-"
+    pos = [float(x) for x in vals if x is not None and math.isfinite(float(x))]
+    if pos and min(pos) > 0 and v0 < 0.05 * pos[-1]:
+        return "≈0"
+    return _f(v0)
+
+
 def table(steps, runs: dict, metrics) -> str:
     """The markdown table: a row per vehicle and metric, a column per h and the limit."""
     vehicles = list(dict.fromkeys(v for v, _ in runs[steps[0]]))
@@ -77,8 +90,8 @@ def table(steps, runs: dict, metrics) -> str:
             cells = []
             for h in steps:
                 cells.append(" ".join(_f(runs[h][(v, c)].get(m)) for c in CHANNELS))
-            lim = [limit(steps, [runs[h][(v, c)].get(m) for h in steps]) for c in CHANNELS]
-            cells.append(" ".join(_f(x) for x in lim))
+            lim = [_lim_text(steps, [runs[h][(v, c)].get(m) for h in steps]) for c in CHANNELS]
+            cells.append(" ".join(lim))
             out.append(f"| {v} | {LABELS.get(m, m)} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 
