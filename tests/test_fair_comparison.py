@@ -41,13 +41,34 @@ class _Fake:
 
 def test_bisection_finds_each_laws_scale_per_channel():
     st = _Fake()
-    res = fair.bisect(st, "max_abs_U", tol=1e-3, max_iter=40, log=lambda m: None)
+    res = fair.bisect(st, "max_abs_U", tol=1e-3, max_iter=60, log=lambda m: None, bracket=1e-5)
     for law in fair.GAINS:
         for i, c in enumerate(fair.CHANNELS):
             b = res["best"][(law, c)]
             exact = (1.0 / (st.base[law] * (1.0 + i))) ** (1.0 / st.power[law])
-            assert b["value"] == pytest.approx(1.0, rel=1e-3), (law, c)
-            assert b["scale"] == pytest.approx(exact, rel=3e-3), (law, c)
+            assert 1.0 - 1e-3 < b["value"] <= 1.0 + 1e-3, (law, c)      # at most PP's (1 + tol)
+            assert b["scale"] == pytest.approx(exact, rel=3e-3) and b["matched"], (law, c)
+    assert res["at1"][("ntsmc", "x")] == pytest.approx(2.0)
+
+
+def test_a_flat_effort_gives_the_largest_scale_before_it_rises():
+    """After the transient every law's U is −U_d: the effort is flat in the scale up to where
+    the law's own transient starts to show; the answer is that edge, not any flat point."""
+    st = _Fake()
+    real = st.run
+
+    def run(scales):
+        rows, win = real(scales)
+        for (v, c), r in win.items():
+            if v != "pp":
+                law = next(k for k, (_, x) in st.ctrl.items() if x == v)
+                r["max_abs_U"] = max(1.0, scales[law] / 3.0)      # rises from s = 3 on
+        return rows, win
+
+    st.run = run
+    res = fair.bisect(st, "max_abs_U", tol=1e-3, max_iter=60, log=lambda m: None, bracket=1e-4)
+    for law in fair.GAINS:
+        assert res["best"][(law, "y")]["scale"] == pytest.approx(3.003, rel=1e-3)
 
 
 def test_a_failing_scale_bounds_the_bracket():
@@ -55,9 +76,9 @@ def test_a_failing_scale_bounds_the_bracket():
     st.base["ftsmc"] = 0.001                 # needs scale 1e6 (power 0.5): beyond the failures
     res = fair.bisect(st, "max_abs_U", tol=1e-3, max_iter=12, log=lambda m: None)
     b = res["best"][("ftsmc", "x")]
-    assert b["scale"] <= 20.0 and b["err"] > 0.5        # reported unmatched, never a failed run
+    assert b["scale"] <= 20.0 and b["err"] > 0.5 and not b["matched"]   # never a failed run
     assert any(r["ftsmc"] > 20.0 for r in st.runs)     # the ×4 widening went past a failure
-    assert res["best"][("aftsmc", "x")]["value"] == pytest.approx(1.0, rel=1e-3)   # the others go on
+    assert res["best"][("aftsmc", "x")]["matched"]                        # the others go on
 
 
 def test_study_runs_the_scenario(fmus, tmp_path):

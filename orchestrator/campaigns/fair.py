@@ -16,9 +16,10 @@ The scale multiplies the law's reaching gains: AFTSMC k1 and k2, FTSMC φ and γ
 (:data:`GAINS`). The gains are one value per controller (all channels): one run evaluates every
 law at the scale of one channel and gives that channel's result; the channels are decoupled in
 η̈ coordinates (the exact inverse knows the current, SPEC §1), so s_{L,c} acts on c alone up to
-the τ-hold coupling. Each bisection round is therefore one run per channel. The bracket starts at
-s = 1 and widens by ×4 until the effort crosses PP-IFTSMC's, then halves (in log s) until the
-effort is within ``tol`` (relative) or ``max_iter`` rounds.
+the τ-hold coupling. Each bisection round is therefore one run per channel. The answer is the
+largest scale whose effort is at most PP-IFTSMC's × (1 + ``tol``) (:func:`bisect`): the
+bracket starts at s = 1 and widens by ×4 until the effort crosses that, then halves (in log s)
+until it is 1 % wide.
 
 Outputs in the study folder (default ``campaigns/fair_comparison``): ``fair.json`` (every run's
 scales and rows), ``fair.md`` (per criterion a table: per law and channel the scale, the matched
@@ -42,6 +43,8 @@ REF_LAW = "pp_iftsmc"
 GAINS = {"aftsmc": {"aftsmc_k1": 0.3, "aftsmc_k2": 0.3},
          "ftsmc": {"ftsmc_phi": 2.0, "ftsmc_gamma": 0.01},
          "ntsmc": {"ntsmc_phi": 10.0}}
+#: an effort within this (relative) of PP-IFTSMC's counts as matched in the tables
+MATCH = 0.02
 #: the gain scales the bisection tries (outside: the effort is reported unmatched)
 SCALE_RANGE = (1.0 / 256.0, 256.0)
 CRITERIA = {"peak": ("max_abs_U", "max|U| over t >= skip"),
@@ -128,72 +131,86 @@ class Study:
         return rows, win
 
 
-def bisect(study: Study, key: str, tol: float = 0.005, max_iter: int = 18, log=print) -> dict:
-    """{(law, channel): {"scale", "value", "target", rows...}}: the gain scale of every comparison
-    law and channel whose effort ``key`` (a window column) equals PP-IFTSMC's (module doc)."""
+def bisect(study: Study, key: str, tol: float = 0.005, max_iter: int = 18, log=print,
+           bracket: float = 0.01) -> dict:
+    """{"target", "pp", "best", "at1"}: per comparison law and channel the **largest** gain scale
+    whose effort ``key`` (a window column) is at most PP-IFTSMC's × (1 + ``tol``) -- the
+    strongest version of the law at PP-IFTSMC's effort (module doc). Where the effort is flat in
+    the scale (after the transient U ≈ −U_d for every law, so max|U| is sup|U_d|), every scale
+    below the answer has the same effort; the answer is where it starts to rise. Bisection on
+    log s until the bracket is narrower than ``bracket`` (relative) or ``max_iter`` rounds;
+    ``best[(law, c)]``: scale, value, target, err (|value/target − 1|), the run's row and window
+    row at that scale, ``matched`` (the effort within :data:`MATCH` of PP-IFTSMC's; False where
+    no scale in :data:`SCALE_RANGE`, or none short of a failing one, reaches it)."""
     laws = list(GAINS)
     rows, win = study.run({law: 1.0 for law in laws})
     pp = study.ctrl[REF_LAW][1]
     target = {c: win[(pp, c)][key] for c in CHANNELS}
-    state, best = {}, {}
+    state, best, at1 = {}, {}, {}
 
-    def note(law, c, s, rows, win):
+    def record(law, c, s, rows, win):
         v = study.ctrl[law][1]
         val = win[(v, c)][key]
-        st = state.setdefault((law, c), {"lo": None, "hi": None})
-        if val < target[c]:
-            st["lo"] = s if st["lo"] is None else max(st["lo"], s)
+        return {"scale": s, "value": val, "target": target[c],
+                "err": abs(val / target[c] - 1.0), "row": rows[(v, c)], "window": win[(v, c)]}
+
+    def note(law, c, s, rows, win):
+        r = record(law, c, s, rows, win)
+        st = state.setdefault((law, c), {"lo": None, "hi": None, "low": None})
+        if r["value"] <= target[c] * (1.0 + tol):
+            if st["lo"] is None or s > st["lo"]:
+                st["lo"], best[(law, c)] = s, r
         else:
             st["hi"] = s if st["hi"] is None else min(st["hi"], s)
-        err = abs(val / target[c] - 1.0)
-        b = best.get((law, c))
-        if b is None or err < b["err"]:
-            best[(law, c)] = {"scale": s, "value": val, "target": target[c], "err": err,
-                              "row": rows[(v, c)], "window": win[(v, c)]}
+            if st["low"] is None or r["value"] < st["low"]["value"]:
+                st["low"] = r                  # the closest from above (if nothing is within)
+        return r
 
     for law in laws:
         for c in CHANNELS:
-            note(law, c, 1.0, rows, win)
-    at1 = {k: b["value"] / b["target"] for k, b in best.items()}     # the gains as given
+            r = note(law, c, 1.0, rows, win)
+            at1[(law, c)] = r["value"] / r["target"]
     pp_rows = {c: rows[(pp, c)] for c in CHANNELS}
+
+    def proposal(st):
+        lo, hi = st["lo"], st["hi"]
+        if lo is not None and hi is not None:
+            return None if hi / lo < 1.0 + bracket else math.sqrt(lo * hi)
+        s = lo * 4.0 if lo is not None else hi / 4.0
+        return s if SCALE_RANGE[0] <= s <= SCALE_RANGE[1] else None
+
     for it in range(max_iter):
         todo = {c: {} for c in CHANNELS}
         for (law, c), st in state.items():
-            lo, hi = st["lo"], st["hi"]
-            if best[(law, c)]["err"] <= tol or (lo is not None and hi is not None
-                                                 and hi / lo < 1.0 + 1e-3):
-                continue        # matched, or the bracket closed on a jump of the effort
-            s = (math.sqrt(lo * hi) if lo is not None and hi is not None
-                 else (lo * 4.0 if lo is not None else hi / 4.0))
-            if not SCALE_RANGE[0] <= s <= SCALE_RANGE[1]:
-                continue        # the effort does not reach PP-IFTSMC's in the range: unmatched
-            todo[c][law] = s
+            s = proposal(st)
+            if s is not None:
+                todo[c][law] = s
         if not any(todo.values()):
             break
         for c, scales in todo.items():
             while scales:
-                full = {law: scales.get(law, best[(law, c)]["scale"]) for law in laws}
+                full = {law: scales.get(law, state[(law, c)]["lo"] or 1.0) for law in laws}
                 try:
                     rows, win = study.run(full)
                 except RunFailed as e:
                     if e.law not in scales:
                         raise
-                    # that gain scale makes the run fail: no effort to compare; it bounds the
-                    # bracket on the side it was tried from (and is never the answer)
+                    # a gain scale that makes the run fail is never the answer: it bounds the
+                    # bracket from above
                     s = scales.pop(e.law)
                     st = state[(e.law, c)]
-                    if s > best[(e.law, c)]["scale"]:
-                        st["hi"] = s if st["hi"] is None else min(st["hi"], s)
-                    else:
-                        st["lo"] = s if st["lo"] is None else max(st["lo"], s)
+                    st["hi"] = s if st["hi"] is None else min(st["hi"], s)
                     log(f"  {e.law} {c}: scale {s:.4g} failed: {e}")
                     continue
                 for law, s in scales.items():
                     note(law, c, s, rows, win)
                 break
-        worst = max(best.items(), key=lambda kv: kv[1]["err"])
-        log(f"  {key}: round {it + 1}: worst relative mismatch {worst[1]['err']:.2e} "
-            f"({worst[0][0]} {worst[0][1]}, scale {worst[1]['scale']:.4g})")
+        open_ = sum(proposal(st) is not None for st in state.values())
+        log(f"  {key}: round {it + 1}: {open_} of {len(state)} brackets still open")
+    for (law, c), st in state.items():
+        if (law, c) not in best:               # above PP-IFTSMC's effort at every scale tried
+            best[(law, c)] = dict(st["low"])
+        best[(law, c)]["matched"] = best[(law, c)]["err"] <= MATCH
     return {"target": target, "pp": pp_rows, "best": best, "at1": at1}
 
 
@@ -234,10 +251,12 @@ def markdown(results: dict, skip: float, until: float | None = None) -> str:
             b = [res["best"][(law, c)] for c in CHANNELS]
             out.append(f"| {law.upper()} | {' '.join(_fmt(res['at1'][(law, c)], 4) for c in CHANNELS)}"
                        f" | {' '.join(_fmt(x['scale']) for x in b)} | "
-                       f"{' '.join(_fmt(x['value'] / x['target'], 4) for x in b)} | "
+                       f"{' '.join(_fmt(x['value'] / x['target'], 4) + ('' if x['matched'] else '!') for x in b)} | "
                        + " | ".join(" ".join(_fmt(x['row'][m]) for x in b) for m, _ in METRICS)
                        + " |")
         out.append("")
+    out.append("(!: not matched within 2 %: no gain scale in 1/256 to 256, or none short of a "
+               "failing run, brings the effort to PP-IFTSMC's)\n")
     return "\n".join(out)
 
 
@@ -286,7 +305,8 @@ def main(argv=None) -> int:
     p.add_argument("--skip", type=float, default=1.0, help="effort over t >= SKIP s (1)")
     p.add_argument("--until", type=float, default=None,
                    help="effort over t <= UNTIL s (default: the run's end)")
-    p.add_argument("--tol", type=float, default=0.005, help="relative effort match (0.005)")
+    p.add_argument("--tol", type=float, default=0.005,
+                   help="effort at most PP-IFTSMC's x (1 + TOL) (0.005)")
     p.add_argument("--max-iter", type=int, default=18)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     a = p.parse_args(argv)
