@@ -201,6 +201,8 @@ def test_observer_study_band_predicted_or_declined(fmus, tmp_path, monkeypatch, 
     assert _check_rows(doc) >= 15           # implicit, explicit, ESO: every channel predicted
     smdo = [r for r in doc["rows"] if r["vehicle"] == "smdo"]
     assert all("ripple" in r["residual_model"] for r in smdo)   # 0.042 ripple, ~0.03 lag
+    summary = (tmp_path / "run" / M.SUMMARY_TXT).read_text()
+    assert "    psi: cannot predict (smdo" in summary and "n/a" in summary
 
 
 @pytest.mark.parametrize("gamma_o", [0.2, 3.2])
