@@ -22,7 +22,7 @@ def test_table_has_a_column_per_step_and_the_limit():
     runs = {h: {("v", c): {"max_abs_U": 5.0 + 10.0 * h} for c in C.CHANNELS} for h in steps}
     text = C.table(steps, runs, ["max_abs_U"])
     row = text.splitlines()[2]
-    assert row.startswith("| v | max|U| |") and row.rstrip().endswith("| 5 5 5 5 5 |")
+    assert row.startswith("| v | max\\|U\\| |") and row.rstrip().endswith("| 5 5 5 5 5 |")
     assert "h = 0.01" in text and "h → 0" in text
 
 

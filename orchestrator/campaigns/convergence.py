@@ -26,8 +26,8 @@ import sys
 from pathlib import Path
 
 CHANNELS = ("x", "y", "z", "theta", "psi")
-LABELS = {"settling_time": "t_settle [s]", "max_abs_e_after": "max|e| after",
-          "max_abs_U": "max|U|", "residual_band_after": "residual band", "iae": "IAE"}
+LABELS = {"settling_time": "t_settle [s]", "max_abs_e_after": "max\\|e\\| after",
+          "max_abs_U": "max\\|U\\|", "residual_band_after": "residual band", "iae": "IAE"}
 
 
 def run_at(scenario: Path, h: float, out: Path, overrides=()) -> dict:

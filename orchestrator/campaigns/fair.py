@@ -49,7 +49,7 @@ MATCH = 0.02
 SCALE_RANGE = (1.0 / 256.0, 256.0)
 CRITERIA = {"peak": ("max_abs_U", "max|U| over t >= skip"),
             "energy": ("int_U2", "integral of U^2 over t >= skip")}
-METRICS = (("settling_time", "t_settle [s]"), ("max_abs_e_after", "max|e| after"),
+METRICS = (("settling_time", "t_settle [s]"), ("max_abs_e_after", "max\\|e\\| after"),
            ("residual_band_after", "residual band"))
 
 
@@ -286,7 +286,7 @@ def figure(results: dict, path: Path) -> None:
             ax.set_xticks(x, CHANNELS)
             if m != "settling_time":
                 ax.set_yscale("log")
-            ax.set_title(f"{label} at equal {CRITERIA[crit][0]}")
+            ax.set_title(f"{label.replace(chr(92), '')} at equal {CRITERIA[crit][0]}")
             ax.grid(True, axis="y", alpha=0.3)
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
