@@ -130,6 +130,9 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
                postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
     """Run a checked system; record into a new run folder. See :func:`run_scenario`.
 
+    ``postprocess``: True = the online metrics, metrics files and plots; "metrics" = without
+    the plots; False = neither.
+
     ``isolate=True``: run the FMUs in a worker process supervised by this one
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
     process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
@@ -362,7 +365,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                        warnings=warnings)
     if failure is None and write_error is None and postprocess:
         beat[HB_PHASE] = _PHASE_CODE["postprocess"]
-        post = _postprocess(run_dir, series, system, emit)
+        post = _postprocess(run_dir, series, system, emit, plots=postprocess != "metrics")
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
@@ -401,19 +404,21 @@ def _sha_or_none(recording, path):
         return None
 
 
-def _postprocess(run_dir, series, system, emit) -> list:
+def _postprocess(run_dir, series, system, emit, plots=True) -> list:
     """Call the results hooks -- metrics.compute_and_write, plots.make_plots,
-    report.write_report -- if those modules exist, with a ``progress:`` line per phase (and per
-    figure). Returns error messages (a failing hook never fails the run)."""
+    report.write_report (the last two only with ``plots``) -- if those modules exist, with a
+    ``progress:`` line per phase (and per figure). Returns error messages (a failing hook never
+    fails the run)."""
     import importlib
     import importlib.util
     import inspect
 
     errors = []
     t0 = time.perf_counter()
-    for mod, fn, what in (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
-                          ("pppauv_cosim.results.plots", "make_plots", "figures"),
-                          ("pppauv_cosim.results.report", "write_report", "report.html")):
+    hooks = (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
+             ("pppauv_cosim.results.plots", "make_plots", "figures"),
+             ("pppauv_cosim.results.report", "write_report", "report.html"))
+    for mod, fn, what in hooks if plots else hooks[:1]:
         try:
             if importlib.util.find_spec(mod) is None:
                 continue
