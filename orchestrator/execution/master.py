@@ -221,15 +221,17 @@ class Master:
                                      None if trivial else offs))
 
     def _instantiate(self):
-        from .fmu_slaves import FMU2Slave    # fmpy's, its function table built once per process
+        from .fmu_slaves import slave_class    # FMU2Slave (its function table built once per
+                                               # process) or the FMI 3.0 adapter FMU3Slave
 
         cb = self._make_callbacks()
         stop = self.t0 + self.n_steps * self.h
         for s in self._ordered:
             fi = s.inst.fmu
             self._phase = ("instantiate", s)
-            fmu = FMU2Slave(guid=fi.guid, unzipDirectory=extracted_dir(fi),
-                            modelIdentifier=fi.model_identifier, instanceName=s.name)
+            fmu = slave_class(fi.fmi_version)(guid=fi.guid, unzipDirectory=extracted_dir(fi),
+                                              modelIdentifier=fi.model_identifier,
+                                              instanceName=s.name)
             watch_fmpy_calls(fmu, s, lambda: self.time)   # fmi2Warning of setup calls logged
             try:
                 fmu.instantiate(visible=False, callbacks=self._callbacks_for(fi, cb),
@@ -404,14 +406,17 @@ class Master:
             self._phase = ("run", None)
             self._loop(interrupt, timeout, wall0)
         except _StepFail as e:
+            from .fmu_slaves import call_name
+
             e.slot.healthy = False
             tt = e.t if e.t is not None else self.time
+            func = call_name(e.slot.fmu, e.func)      # fmi3DoStep for an FMI 3.0 instance
             failure = RunFailure(
-                f"{e.slot.name} ({e.slot.inst.model_name}): {e.func} returned status "
+                f"{e.slot.name} ({e.slot.inst.model_name}): {func} returned status "
                 f"{_status_name(e.status)} at t = {tt!r}" + _last_log(e.slot),
                 time=tt, fmi_status=e.status, kind="fmi_status",
                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
-                how={"call": e.func, "fmi_status": _status_name(e.status)},
+                how={"call": func, "fmi_status": _status_name(e.status)},
                 **self._slot_fields(e.slot))
         except _NonFinite as e:
             te = self.t0 if e.t is None else e.t       # None: during initialization

@@ -43,8 +43,10 @@ def extracted_dir(fmu) -> str:
         _EXTRACT_ROOT.append(private_dir(EXTRACT_PREFIX))
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        plat = fmpy.platform          # the members are checked again (the file may have changed)
-        safe_extract(fmu.path, d, members=lambda n: runtime_member(n, plat))
+        # the members are checked again (the file may have changed); FMI 2.0 and FMI 3.0
+        # binaries folders (linux64, x86_64-linux)
+        plats = (fmpy.platform, fmpy.platform_tuple)
+        safe_extract(fmu.path, d, members=lambda n: any(runtime_member(n, p) for p in plats))
     _EXTRACTED[fmu.sha256] = d
     return d
 
@@ -132,13 +134,17 @@ def check_status(slot, func, status, t):
     instance, the call and the time (fmu_messages.log; the first ones of each call)."""
     if status > 1:
         raise _StepFail(slot, func, status, t)
+    fmi3 = getattr(slot.fmu, "fmi_version", 2) == 3
+    if fmi3:
+        from .fmu_slaves import call_name
+        func = call_name(slot.fmu, func)
     w = slot.fmi_warnings
     n = w.get(func, 0) + 1
     w[func] = n
     if n == 1:
         slot.first_warning.setdefault(func, t)
     if n <= WARNINGS_LOGGED:
-        line = (f"[WARNING] {func} returned fmi2Warning at t = {t!r}" +
+        line = (f"[WARNING] {func} returned {'fmi3' if fmi3 else 'fmi2'}Warning at t = {t!r}" +
                 (" (later ones are only counted)" if n == WARNINGS_LOGGED else ""))
         slot.log.append(line)
         if _ACTIVE and _ACTIVE[-1].message_sink is not None:
@@ -155,6 +161,7 @@ def watch_fmpy_calls(fmu, slot, now) -> None:
     > fmi2Warning and ignores a warning."""
     import ctypes
 
+    fmu = getattr(fmu, "fmu3", fmu)     # an FMI 3.0 slave: fmpy's FMU3Slave inside the adapter
     orig = fmu._call
     funcs = fmu._functions
 

@@ -17,7 +17,9 @@ its path), ``comparison`` (independent vehicles whose controllers differ, e.g. `
   against the settling tolerance, U and, where known, |Ud − Ûd| (log);
 * formation only: ``formation_errors.png`` (|e| of every vehicle per channel, log),
   ``formation_frame.png``, ``formation_distances.png``, ``formation_top.png``
-  (:mod:`pppauv_cosim.results.figures`).
+  (:mod:`pppauv_cosim.results.figures`); with acoustic links (SPEC §13.1) ``slot_error.png``,
+  the slot error against the actual leader with each link's packet arrivals and losses
+  (:mod:`pppauv_cosim.results.link_metrics`).
 
 Per-vehicle figures: for a formation the leader and the ``plots.detail_followers`` followers
 with the largest max|e| after the metrics' window (every vehicle is in the formation figures);
@@ -612,6 +614,40 @@ def detail_vehicles(system, settings=None, rows=None) -> list:
     return [v for v in vehicles if v.name in picked][:nmax]
 
 
+def plot_slot_error(ctx, vehicles, path: Path):
+    """slot_error.png: e_slot per follower with its link's arrivals and losses."""
+    from .link_metrics import link_events, slot_errors
+
+    errs = slot_errors(ctx.series, ctx.system)
+    if not errs:
+        return None
+    events = link_events(ctx.series, ctx.system)
+    fig, axes = _figure(len(errs), 1, width=11.0, height_per_row=2.4, cache=None,
+                        key="slot_error")
+    axes = np.atleast_1d(axes).ravel()
+    for ax, (name, e) in zip(axes, errs.items()):
+        ctx.line(ax, ctx.t, e, lw=0.8, label=f"{name}: e_slot vs the actual leader")
+        ax.set_yscale("log")
+        ax.set_ylabel("e_slot [m]")
+        rec = [r["time"] for r in events if r["receiver"] == name and r["event"] == "received"]
+        lost = [r["time"] for r in events if r["receiver"] == name and r["event"] == "lost"]
+        if rec or lost:
+            tw = ax.twinx()
+            if rec:
+                tw.plot(rec, np.ones(len(rec)), "|", color="tab:green", ms=8,
+                        label="packet arrivals")
+            if lost:
+                tw.plot(lost, np.zeros(len(lost)), "x", color="tab:red", ms=4, label="lost")
+            tw.set_ylim(-0.5, 1.5)
+            tw.set_yticks([0, 1], ["lost", "arrived"])
+            tw.legend(loc="upper right", fontsize=7)
+        ax.legend(loc="upper left", fontsize=7)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.subplots_adjust(right=0.93)
+    return _save(fig, path, ctx.dpi)
+
+
 def plan(system, settings=None, rows=None) -> list:
     """[(file name, figure function, args)] of a run's figures, by scenario kind."""
     st = M.merged_settings(system, settings)
@@ -624,6 +660,9 @@ def plan(system, settings=None, rows=None) -> list:
         jobs.append(("formation_errors.png", plot_formation_errors, (vehicles,)))
         for fk in ("frame", "distances", "top"):
             jobs.append((f"formation_{fk}.png", plot_formation, (vehicles, fk)))
+        from .link_metrics import has_link
+        if has_link(system):
+            jobs.append(("slot_error.png", plot_slot_error, (vehicles,)))
     if kind == "comparison":
         varied = M.varied_parameters(system)
         keys = [k for k in get_param("metrics", "label_keys", settings=st) if k in varied] \

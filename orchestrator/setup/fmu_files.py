@@ -1,7 +1,11 @@
 """Setup: reading FMU files -- what an FMU declares (:class:`Variable`, :class:`FmuInfo`), its
 archive checked (setup.archives) and its modelDescription parsed with fmpy, the platform binary
 checked for this machine (ELF/Mach-O/PE architecture), and the ``builtin:`` FMUs located or built
-(fmus.build). :mod:`.system` builds the checked system structure from these.
+(fmus.build). FMI 2.0 and FMI 3.0 Co-Simulation FMUs are read; an FMI 3.0 variable's type is named
+as the FMI 2.0 type the master handles it as (Float64 -> Real, Int32 -> Integer; Boolean, String
+as they are); the other FMI 3.0 types keep their names (an enumeration: ``Enumeration (Int64)``),
+which :mod:`.system` refuses to connect or set. :mod:`.system` builds the checked system
+structure from these.
 
 May import: errors, limits, setup.archives, setup.scenario (types), fmus (lazily); fmpy.
 """
@@ -76,15 +80,18 @@ ANNOTATION_TOOL = "pppauv-cosim"
 
 
 def _annotation(xml: bytes) -> tuple[dict, bool]:
-    """(choices, sampled) of the pppauv-cosim VendorAnnotation ({} and False without one)."""
+    """(choices, sampled) of the pppauv-cosim VendorAnnotation ({} and False without one); in an
+    FMI 3.0 modelDescription the ``<Annotations><Annotation type="pppauv-cosim">``."""
     import xml.etree.ElementTree as ET
 
     try:
         root = ET.fromstring(xml)
     except ET.ParseError:
         return {}, False
-    for tool in root.findall("VendorAnnotations/Tool"):
-        if tool.get("name") != ANNOTATION_TOOL:
+    tools = [(t.get("name"), t) for t in root.findall("VendorAnnotations/Tool")]
+    tools += [(a.get("type"), a) for a in root.findall("Annotations/Annotation")]
+    for tool_name, tool in tools:
+        if tool_name != ANNOTATION_TOOL:
             continue
         block = tool.find("Block")
         if block is None:
@@ -95,10 +102,18 @@ def _annotation(xml: bytes) -> tuple[dict, bool]:
     return {}, False
 
 
-def _fmpy_platform():
+def _fmpy_platform(fmi_version: str = "2.0"):
+    """(binaries folder, library suffix) of this machine: ``linux64`` (FMI 2.0) or
+    ``x86_64-linux`` (FMI 3.0)."""
     import fmpy
 
-    return fmpy.platform, fmpy.sharedLibraryExtension
+    plat = fmpy.platform_tuple if fmi_version.startswith("3") else fmpy.platform
+    return plat, fmpy.sharedLibraryExtension
+
+
+#: FMI 3.0 variable type -> the FMI 2.0 type the master handles it as (an FMI 3.0 enumeration is
+#: an Int64: not an FMI 2.0 Integer)
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Enumeration (Int64)"}
 
 
 def _parse_start(v, type_: str):
@@ -122,6 +137,11 @@ def _num(x):
         return None if x is None else float(x)
     except (TypeError, ValueError):
         return None
+
+
+#: parsed modelDescriptions by (file, size, mtime): a campaign's forked run processes share the
+#: parse of their warm parent (fmpy's parse with validation is most of a setup)
+_MD_CACHE: dict = {}
 
 
 def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuInfo:
@@ -149,7 +169,7 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{shown} is not a regular file", "give the path of a .fmu file")
     if not is_zip:
         raise err(f"{shown} is not an FMU (not a zip archive)",
-                  "give a .fmu file exported by an FMI 2.0 tool")
+                  "give a .fmu file exported by an FMI 2.0 or FMI 3.0 tool")
     try:
         with zipfile.ZipFile(path) as zf:
             try:
@@ -183,30 +203,42 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
     import re
 
     m = re.search(rb'fmiVersion\s*=\s*["\']([^"\']*)["\']', xml[:4096])
-    if m and not m.group(1).decode("ascii", "replace").startswith("2."):
+    if m and not m.group(1).decode("ascii", "replace").startswith(("2.", "3.")):
         ver = m.group(1).decode("ascii", "replace")[:20]
-        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     warn = None
     try:
-        md = read_model_description(str(path), validate=True)
-    except Exception as exc:  # fmpy ValidationError, XML errors, ...
-        first = " ".join(str(exc).split())
+        st = path.stat()
+        ckey = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        ckey = None
+    if ckey is not None and ckey in _MD_CACHE:
+        md, warn = _MD_CACHE[ckey]
+    else:
         try:
-            md = read_model_description(str(path), validate=False)
-            warn = first
-        except Exception as exc2:
-            raise err(f"{shown}: cannot read modelDescription.xml: "
-                      f"{' '.join(str(exc2).split())[:300]}",
-                      "the XML is broken; re-export the FMU")
-    if md.fmiVersion != "2.0":
-        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+            md = read_model_description(str(path), validate=True)
+        except Exception as exc:  # fmpy ValidationError, XML errors, ...
+            first = " ".join(str(exc).split())
+            try:
+                md = read_model_description(str(path), validate=False)
+                warn = first
+            except Exception as exc2:
+                raise err(f"{shown}: cannot read modelDescription.xml: "
+                          f"{' '.join(str(exc2).split())[:300]}",
+                          "the XML is broken; re-export the FMU")
+        if ckey is not None:
+            if len(_MD_CACHE) >= 64:
+                _MD_CACHE.clear()
+            _MD_CACHE[ckey] = (md, warn)
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     if md.coSimulation is None:
         raise err(f"{shown} has no CoSimulation interface (Model Exchange only)",
-                  "export it as FMI 2.0 Co-Simulation")
+                  f"export it as FMI {md.fmiVersion} Co-Simulation")
     mid = md.coSimulation.modelIdentifier
-    plat, ext = _fmpy_platform()
+    plat, ext = _fmpy_platform(md.fmiVersion)
     binary = f"binaries/{plat}/{mid}{ext}"
     if binary not in names:
         have = sorted({n.split("/")[1] for n in names
@@ -217,7 +249,7 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{have_txt})",
                   "compile it for " + plat + (" (it ships sources: fmpy compile)" if srcs else
                                               " or use an FMU built for this platform"))
-    problem = _binary_problem(heads.get(binary, b""), plat, size=sizes.get(binary))
+    problem = _binary_problem(heads.get(binary, b""), _fmpy_platform()[0], size=sizes.get(binary))
     if problem:
         raise err(f"{shown}: {binary} is not a shared library for {plat} ({problem})",
                   "re-export the FMU for this platform")
@@ -228,7 +260,7 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                       f"twice (value references {variables[v.name].vr} and "
                       f"{v.valueReference})", "variable names must be unique (FMI 2.0); fix or "
                       "re-export the FMU")
-        t = v.type
+        t = FMI3_TYPES.get(v.type, v.type) if md.fmiVersion == "3.0" else v.type
         dt = v.declaredType
         unit = getattr(v, "unit", None) or (getattr(dt, "unit", None) if dt is not None else None)
         vmin = _num(v.min if v.min is not None else (getattr(dt, "min", None) if dt else None))
