@@ -186,8 +186,9 @@ class Master:
         there is no C compiler."""
         from .slots import expanding_callbacks, passes_text_as_format
 
-        if passes_text_as_format(fi) or plain is not _shared_callbacks():
-            return plain
+        if passes_text_as_format(fi) or plain is not _shared_callbacks() \
+                or not str(getattr(fi, "fmi_version", "2.0")).startswith("2"):
+            return plain                     # (FMI 3.0 messages are text, not formats)
         try:
             from . import cloop
 
