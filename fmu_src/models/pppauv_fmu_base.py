@@ -388,8 +388,11 @@ class PppauvSlave(Fmi2Slave):
         names = self._real_names.get(tuple(vrs))
         if names is None:
             names = self._real_names[tuple(vrs)] = self._names_tuple(vrs, "Real")
-        if self._phase != "initialization" and not self._settable("fmi2SetReal", names):
-            return
+        phase = self._phase
+        if phase != "initialization" and (phase != "step" or self._failed is not None
+                                          or self._fixed_of.get(names) != ""):
+            if not self._settable("fmi2SetReal", names):     # (inputs in step: no call)
+                return
         self.__dict__.update(zip(names, values))
 
     def _settable(self, fn, names) -> bool:
