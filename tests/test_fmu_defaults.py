@@ -32,8 +32,7 @@ from pppauv_cosim.cli import main
 from pppauv_cosim.fmu_src.pppmath.channel_core import CHOICES, FMU_PARAMETER_NAMES
 from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES
 from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS, base_unit
-
-from pppauv_cosim.fmus.native_build import REGISTRY, available_names  # noqa: E402
+from pppauv_cosim.fmus.native_build import REGISTRY, available_names
 
 #: native FMU -> its pythonfmu twin, every block of the registry
 TWINS = {s.name: s.twin.split(":")[1] for s in REGISTRY if s.name in available_names()}
@@ -380,7 +379,6 @@ def test_check_refuses_a_profile_outside_the_fmus_choices(tmp_path, capsys):
 
 def test_unit_check_compares_base_units():
     from pppauv_cosim.errors import ScenarioError
-    from pppauv_cosim.setup.scenario import load_scenario
     from pppauv_cosim.setup.system import _check_units
 
     sc = SimpleNamespace(error=lambda key, msg, hint=None: ScenarioError(f"{key}: {msg}; {hint}"))
@@ -398,7 +396,6 @@ def test_unit_check_compares_base_units():
     _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("m"), none)   # names, as before
     with pytest.raises(ScenarioError, match="unit mismatch"):
         _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("meter"), none)
-    assert load_scenario  # the module imports cleanly with the check
 
 
 # ------------------------------------------------------------------------ the closed loop
