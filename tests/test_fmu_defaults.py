@@ -236,6 +236,18 @@ def test_floor_policy_error_refuses_the_step_in_both_twins(built):
     assert e_n[-1] in e_p[-1]
 
 
+def test_a_raise_that_would_reach_a_fixed_rho0_is_refused_alike(built):
+    params = {"auto_rho0": False, "rho0": 20.0}      # rho0 holds the initial error (x: 0.2)
+    _, _, w, e = _floor_run(built["NativePPController"], 0.01, params, n=1)
+    assert not e and not w                            # the configured floor holds at 0.01 s
+    params["rho0"] = 0.3                              # above the x floor at 0.01 s, not at 0.2 s
+    st_p, _, _, e_p = _floor_run(built["PPController"], 0.2, params, n=1)
+    st_n, _, _, e_n = _floor_run(built["NativePPController"], 0.2, params, n=1)
+    assert st_p == [2] and st_n == [3]
+    assert "raised to the P2 floor 0.4472 for h = 0.2 s would reach rho0 = 0.3" in e_n[-1]
+    assert e_n[-1] in e_p[-1]
+
+
 def test_raised_rho_inf_survives_a_state_round_trip(built):
     for name in ("PPController", "NativePPController"):
         a = Inst(built[name], "a").start()
