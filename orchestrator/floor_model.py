@@ -238,7 +238,11 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold
 
     Per observer (``h_eff`` = h held, ½h ramp; U* = sup|Ud| of the window):
 
-    * ftsmdo_implicit, eso, filtered smdo: the lag models of :func:`lag_model`; the filtered
+    * ftsmdo_implicit with γ_o < U*: per grid point off its sliding mode (|Ud| > γ_o) the lag
+      1/f'(s(Ud)) of :func:`explicit_lag` + h_eff, sliding (|Ud| ≤ γ_o) h_eff alone (the
+      observer leaves and regains s = 0 within ~1/a1); without the hold samples (1/a1 +
+      h_eff)·sup|U̇d| when |Ud| > γ_o throughout, else declined;
+    * ftsmdo_implicit (γ_o ≥ U*), eso, filtered smdo: the lag models of :func:`lag_model`; the filtered
       SMDO only while its switching ripple γ_o·h/τ is below ``PRED_TOL`` of the lag part
       (the ripple lies between 0 and twice that, the switching pattern decides where);
     * smdo raw: Ûd = ±γ_o switches in both directions all the time, so the band is γ_o + U*
@@ -308,6 +312,20 @@ def predicted_band(system, vehicle: str, channel: str, ud_dot, ud_max=None, hold
                      f"[{float(np.nanmin(c)):.4g}, {float(np.nanmax(c)):.4g}] s")
     c, k, text = lag_model(obs, h, tr, gamma_o=g, a1=p["a1"], omega0=p["omega0"],
                            lpf_tau=p["lpf_tau"], ud_max=ud_max)
+    if obs == "ftsmdo_implicit" and ud_max is not None and g < ud_max and (
+            (hold is not None and ud is not None) or ud_min is None or ud_min <= g):
+        if hold is None or ud is None:
+            return cannot("Ud crosses +-gamma_o (sliding part of the time): needs the hold "
+                          "samples")
+        import numpy as np
+
+        he = h if tr == HELD else 0.5 * h
+        u = np.asarray(ud, dtype=float)
+        cc = he + np.where(np.abs(u) > g, explicit_lag(u, p["a1"], p["a2"], g, p["expo"]), 0.0)
+        val = _hold_max(cc, hold, h)
+        if val is not None:
+            return val, (f"{head}, tau held: gamma_o < sup|Ud|: max|c*dUd - h/2*dM|, "
+                         "c = 1/f'(s) + h_eff where |Ud| > gamma_o, h_eff where it slides")
     if c is not None and hold is not None:
         val = _hold_max(c, hold, h)
         if val is not None:

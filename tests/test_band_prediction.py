@@ -173,6 +173,18 @@ def test_switching_observers_band_and_regimes():
     pr, _ = floor_model.predicted_band(ramp, "v", "x", 0.05, 1.6, ud_min=1.0, hold=udot, ud=ud)
     assert pr == pytest.approx(pred - 0.05 * 0.005)   # the ramp input: c − h/2
 
+    # implicit FT-SMDO with γ_o = 1 < sup|Ud|: h where it slides (|Ud| ≤ γ_o), h + 1/f'(s) off it
+    imp = _fake_system({"observer": "ftsmdo_implicit", "gamma_o": 1.0, "a1": 15.0, "a2": 0.1,
+                        "obs_m": 3, "obs_n": 5})
+    ud = np.array([0.5, 1.5])
+    hold = (np.array([0.08, 0.05]), np.array([0.08, 0.05]), np.zeros(2))
+    c_off = 0.01 + float(floor_model.explicit_lag(np.array([1.5]), 15.0, 0.1, 1.0, 0.6)[0])
+    pred, text = floor_model.predicted_band(imp, "v", "x", 0.08, 1.5, ud_min=0.2, hold=hold,
+                                            ud=ud)
+    assert pred == pytest.approx(max(0.01 * 0.08, c_off * 0.05)) and "slides" in text
+    pred, why = floor_model.predicted_band(imp, "v", "x", 0.08, 1.5, ud_min=0.2)
+    assert pred is None and "crosses" in why
+
 
 NATIVE = ['fmus.plant="builtin:NativeAuvPlant"', 'fmus.controller="builtin:NativePPController"',
           'fmus.reference="builtin:NativeFormationReference"',
@@ -220,3 +232,18 @@ def test_explicit_ftsmdo_in_the_62_loop(fmus, tmp_path, monkeypatch, gamma_o):
         assert th["residual_band_after"] < 0.01
     else:
         assert "chattering" in th["residual_model"] and th["residual_band_after"] > 5.0
+
+
+def test_implicit_ftsmdo_sliding_part_of_the_time_in_the_62_loop(fmus, tmp_path, monkeypatch):
+    """γ_o = 1 between inf|Ud| and sup|Ud|: off its sliding mode the implicit FT-SMDO lags by
+    1/f'(s), sliding by h; a single lag 1/a1 + h over the window over-predicts (x: 1.14×)."""
+    p = "instances.pp_iftsmc_ctrl.parameters"
+    res, doc = _formation(tmp_path, "controller_comparison.toml", monkeypatch, *NATIVE,
+                          'simulation.input_derivatives="off"', f"{p}.gamma_o=1.0",
+                          f'{p}.floor_policy="warn"')
+    rows = [r for r in doc["rows"] if r["vehicle"] == "pp_iftsmc"]
+    assert _check_rows({"rows": rows}) == 5
+    x = rows[0]
+    assert x["inf_Ud_after"] < 1.0 < x["sup_Ud_after"] and "slides" in x["residual_model"]
+    single = (1 / 15.0 + 0.01) * x["sup_Ud_dot_after"]
+    assert x["residual_band_after"] / single < 0.9
