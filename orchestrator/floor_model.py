@@ -23,7 +23,8 @@ These are what the setup check's floor uses (:func:`floor`, before the run). The
 prediction after the run (:func:`predicted_band`) knows more of the run: for the switching
 observers it decides per channel from inf|Ud| and sup|Ud| of the window (the raw SMDO's band
 is γ_o + sup|Ud|; the explicit FT-SMDO chatters only while |Ud| ≤ γ_o and is a lag 1/f'(s)
-off its sliding mode), and it declines ("cannot predict: <reason>") where the model is not
+off its sliding mode; the implicit one with γ_o < sup|Ud| lags by 1/f'(s) + h_eff where
+|Ud| > γ_o and by h_eff where it slides, per hold-grid point), and it declines ("cannot predict: <reason>") where the model is not
 good to 10 % (a filtered SMDO whose switching ripple is not small, an SMDO without sliding
 mode).
 
