@@ -33,9 +33,10 @@ from pppauv_cosim.fmu_src.pppmath.channel_core import CHOICES, FMU_PARAMETER_NAM
 from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES
 from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS, base_unit
 
-TWINS = {"NativeAuvPlant": "AuvPlant", "NativePPController": "PPController",
-         "NativeFormationReference": "FormationReference",
-         "NativeOceanDisturbance": "OceanDisturbance"}
+from pppauv_cosim.fmus.native_build import REGISTRY, available_names  # noqa: E402
+
+#: native FMU -> its pythonfmu twin, every block of the registry
+TWINS = {s.name: s.twin.split(":")[1] for s in REGISTRY if s.name in available_names()}
 NAMES = list(TWINS.values()) + list(TWINS)
 CH = ("x", "y", "z", "theta", "psi")
 WARNING = 1
@@ -84,6 +85,22 @@ def test_c_host_runs_20_default_experiment_steps(built, chost, name, tmp_path):
     r = HD.c_host_defaults(chost, built[name], tmp_path, n=20)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "steps = 20 of 20, t = 0.2" in r.stdout, r.stdout[-500:]
+
+
+@pytest.mark.parametrize("step", [None, 0.2])
+@pytest.mark.parametrize("name", ["PPController", "NativePPController"])
+def test_both_controllers_in_the_c_host(built, chost, name, step, tmp_path):
+    """20 steps of the DefaultExperiment's step, and of 0.2 s (FMUComplianceChecker's default
+    for a 100 s experiment): no call fails; at 0.2 s the raise is logged. The pythonfmu
+    controller runs with libpython preloaded; pythonfmu 0.7.0 may abort the process at exit
+    after the last call (SIGABRT in its interpreter finalization), which is all it may do."""
+    env = HD.python_env() if not name.startswith("Native") else None
+    r = HD.c_host_defaults(chost, built[name], tmp_path, n=20, step=step, env=env, log=True)
+    ok_exit = (0,) if env is None else (0, -6)
+    assert r.returncode in ok_exit, r.stderr[-2000:]
+    assert "steps = 20 of 20" in r.stdout and "returned status" not in r.stderr, r.stderr[-2000:]
+    if step == 0.2:
+        assert "floor_policy 'raise'" in r.stderr and "for h = 0.2 s" in r.stderr
 
 
 # ------------------------------------------------------------------------ modelDescriptions
@@ -177,7 +194,11 @@ def test_both_controller_twins_accept_each_choice_and_refuse_others(built, var):
         f.fmu.enterInitializationMode()
         f.set({fname: "no_such_choice"})
         status(f.fmu.exitInitializationMode)
-        assert any("'no_such_choice'" in m for m in f.errors()), (name, f.errors())
+        msg = next((m for m in f.errors() if "'no_such_choice'" in m), None)
+        assert msg is not None, (name, f.errors())
+        # the refusal names the allowed values: the C core's list is the table's
+        listed = re.findall(r"'([a-z0-9_]+)'", msg.split("is not one of", 1)[1])
+        assert set(listed) == set(CHOICES[var]), (name, msg)
         f.free()
 
 
@@ -272,6 +293,66 @@ def test_terminate_before_initialization_is_refused(built, name):
     f.fmu.doStep(0.0, 0.01)
     f.fmu.terminate()
     f.free()
+
+
+def _to_state(f, state):
+    if state == "instantiated":
+        return
+    f.fmu.setupExperiment(startTime=0.0)
+    f.fmu.enterInitializationMode()
+    if state == "initialization mode":
+        return
+    f.fmu.exitInitializationMode()
+    f.fmu.doStep(0.0, 0.01)
+    if state == "terminated":
+        f.fmu.terminate()
+
+
+def _first_real_parameter(f):
+    return next(v for v in f.md.modelVariables if v.causality == "parameter" and v.type == "Real")
+
+
+CALLS = {
+    "fmi2GetReal": lambda f: f.fmu.getReal([f.var[f.outputs[0]].valueReference]),
+    "fmi2SetReal": lambda f: f.fmu.setReal([_first_real_parameter(f).valueReference], [1.25]),
+    "fmi2SetupExperiment": lambda f: f.fmu.setupExperiment(startTime=0.0),
+    "fmi2EnterInitializationMode": lambda f: f.fmu.enterInitializationMode(),
+    "fmi2ExitInitializationMode": lambda f: f.fmu.exitInitializationMode(),
+    "fmi2DoStep": lambda f: f.fmu.doStep(0.0, 0.01),
+    "fmi2Terminate": lambda f: f.fmu.terminate(),
+}
+STATES = ("instantiated", "initialization mode", "step complete", "terminated")
+
+
+@pytest.mark.parametrize("native", list(TWINS))
+def test_twins_refuse_the_same_calls_in_every_fmi_state(built, native):
+    """FMI 2.0 co-simulation state machine: in each state, each call is either accepted by both
+    twins or refused by both with an error-status log line, and a refused set changes nothing.
+    The native FMU answers a refusal with fmi2Error; the pythonfmu FMU with fmi2OK (fmi2Discard
+    for doStep), the statuses pythonfmu 0.7.0 can give without an exception."""
+    refused = []
+    for state in STATES:
+        for call, fn in CALLS.items():
+            got = []
+            for name in (TWINS[native], native):
+                f = Inst(built[name], "sm", logging=True)
+                _to_state(f, state)
+                par = _first_real_parameter(f).name
+                before = f.get(par) if state != "instantiated" else None
+                f.log.clear()
+                st = status(fn, f)
+                errs = [m for s_, m in f.log if s_ >= 3]
+                if errs and call == "fmi2SetReal" and before is not None:
+                    assert f.get(par) == before, (name, state)       # nothing was set
+                got.append((st, bool(errs)))
+                f.free()
+            (st_p, err_p), (st_n, err_n) = got
+            assert err_p == err_n == (st_n == 3), (state, call, got)
+            if err_p:
+                assert st_p == (2 if call == "fmi2DoStep" else 0), (state, call, got)
+                refused.append(f"{call} in {state}")
+    assert "fmi2Terminate in instantiated" in refused and "fmi2SetReal in step complete" in refused
+    assert "fmi2DoStep in step complete" not in refused and len(refused) >= 12
 
 
 # ------------------------------------------------------------------------ setup checks

@@ -33,9 +33,19 @@ def _versions() -> dict:
     return package_versions()
 
 
+_GIT_COMMIT: list = []
+
+
+def remember_git_commit() -> None:
+    """Look the commit up once for this process and the runs it forks (a campaign worker)."""
+    _GIT_COMMIT[:] = [_git_commit()]
+
+
 def _git_commit() -> str | None:
     """The checkout's commit, + "-dirty" when orchestrator/ or fmu_src/ differ from it (None
     outside a git checkout, e.g. an installed wheel). One ``git status`` call (~5 ms)."""
+    if _GIT_COMMIT:
+        return _GIT_COMMIT[0]
     try:
         import subprocess
 
@@ -106,6 +116,12 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
 
 def setup(source, overrides=None, log=None) -> System:
     """Load and check a scenario (no FMU is instantiated)."""
+    from ..errors import ScenarioError
+    from ..limits import check_environment
+
+    for var, why in check_environment()[:1]:
+        raise ScenarioError(why, file=f"environment variable {var}", hint="unset it or fix the "
+                            "value")
     sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
     return build_system(sc, log=log)
 

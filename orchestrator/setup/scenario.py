@@ -58,6 +58,9 @@ from .specs import (BUILTIN_PREFIX, STATE_NAMES, ByNameSpec, ConnectionSpec,  # 
 # schema
 
 
+MAX_PACED_WALL = 1e9   # wall seconds a paced run may last (simulation.real_time)
+
+
 @dataclass(frozen=True)
 class Field:
     kind: str  # number | int | str | bool | str_list | int_list | table | params | ranges | number_or_list
@@ -80,6 +83,8 @@ SIMULATION = {
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
     "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
                                          "of an instance) [s], 0 = none"),
+    "memory_limit": Field("number", None, "resident memory of the worker process [MiB], 0 = "
+                                          "none (default: half the machine's RAM)"),
     "real_time": Field("number", 0.0, "pace the run: simulated time advances at real_time x "
                                       "wall-clock time (0 = as fast as possible)"),
     "input_derivatives": Field("str", "auto", "first-order FMI input derivatives where the source "
@@ -206,6 +211,7 @@ class SimulationSpec:
     real_time: float = 0.0          # pacing factor, 0 = none (execution.pacing)
     input_derivatives: str = "auto"
     master: str = "auto"
+    memory_limit: float | None = None   # MiB; None = half the RAM (execution.memory)
 
 
 @dataclass
@@ -242,7 +248,7 @@ class Scenario:
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
                            "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
                            "step_timeout": sim.step_timeout, "n_steps": sim.n_steps,
-                           "master": sim.master},
+                           "master": sim.master, "memory_limit": sim.memory_limit},
             "fmus": dict(self.fmus),
             "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
                               "start": dict(i.start)} for n, i in self.instances.items()},
@@ -598,16 +604,18 @@ def load_scenario(source, overrides=None) -> Scenario:
     Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
     into the same dict form by :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp`.
     """
+    ssp = None
     if not isinstance(source, dict) and str(source).lower().endswith((".ssp", ".ssd")):
         from .ssp import scenario_dict_from_ssp
+        ssp = str(source)          # errors name the package, not "<dict>"
         source = scenario_dict_from_ssp(source)
     if isinstance(source, dict):
         from . import bounds
 
-        bounds.check_depth(source, "<dict>")
+        label = ssp or "<dict>"
+        bounds.check_depth(source, label)
         data = copy.deepcopy(source)
         path = None
-        label = "<dict>"
         base_dir = Path.cwd()
         stem = "scenario"
         if isinstance(data.get("name"), str):   # dicts may name their run folders
@@ -853,12 +861,22 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
         if sim[k] < 0:
             raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
                           f"write e.g. {k} = 60")
+    rt = sim["real_time"]
+    if rt > 0 and not (span / rt <= MAX_PACED_WALL):
+        raise ctx.err("simulation.real_time", f"{rt!r} paces stop - start = {span:.6g} s over "
+                      f"{span / rt:.3g} s of wall time (limit {MAX_PACED_WALL:.0e} s)",
+                      "use a factor near 1 (1 = real time, 0 = as fast as possible)")
+    ml = sim["memory_limit"]
+    if ml is not None and not (math.isfinite(ml) and 0 <= ml <= 1 << 40):
+        raise ctx.err("simulation.memory_limit", f"must be a number of MiB >= 0 (0 = none), got "
+                      f"{ml}", "write e.g. memory_limit = 4096")
     oi = sim["output_interval"]
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
                        step_timeout=sim["step_timeout"], real_time=sim["real_time"],
-                       input_derivatives=sim["input_derivatives"], master=sim["master"])
+                       input_derivatives=sim["input_derivatives"], master=sim["master"],
+                       memory_limit=ml)
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 
