@@ -33,7 +33,7 @@ from ..errors import RunFailure
 from ..setup.system import System
 
 from .algorithms import ALGORITHMS, Algorithm, _pull_inputs, _read_outputs, _split_links
-from .heartbeat import HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_SIGNALS, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
+from .heartbeat import INST_PACING, HB_INST, HB_PHASE, HB_ROWS, HB_STEP, HB_STOP, HB_STOP_SIG, HB_TIME, PHASE_GROUP, STOP_INTERRUPT, STOP_SIGNAL, STOP_SIGNALS, STOP_TIMEOUT, _PHASE_CODE, SignalScope, new_heartbeat
 from . import derivatives
 from .observers import Observer
 from .slots import (Slot, _ACTIVE, _KIND_OF, _NonFinite, _StepFail, _shared_callbacks, check_status,
@@ -142,7 +142,8 @@ class Master:
         self.pacer = None
         if getattr(sim, "real_time", 0.0):
             from .pacing import Pacer
-            self.pacer = Pacer(sim.real_time, sim.start, warn=self.log)
+            self.pacer = Pacer(sim.real_time, sim.start, warn=self.log,
+                               stop=lambda: self.beat[HB_STOP] != 0)
 
     @property
     def _phase(self):
@@ -196,7 +197,7 @@ class Master:
             c0 = len(ds._in[k])
             for c in conns:
                 ss.add_out(k, c.src_var.vr, c.src_var.name)
-                ds.add_in(k, c.dst_var.vr)
+                ds.add_in(k, c.dst_var.vr, c.dst_var.name)
             b, c1 = a + len(conns), c0 + len(conns)
             gains = [c.gain for c in conns]
             offs = [c.offset for c in conns]
@@ -205,15 +206,17 @@ class Master:
                                      None if trivial else offs))
 
     def _instantiate(self):
-        from .fmu_slaves import FMU2Slave    # fmpy's, its function table built once per process
+        from .fmu_slaves import slave_class    # FMU2Slave (its function table built once per
+                                               # process) or the FMI 3.0 adapter FMU3Slave
 
         cb = self._make_callbacks()
         stop = self.t0 + self.n_steps * self.h
         for s in self._ordered:
             fi = s.inst.fmu
             self._phase = ("instantiate", s)
-            fmu = FMU2Slave(guid=fi.guid, unzipDirectory=extracted_dir(fi),
-                            modelIdentifier=fi.model_identifier, instanceName=s.name)
+            fmu = slave_class(fi.fmi_version)(guid=fi.guid, unzipDirectory=extracted_dir(fi),
+                                              modelIdentifier=fi.model_identifier,
+                                              instanceName=s.name)
             watch_fmpy_calls(fmu, s, lambda: self.time)   # fmi2Warning of setup calls logged
             try:
                 fmu.instantiate(visible=False, callbacks=cb, loggingOn=True)
@@ -387,21 +390,26 @@ class Master:
             self._phase = ("run", None)
             self._loop(interrupt, timeout, wall0)
         except _StepFail as e:
+            from .fmu_slaves import call_name
+
             e.slot.healthy = False
             tt = e.t if e.t is not None else self.time
+            func = call_name(e.slot.fmu, e.func)      # fmi3DoStep for an FMI 3.0 instance
             failure = RunFailure(
-                f"{e.slot.name} ({e.slot.inst.model_name}): {e.func} returned status "
+                f"{e.slot.name} ({e.slot.inst.model_name}): {func} returned status "
                 f"{_status_name(e.status)} at t = {tt!r}" + _last_log(e.slot),
                 time=tt, fmi_status=e.status, kind="fmi_status",
                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
-                how={"call": e.func, "fmi_status": _status_name(e.status)},
+                how={"call": func, "fmi_status": _status_name(e.status)},
                 **self._slot_fields(e.slot))
         except _NonFinite as e:
+            te = self.t0 if e.t is None else e.t       # None: during initialization
             failure = RunFailure(
-                f"{e.slot.name}.{e.var} is {e.value!r} at t = {e.t!r} (non-finite output)",
-                variable=e.var, time=e.t, value=e.value, kind="non_finite",
+                f"{e.slot.name}.{e.var} is {e.value!r} at t = {te!r} (non-finite {e.what}"
+                + (", not set" if e.what == "input" else "") + ")",
+                variable=e.var, time=te, value=e.value, kind="non_finite",
                 phase=PHASE_GROUP.get(self._phase[0], self._phase[0]), step=self.steps_done,
-                how={"value": repr(e.value)}, **self._slot_fields(e.slot))
+                how={"value": repr(e.value), "direction": e.what}, **self._slot_fields(e.slot))
         except RunFailure as e:
             failure = e
             if failure.phase is None:
@@ -511,6 +519,7 @@ class Master:
                 for ob in progress:
                     ob.progress(m1)
             if pace is not None:
+                beat[HB_INST] = INST_PACING      # waiting for the clock, no FMU is called
                 pace(t0 + m1 * h)
         self.time = t0 + n * h
         beat[HB_STEP] = n

@@ -20,7 +20,9 @@ Design:
   worker a few ctypes stores per instance and step.
 * **pipe**: the worker sends JSON lines -- messages to print (``emit``) and its final summary;
   EOF on the pipe wakes the supervisor at once when the worker ends.
-* **watching** (every ``poll`` seconds): ``simulation.step_timeout`` -- the macro step counter
+* **watching** (every ``poll`` seconds): ``simulation.memory_limit`` -- the worker's resident
+  memory is over it (:mod:`pppauv_cosim.execution.memory`): the worker is killed;
+  ``simulation.step_timeout`` -- the macro step counter
   (or, before the loop, the phase/instance pair) has not moved for that long: the worker is
   killed (SIGKILL); ``simulation.timeout`` -- a stop request first (the worker stops cleanly at
   the next macro step and writes its results itself), SIGKILL after ``grace`` seconds if it is
@@ -444,7 +446,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
     ``execute`` is :func:`pppauv_cosim.execution.run.execute` (passed in, so this module does not
     import the run layer); ``early``: the heartbeat of the signal handler that was in place
     before (a stop signal it caught is handled as one that arrives now)."""
-    from . import heartbeat as HB, reaper, slots as S
+    from . import heartbeat as HB, memory, reaper, slots as S
 
     emit = emit or (lambda msg="": None)
     sim = system.simulation
@@ -484,6 +486,7 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
             from .observers import ProgressLines
 
             lines = ProgressLines(system.scenario.stem, sim.start, sim.step, sim.n_steps)
+        mem_limit = memory.limit_bytes(getattr(sim, "memory_limit", None))
         run_code = HB.PHASES.index("run")
         shut_code = HB.PHASES.index("shutdown")
         writing_code = HB.PHASES.index("writing results")
@@ -534,8 +537,9 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                 phase = int(beat[HB.HB_PHASE])
                 step = int(beat[HB.HB_STEP])
                 key = (phase, step) if phase == run_code else (phase, int(beat[HB.HB_INST]))
-                if key != last_key:
-                    last_key, last_change = key, now
+                if key != last_key or (phase == run_code and
+                                       int(beat[HB.HB_INST]) == HB.INST_PACING):
+                    last_key, last_change = key, now     # (waiting for the clock is no hang)
                 if bar is not None and step > bar_pos and phase <= run_code:
                     out.post(bar.update, step - bar_pos)
                     bar_pos = step
@@ -552,11 +556,20 @@ def run_supervised(system, run_dir: Path, meta: dict, *, execute, emit=None, pos
                         beat[HB.HB_STOP_SIG] = sigs.last
                         beat[HB.HB_STOP] = HB.STOP_INTERRUPT
                         stop_at, stop_kind = now, ("interrupted", {"signal": name})
+                        out.post(emit, f"interrupted ({name}): the run stops after the macro "
+                                       "step being executed; a second signal kills the worker "
+                                       "at once")
                     else:      # a second signal, or one after the results were written
                         killed = ("interrupted", {"signal": name, "forced": True},
                                   f"interrupted ({name}{' twice' if handled else ''}): the "
                                   "worker was killed")
                     handled = sigs.count
+                if killed is None and mem_limit:
+                    rss = memory.rss_bytes(pid)
+                    if rss is not None and rss > mem_limit:
+                        killed = ("memory_limit", {"limit_bytes": mem_limit, "rss_bytes": rss,
+                                                   "limit": memory.describe(sim.memory_limit)},
+                                  None)
                 if killed is None and sim.step_timeout and phase in watched \
                         and now - last_change > sim.step_timeout:
                     killed = ("step_timeout", {"limit_s": sim.step_timeout,
@@ -788,6 +801,9 @@ def _failure_from_heartbeat(system, snap, killed, how_exit, internal, rows, last
         if kind == "step_timeout":
             text = (f"step_timeout: no progress for more than simulation.step_timeout = "
                     f"{how['limit_s']} s of wall time {doing}{where}; the worker was killed")
+        elif kind == "memory_limit":
+            text = (f"memory_limit: the worker process used {how['rss_bytes'] / (1 << 20):.0f} "
+                    f"MiB, more than {how['limit']} {doing}{where}; the worker was killed")
         elif kind == "timeout":
             text = (f"timeout: the run took longer than simulation.timeout = {how['limit_s']} s "
                     f"of wall time and did not stop within {how['grace_s']} s ({doing}{where}); "
