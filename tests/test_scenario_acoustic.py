@@ -94,3 +94,13 @@ def test_cli_error_is_one_line_exit_2(tmp_path):
     assert r.returncode == 2
     err = r.stderr.strip()
     assert len(err.splitlines()) == 1 and "formation.link.loss" in err and "Traceback" not in err
+
+
+def test_warning_for_a_leader_at_rest_broadcasting_at_once(tmp_path):
+    sc = sc_of(tmp_path, LS)
+    assert any("formation.link.first_send: the leader starts at rest" in w for w in sc.warnings)
+    sc = sc_of(tmp_path, LS + "[formation.link]\nfirst_send = 10.0\n")
+    assert not any("first_send" in w for w in sc.warnings)
+    sc = sc_of(tmp_path, LS + "leader = { u0 = 0.38 }\n")
+    assert not any("first_send" in w for w in sc.warnings)
+    assert not any("first_send" in w for w in sc_of(tmp_path).warnings)     # virtual mode

@@ -60,6 +60,26 @@ def check_link(ctx, link: dict, h: float) -> None:
                       "follower i draws with 1000*seed + i (an FMI Integer)")
 
 
+#: a first broadcast this soon after the start of a leader starting at rest draws a warning
+AT_REST_WINDOW = 5.0
+
+
+def link_warnings(file: str, f: dict, start: float) -> list:
+    """Setup warnings of leader_state mode (one line each): a leader that starts at rest and
+    broadcasts at once gives the followers a slot at rest (docs/acoustic-link.md, Limits)."""
+    if f.get("mode") != "leader_state" or not f.get("link"):
+        return []
+    leader = dict(f.get("plant") or {}, **(f.get("leader") or {}))
+    u0 = float(leader.get("u0", 0.0) or 0.0)
+    first = float(f["link"]["first_send"])
+    if u0 == 0.0 and first < start + AT_REST_WINDOW:
+        return [f"{file}: formation.link.first_send: the leader starts at rest (u0 = 0) and "
+                f"broadcasts at t = {first:g} s: a packet of a leader at rest puts the followers' "
+                "slots at rest, where their desired pitch is singular (docs/acoustic-link.md); "
+                "broadcast once it is underway, e.g. first_send = 10"]
+    return []
+
+
 def _expand_formation(ctx, f: dict, fmus: dict, seed: int, h: float = 0.01,
                       connections: list | None = None):
     import numpy as np

@@ -686,6 +686,8 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
                                                 "formation.link")
         instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed,
                                                          simulation.step, formation_conns)
+        from .formation import link_warnings
+        warnings += link_warnings(ctx.file, formation, simulation.start)
 
     # --- instances (explicit tables override / extend the expanded ones)
     inst_raw = data.get("instances", {})
