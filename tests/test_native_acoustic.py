@@ -7,7 +7,8 @@ SPEC §13.1 as native C FMUs, twins of the pythonfmu AcousticLink and FollowerRe
   for the default link, quantization with heavy loss, an instant switch (blend 0) and the ideal
   link; and equal to pppmath.acoustic driven directly;
 * FMU state round trips bit for bit (the packets in flight and the blend included);
-* bad parameters are fmi2Error naming the parameter; no libpython in the shared libraries.
+* bad parameters are fmi2Error naming the parameter; no libpython in the shared libraries;
+* scenarios/formation_acoustic.toml records the same values with the pythonfmu link blocks.
 """
 from __future__ import annotations
 
@@ -185,3 +186,35 @@ def test_compiles_without_warnings_even_pedantic(name, tmp_path):
                              None, [tmp_path, spec.dir, nb.COMMON, nb.fmi_headers_dir()],
                              extra_flags=["-pedantic", "-Werror"])
     assert diag.strip() == ""
+
+
+def test_scenario_with_python_and_native_link_blocks_records_the_same(tmp_path):
+    """scenarios/formation_acoustic.toml (native link blocks) against the same file with the
+    pythonfmu AcousticLink and FollowerReference: every recorded value bit for bit, over the
+    first two packet arrivals."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "scenarios" / "formation_acoustic.toml").read_text()
+    py = text.replace('link = "builtin:NativeAcousticLink"', 'link = "builtin:AcousticLink"')
+    py = py.replace('follower_reference = "builtin:NativeFollowerReference"',
+                    'follower_reference = "builtin:FollowerReference"')
+    assert py.count("builtin:Native") == text.count("builtin:Native") - 2
+    (tmp_path / "py.toml").write_text(py)
+    out = {}
+    for tag, path in (("native", root / "scenarios" / "formation_acoustic.toml"),
+                      ("python", tmp_path / "py.toml")):
+        d = tmp_path / tag
+        r = subprocess.run([sys.executable, "-m", "pppauv_cosim.cli", "run", str(path), "--stop",
+                            "13", "--out", str(d), "-q", "--no-postprocess"], capture_output=True,
+                           text=True, cwd=str(root), timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        with open(d / "timeseries.csv") as fh:
+            out[tag] = list(csv.reader(fh))
+    head = out["native"][0]
+    assert "f1_link.L_time" in head and "f2_ref.age" in head
+    j = head.index("f1_link.packets_received")
+    assert out["native"][-1][j] == "2"                # packets of 10 s and 12 s arrived
+    assert out["native"] == out["python"]
