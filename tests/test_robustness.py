@@ -453,3 +453,197 @@ def test_huge_fmu_messages_are_cut_and_status_json_stays_bounded(tmp_path, fixtu
     st = status(d)
     assert st["status"] == "failed" and "MAX_STATUS_BYTES" in st["truncated"]
     assert st["message"].startswith("mmmm") and "5000000 characters in all" in st["message"]
+
+
+# ----------------------------------------------------------------------------------------------
+# memory
+
+
+@needs_cc
+@linux
+def test_the_memory_limit_ends_a_run_that_allocates_without_end(tmp_path, fixture_fmus):
+    from pppauv_cosim.results.recording import read_timeseries
+
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {"alloc_mb": 16}, sim="memory_limit = 300",
+                                     stop=1.0, step=0.01))
+    out = tmp_path / "run"
+    r = run_cli(p, "-q", "--no-postprocess", "--out", out)
+    assert r.returncode == 1, r.stderr[-2000:]
+    st = status(out)
+    assert (st["status"], st["kind"], st["instance"]) == ("failed", "memory_limit", "bad"), st
+    assert "simulation.memory_limit = 300 MiB" in st["message"], st["message"]
+    assert st["how"]["rss_bytes"] > 300 << 20
+    t = read_timeseries(out / "timeseries.csv")["time"]
+    assert 0 < len(t) < 101 and st["rows"] == len(t)
+
+
+def test_memory_limit_is_checked_at_setup(tmp_path, loop):
+    rc, _, err = cli(loop, "--set", "simulation.memory_limit=-1")
+    assert rc == 2 and "simulation.memory_limit" in err and "must be a number of MiB" in err, err
+    from pppauv_cosim.execution import memory
+
+    assert memory.limit_bytes(None) == (memory.machine_ram() or 0) // 2
+    assert memory.limit_bytes(0) == 0 and memory.limit_bytes(2) == 2 << 20
+
+
+# ----------------------------------------------------------------------------------------------
+# wrong data
+
+
+@needs_cc
+def test_a_model_description_with_two_variables_of_one_name_is_refused(tmp_path, fixture_fmus):
+    fmu = hostile_fmu(tmp_path / "fmu", duplicate="y")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    for sub in (["check"], []):
+        rc, _, err = cli(*sub, p, "-q") if not sub else cli(*sub, p)
+        assert rc == 2, err
+        (line,) = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+        assert "declares the variable 'y' twice" in line and "unique" in line, line
+    assert not (tmp_path / "runs").exists()
+
+
+def _overflow_toml(fx, runs, extra=""):
+    """plant.u = 1e308 * ctrl.y: a finite gain on a finite output gives -inf."""
+    return f"""
+[simulation]
+stop = 1.0
+step = 0.1
+[fmus]
+gain = "{fx['FixtureGain']}"
+integ = "{fx['FixtureIntegrator']}"
+[instances.ctrl]
+fmu = "gain"
+parameters = {{ k = -2.0 }}
+[instances.plant]
+fmu = "integ"
+parameters = {{ x0 = 1.0 }}
+[[connections]]
+from = "plant.x"
+to = "ctrl.u"
+[[connections]]
+from = "ctrl.y"
+to = "plant.u"
+{extra}
+[outputs]
+directory = "{runs}"
+"""
+
+
+@pytest.mark.parametrize("master", ["python", "compiled"])
+def test_a_gain_that_overflows_an_input_is_named_as_that_input(tmp_path, fixture_fmus, master):
+    extra = "gain = 1e308\n"         # goes into the second connection (ctrl.y -> plant.u)
+    p = write(tmp_path, _overflow_toml(fixture_fmus, tmp_path / "runs", extra))
+    for x0, t_fail in ((1.0, 0.0), (1e-10, 0.1)):     # in the initialization, in the loop
+        out = tmp_path / f"o-{x0}"
+        rc, _, err = cli(p, "-q", "--in-process", "--no-postprocess", "--out", out,
+                         "--set", f'simulation.master="{master}"',
+                         "--set", f"instances.plant.parameters.x0={x0}")
+        assert rc == 1, err
+        st = status(out)
+        assert (st["kind"], st["instance"], st["variable"]) == ("non_finite", "plant", "u"), st
+        assert "non-finite input" in st["message"], st["message"]
+        assert st["time"] == pytest.approx(t_fail) and st["how"]["direction"] == "input"
+        if t_fail:
+            assert st["master"] == master, st
+
+
+def test_a_scale_event_that_overflows_an_input_is_named_as_that_input(tmp_path, fixture_fmus):
+    extra = ('\n[[events]]\ntime = 0.3\ntarget = "plant.u"\naction = "scale"\n'
+             'value = 1e308\n')
+    p = write(tmp_path, _overflow_toml(fixture_fmus, tmp_path / "runs", extra))
+    rc, _, err = cli(p, "-q", "--in-process", "--no-postprocess", "--out", tmp_path / "o")
+    assert rc == 1, err
+    st = status(tmp_path / "o")
+    assert (st["kind"], st["instance"], st["variable"]) == ("non_finite", "plant", "u"), st
+    assert "non-finite input" in st["message"] and st["time"] >= 0.3 - 1e-9
+
+
+@needs_cc
+def test_a_truncated_shared_library_is_refused_at_check(tmp_path, fixture_fmus):
+    import zipfile
+
+    good = hostile_fmu(tmp_path / "fmu")
+    bad = tmp_path / "truncated.fmu"
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(bad, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename.endswith(".so"):
+                data = data[: len(data) // 2]
+            dst.writestr(info.filename, data)
+    p = write(tmp_path, hostile_toml(bad, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    rc, _, err = cli("check", p)
+    assert rc == 2 and "a truncated ELF file" in err, err
+
+
+# ----------------------------------------------------------------------------------------------
+# the small ones
+
+
+def test_a_real_time_factor_that_paces_for_ever_is_a_setup_error(tmp_path, loop):
+    rc, _, err = cli("check", loop, "--set", "simulation.real_time=1e-300")
+    lines = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+    assert rc == 2 and len(lines) == 1 and "simulation.real_time" in lines[0], err
+    assert "Traceback" not in err and "internal error" not in err
+
+
+@pytest.mark.parametrize("value", ["lots", "-5", "1e3", "9" * 40])
+def test_garbage_in_a_limit_variable_is_refused_in_one_line(tmp_path, loop, monkeypatch, value):
+    monkeypatch.setenv("PPPAUV_MAX_FMU_LOG_BYTES", value)
+    rc, _, err = cli("check", loop)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1, err
+    assert "PPPAUV_MAX_FMU_LOG_BYTES" in lines[0] and "not an integer" in lines[0], err
+    monkeypatch.setenv("PPPAUV_MAX_FMU_LOG_BYTES", "1_000_000")
+    monkeypatch.setenv("PPPAUV_PROGRESS_SECONDS", "soon")
+    rc, _, err = cli("check", loop)
+    assert rc == 2 and "PPPAUV_PROGRESS_SECONDS" in err, err
+
+
+def test_max_toml_depth_zero_means_no_limit_in_the_message(tmp_path, monkeypatch):
+    p = tmp_path / "deep.toml"
+    p.write_text("a = " + "[" * 3000 + "]" * 3000 + "\n")
+    monkeypatch.setenv("PPPAUV_MAX_TOML_DEPTH", "0")
+    rc, _, err = cli("check", p)
+    assert rc == 2 and "more than 0" not in err and "no limit of its own" in err, err
+
+
+def test_ssp_errors_name_the_package(tmp_path, loop):
+    ssp = tmp_path / "loop.ssp"
+    assert cli("export-ssp", loop, ssp)[0] == 0
+    rc, _, err = cli("check", ssp, "--set", "simulation.step=-1")
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("error: ")]
+    assert rc == 2 and line.startswith(f"error: {ssp}") and "<dict>" not in line, line
+
+
+@linux
+def test_a_long_pacing_wait_is_no_hang_and_ends_on_a_stop_request(tmp_path, loop):
+    import signal
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "pppauv_cosim.cli", str(loop), "-q",
+                             "--no-postprocess", "--out", str(out), "--set",
+                             "simulation.real_time=0.005", "--set", "simulation.step_timeout=1"],
+                            cwd=ROOT_DIR, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        _wait_for(_rows_reach(out, 0.1), "the first step", proc=proc)   # then a 20 s wait
+        # the supervisor sees no step for longer than step_timeout: that is pacing, not a hang
+        # (give it two step_timeouts to get it wrong; the status below would say so)
+        import time
+
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    st = status(out)
+    assert proc.returncode == 130 and st["status"] == "interrupted", (st, err)
+    assert "forced" not in (st.get("how") or {}), st      # it stopped itself, at once

@@ -33,9 +33,19 @@ def _versions() -> dict:
     return package_versions()
 
 
+_GIT_COMMIT: list = []
+
+
+def remember_git_commit() -> None:
+    """Look the commit up once for this process and the runs it forks (a campaign worker)."""
+    _GIT_COMMIT[:] = [_git_commit()]
+
+
 def _git_commit() -> str | None:
     """The checkout's commit, + "-dirty" when orchestrator/ or fmu_src/ differ from it (None
     outside a git checkout, e.g. an installed wheel). One ``git status`` call (~5 ms)."""
+    if _GIT_COMMIT:
+        return _GIT_COMMIT[0]
     try:
         import subprocess
 
@@ -106,6 +116,12 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
 
 def setup(source, overrides=None, log=None) -> System:
     """Load and check a scenario (no FMU is instantiated)."""
+    from ..errors import ScenarioError
+    from ..limits import check_environment
+
+    for var, why in check_environment()[:1]:
+        raise ScenarioError(why, file=f"environment variable {var}", hint="unset it or fix the "
+                            "value")
     sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
     return build_system(sc, log=log)
 
@@ -113,6 +129,9 @@ def setup(source, overrides=None, log=None) -> System:
 def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=None,
                postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
     """Run a checked system; record into a new run folder. See :func:`run_scenario`.
+
+    ``postprocess``: True = the online metrics, metrics files and plots; "metrics" = without
+    the plots; False = neither.
 
     ``isolate=True``: run the FMUs in a worker process supervised by this one
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
@@ -346,7 +365,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                        warnings=warnings)
     if failure is None and write_error is None and postprocess:
         beat[HB_PHASE] = _PHASE_CODE["postprocess"]
-        post = _postprocess(run_dir, series, system, emit)
+        post = _postprocess(run_dir, series, system, emit, plots=postprocess != "metrics")
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
@@ -385,19 +404,21 @@ def _sha_or_none(recording, path):
         return None
 
 
-def _postprocess(run_dir, series, system, emit) -> list:
+def _postprocess(run_dir, series, system, emit, plots=True) -> list:
     """Call the results hooks -- metrics.compute_and_write, plots.make_plots,
-    report.write_report -- if those modules exist, with a ``progress:`` line per phase (and per
-    figure). Returns error messages (a failing hook never fails the run)."""
+    report.write_report (the last two only with ``plots``) -- if those modules exist, with a
+    ``progress:`` line per phase (and per figure). Returns error messages (a failing hook never
+    fails the run)."""
     import importlib
     import importlib.util
     import inspect
 
     errors = []
     t0 = time.perf_counter()
-    for mod, fn, what in (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
-                          ("pppauv_cosim.results.plots", "make_plots", "figures"),
-                          ("pppauv_cosim.results.report", "write_report", "report.html")):
+    hooks = (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
+             ("pppauv_cosim.results.plots", "make_plots", "figures"),
+             ("pppauv_cosim.results.report", "write_report", "report.html"))
+    for mod, fn, what in hooks if plots else hooks[:1]:
         try:
             if importlib.util.find_spec(mod) is None:
                 continue

@@ -43,8 +43,10 @@ def extracted_dir(fmu) -> str:
         _EXTRACT_ROOT.append(private_dir(EXTRACT_PREFIX))
     d = os.path.join(_EXTRACT_ROOT[0], f"{fmu.model_identifier}-{fmu.sha256[:16]}")
     if not os.path.isdir(d):
-        plat = fmpy.platform          # the members are checked again (the file may have changed)
-        safe_extract(fmu.path, d, members=lambda n: runtime_member(n, plat))
+        # the members are checked again (the file may have changed); FMI 2.0 and FMI 3.0
+        # binaries folders (linux64, x86_64-linux)
+        plats = (fmpy.platform, fmpy.platform_tuple)
+        safe_extract(fmu.path, d, members=lambda n: any(runtime_member(n, p) for p in plats))
     _EXTRACTED[fmu.sha256] = d
     return d
 
@@ -99,13 +101,17 @@ def check_status(slot, func, status, t):
     instance, the call and the time (fmu_messages.log; the first ones of each call)."""
     if status > 1:
         raise _StepFail(slot, func, status, t)
+    fmi3 = getattr(slot.fmu, "fmi_version", 2) == 3
+    if fmi3:
+        from .fmu_slaves import call_name
+        func = call_name(slot.fmu, func)
     w = slot.fmi_warnings
     n = w.get(func, 0) + 1
     w[func] = n
     if n == 1:
         slot.first_warning.setdefault(func, t)
     if n <= WARNINGS_LOGGED:
-        line = (f"[WARNING] {func} returned fmi2Warning at t = {t!r}" +
+        line = (f"[WARNING] {func} returned {'fmi3' if fmi3 else 'fmi2'}Warning at t = {t!r}" +
                 (" (later ones are only counted)" if n == WARNINGS_LOGGED else ""))
         slot.log.append(line)
         if _ACTIVE and _ACTIVE[-1].message_sink is not None:
@@ -122,6 +128,7 @@ def watch_fmpy_calls(fmu, slot, now) -> None:
     > fmi2Warning and ignores a warning."""
     import ctypes
 
+    fmu = getattr(fmu, "fmu3", fmu)     # an FMI 3.0 slave: fmpy's FMU3Slave inside the adapter
     orig = fmu._call
     funcs = fmu._functions
 
@@ -148,8 +155,11 @@ def warning_summary(slots) -> tuple:
 
 
 class _NonFinite(Exception):
-    def __init__(self, slot, var, value, t):
-        self.slot, self.var, self.value, self.t = slot, var, value, t
+    """A non-finite Real ``var`` of ``slot`` at ``t``: an output read, or an ``input`` about to
+    be set (a connection's gain/offset or a scenario event made it overflow)."""
+
+    def __init__(self, slot, var, value, t, what="output"):
+        self.slot, self.var, self.value, self.t, self.what = slot, var, value, t, what
 
 
 def timeout_failure(limit, t):
@@ -191,12 +201,15 @@ class Slot:
         self._out = {"R": [], "I": [], "B": []}
         self._out_names = {"R": [], "I": [], "B": []}
         self._in = {"R": [], "I": [], "B": []}
+        self._in_names = {"R": [], "I": [], "B": []}
         self.links = []          # feedthrough links: (dst_buf, c, d, src_buf, a, b, gains, offsets)
         self.snap_links = []     # snapshot links (read at the start of the macro step)
         self.outs = []           # (fn, vr_arr, n, buf, kind)
         self.ins = []            # (fn, vr_arr, n, buf)
         self.rbuf = None         # Real output buffer (for the finite check)
         self.rnames = []
+        self.ribuf = None        # Real input buffer (checked before every set)
+        self.rinames = []
         self.out_bufs = {}
         self.in_bufs = {}
         self.do_step = None
@@ -209,8 +222,9 @@ class Slot:
         self._out_names[kind].append(name)
         return len(self._out[kind]) - 1
 
-    def add_in(self, kind, vr) -> int:
+    def add_in(self, kind, vr, name=None) -> int:
         self._in[kind].append(vr)
+        self._in_names[kind].append(name if name is not None else f"vr {vr}")
         return len(self._in[kind]) - 1
 
     def finalize(self, fmu):
@@ -238,6 +252,9 @@ class Slot:
         if self._out["R"]:
             self.rbuf = self.out_bufs["R"]
             self.rnames = list(self._out_names["R"])
+        if self._in["R"]:
+            self.ribuf = self.in_bufs["R"]
+            self.rinames = list(self._in_names["R"])
         # resolve link buffers now that every slot has buffers (done by the master)
 
     def make_getter(self, vars_):
