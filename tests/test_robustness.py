@@ -5,7 +5,16 @@
   tag), also through a symlink; anything else is refused naming what was found, and no lock file
   is left in a refused folder;
 * an FMU that forks a child (in its process group, its own group, or a session of its own) does
-  not keep the command waiting or the folder locked: every descendant ends with the run."""
+  not keep the command waiting or the folder locked: every descendant ends with the run;
+* signals: kill -9 of the command while an FMU hangs, SIGTERM right after the first write,
+  SIGHUP, and what a run killed with all its processes leaves (settled at the next start);
+* output nobody reads does not disable the watchdog; FMU stdout/stderr, FMU messages and
+  status.json are bounded; the memory limit;
+* wrong data: duplicate variable names, a truncated binary, inputs that overflow;
+* the small ones: real_time, PPPAUV_* values, MAX_TOML_DEPTH = 0, .ssp labels, pacing waits,
+  printf arguments of FMU messages.
+
+The misbehaving FMU is tests/fmus/native_hostile.c (tests/hostile_util.py)."""
 from __future__ import annotations
 
 import contextlib
