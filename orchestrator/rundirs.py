@@ -142,12 +142,12 @@ def plot_main(argv) -> int:
             print(f"error: {run.dir}: no figure {bad[0]!r} for this run; known: "
                   f"{', '.join(names)}", file=sys.stderr)
             return EXIT_SETUP
-    settings = {}
+    settings = {"plots.enabled": True}          # also for a run made with --no-plots
     if args.figures and any(f.startswith(("errors_", "control_", "disturbance_"))
                             for f in args.figures):
-        settings = {"plots.detail_followers": len(run.system.vehicles),
-                    "plots.max_vehicles": len(run.system.vehicles)}
-    written = plots.make_plots(run.dir, run.series, run.system, settings or None,
+        settings.update({"plots.detail_followers": len(run.system.vehicles),
+                         "plots.max_vehicles": len(run.system.vehicles)})
+    written = plots.make_plots(run.dir, run.series, run.system, settings,
                                only=args.figures or None, progress=say,
                                rows=run.metrics.get("rows"))
     report.write_report(run.dir)

@@ -154,6 +154,9 @@ def test_no_plots_keeps_metrics_and_report(tmp_path, fmus):
     assert (out / "metrics.csv").stat().st_size > 0 and (out / "report.html").is_file()
     assert not list(out.glob("*.png"))
     assert "no figures" in (out / "report.html").read_text()
+    assert (out / "envelope.npz").is_file()           # `plot` draws the bands later
+    assert main(["plot", str(out), "control_leader", "-q"]) == 0
+    assert (out / "control_leader.png").stat().st_size > 2000
 
 
 def test_comparison_kind_gets_comparison_figures_only():

@@ -133,7 +133,10 @@ def split_time_axis(ax, t0, t1, zoom, share=0.4):
     rest = MaxNLocator(nbins=4).tick_values(tz, t1)
     ticks = sorted({float(x) for x in first if t0 <= x <= tz} |
                    {float(x) for x in rest if tz + 0.15 * (t1 - tz) <= x <= t1})
+    if t1 - ticks[-1] > 0.15 * (t1 - tz):
+        ticks.append(float(f"{t1:.4g}"))
     ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.set_xlim(t0, t1)             # the margins of autoscaling would be stretched too
     ax.axvline(tz, color="0.6", lw=0.7, ls=(0, (1, 3)), gid="zoom_edge")
     return True
 
@@ -165,13 +168,29 @@ def _dec(t, y, n):
     return decimate(t, y, n)
 
 
+_SUP = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _decade(x, pos=None):
+    """A decade tick as plain text, 10⁻³ (matplotlib's default parses it as mathtext, which
+    costs a millisecond or more per label)."""
+    if not (x > 0 and math.isfinite(x)):
+        return ""
+    k = math.log10(x)
+    if abs(k - round(k)) > 1e-9:
+        return f"{x:g}"
+    return "10" + str(int(round(k))).translate(_SUP)
+
+
 def _log_axis(ax):
-    """Log y axis with decade ticks only (minor log ticks cost most of a figure's drawing time)."""
-    from matplotlib.ticker import LogLocator, NullLocator
+    """Log y axis with decade ticks only (minor log ticks cost most of a figure's drawing time),
+    labelled in plain text."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 
     ax.set_yscale("log")
     ax.yaxis.set_major_locator(LogLocator(base=10.0, numticks=6))
     ax.yaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_major_formatter(FuncFormatter(_decade))
 
 
 def has_envelope(info) -> bool:

@@ -662,17 +662,17 @@ def make_plots(run_dir, series, system, settings=None, *, only=None, progress=No
     except Exception as exc:   # never fail the run because of a plot
         log.warning("plots: skipped (%s: %s)", type(exc).__name__, exc)
         return written
-    if not get_param("plots", "enabled", settings=ctx.settings):
-        return written
-    if ctx.t.size < 2:
-        log.warning("plots: fewer than two samples; no figures")
-        return written
-    try:
+    try:        # envelope.npz also without figures: `pppauv-cosim plot` draws them later
         from . import envelope as E
 
         ctx.envelope = envelope if envelope is not None else E.for_run(system, ctx.run_dir)
     except Exception as exc:
         log.warning("plots: no full-rate min/max bands (%s: %s)", type(exc).__name__, exc)
+    if not get_param("plots", "enabled", settings=ctx.settings):
+        return written
+    if ctx.t.size < 2:
+        log.warning("plots: fewer than two samples; no figures")
+        return written
     if rows is None:
         rows = _metrics_rows(ctx.run_dir)
     try:
