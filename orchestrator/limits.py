@@ -27,7 +27,12 @@ LIMITS: dict[str, tuple[int, str, str]] = {
     "MAX_COMPRESSION_RATIO": (200, "x", "uncompressed/compressed size of one archive member "
                                         "(members above 1 MiB)"),
     "MAX_FMU_LOG_BYTES": (16 << 20, "bytes", "fmu_messages.log of one run (then a truncation note)"),
+    "MAX_FMU_OUTPUT_BYTES": (16 << 20, "bytes", "fmu_output.log: what the FMUs write to stdout "
+                                                "and stderr in a worker (then a truncation note)"),
+    "MAX_MESSAGE_CHARS": (4000, "characters", "one FMU log message as kept (fmu_messages.log, "
+                                              "status.json; then a note)"),
     "MAX_METADATA_BYTES": (8 << 20, "bytes", "metadata.json (bigger fields are summarized)"),
+    "MAX_STATUS_BYTES": (1 << 20, "bytes", "status.json (longer fields are cut, with a note)"),
     "MAX_WARNINGS_SHOWN": (20, "lines", "setup warnings printed (then a count)"),
 }
 
@@ -38,18 +43,58 @@ def env_name(name: str) -> str:
     return ENV_PREFIX + name
 
 
+#: the largest value a limit may be set to (beyond it sizes overflow the C types they meet)
+MAX_VALUE = 1 << 62
+
+
+def _parse(raw: str):
+    """The integer of an environment value, or None if it is not one in 0 .. MAX_VALUE."""
+    text = raw.strip().replace("_", "")
+    if not text.isdigit() or len(text) > 20:
+        return None
+    value = int(text)
+    return value if value <= MAX_VALUE else None
+
+
 def get(name: str) -> int:
-    """The limit in force: ``$PPPAUV_<name>`` if set to an integer >= 0, else the default.
-    0 = unlimited (callers test ``if lim and size > lim``)."""
+    """The limit in force: ``$PPPAUV_<name>`` if set to an integer 0 .. MAX_VALUE, else the
+    default (:func:`check_environment` refuses anything else up front). 0 = unlimited (callers
+    test ``if lim and size > lim``)."""
     default = LIMITS[name][0]
     raw = os.environ.get(env_name(name))
     if raw is None or not raw.strip():
         return default
-    try:
-        value = int(raw.strip().replace("_", ""))
-    except ValueError:
-        return default
-    return value if value >= 0 else default
+    value = _parse(raw)
+    return default if value is None else value
+
+
+#: other environment variables with a number: name -> what it must be
+NUMBERS = {"PPPAUV_PROGRESS_SECONDS": "a number of seconds >= 0"}
+
+
+def check_environment(environ=None) -> list:
+    """``[(variable, one-line problem), ...]`` for every ``PPPAUV_*`` limit or number that is set
+    to something it cannot be (garbage, negative, too large)."""
+    import math
+
+    env = os.environ if environ is None else environ
+    out = []
+    for name in LIMITS:
+        raw = env.get(env_name(name))
+        if raw is not None and raw.strip() and _parse(raw) is None:
+            out.append((env_name(name), f"'{raw[:40]}' is not an integer from 0 (no limit) to "
+                                        f"{MAX_VALUE} ({LIMITS[name][1]})"))
+    for var, what in NUMBERS.items():
+        raw = env.get(var)
+        if raw is None or not raw.strip():
+            continue
+        try:
+            ok = math.isfinite(float(raw)) and float(raw) >= 0
+        except ValueError:
+            ok = False
+        if not ok:
+            out.append((var, f"'{raw[:40]}' is not {what}"))
+    return out
 
 
 def describe(name: str) -> str:
@@ -101,3 +146,11 @@ def table_markdown() -> str:
             f"{default} {unit}"
         rows.append(f"| `{name}` | {shown} | `{env_name(name)}` | {what} |")
     return "\n".join(rows)
+
+
+def cut(text: str, name: str = "MAX_MESSAGE_CHARS") -> str:
+    """``text`` within the limit ``name`` (characters), else its start and a note."""
+    n = get(name)
+    if not n or len(text) <= n or " [... cut: " in text[n - 64:n + 64]:    # (cut already)
+        return text
+    return (f"{text[:n]} [... cut: {len(text)} characters in all; {describe(name)}]")

@@ -27,6 +27,8 @@ _PHASE_CODE = {p: i for i, p in enumerate(PHASES)}
 #: coarse phase of a fine one (status.json ``phase``)
 PHASE_GROUP = {p: ("instantiate" if 2 <= i <= 5 else "initialization" if 6 <= i <= 9 else p)
                for i, p in enumerate(PHASES)}
+#: HB_INST while the master waits for the clock (simulation.real_time): no FMU is being called
+INST_PACING = -2
 #: stop requests (HB_STOP): a signal of this process, the supervisor's interrupt / run timeout
 STOP_SIGNAL, STOP_INTERRUPT, STOP_TIMEOUT = 1, 2, 3
 
@@ -39,12 +41,17 @@ def new_heartbeat(buffer=None):
     return hb
 
 
+#: the signals that stop a run cleanly (a terminal's hangup like a kill)
+STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, n))
+
+
 class SignalScope:
     """A context that routes ``signals`` to :meth:`_handler` while it is open (main thread only:
     elsewhere, or where a signal cannot be caught, nothing changes) and puts the previous
     handlers back on exit. The master's stop request and the supervisor's counter subclass it."""
 
-    def __init__(self, signals=(signal.SIGINT, signal.SIGTERM)):
+    def __init__(self, signals=STOP_SIGNALS):
         self._signals = tuple(signals)
         self._old = {}
 

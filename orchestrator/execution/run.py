@@ -17,7 +17,7 @@ from ..setup.scenario import Scenario, load_scenario
 from ..setup.system import System, build_system
 from .result import RunResult, failure_fields
 
-from .heartbeat import HB_PHASE, _PHASE_CODE, new_heartbeat
+from .heartbeat import HB_PHASE, STOP_SIGNALS, _PHASE_CODE, new_heartbeat
 from .master import Master, _Interrupt, _PythonWarningsToLog
 from . import derivatives
 from .observers import ProgressBar, TextProgress
@@ -116,6 +116,12 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
 
 def setup(source, overrides=None, log=None) -> System:
     """Load and check a scenario (no FMU is instantiated)."""
+    from ..errors import ScenarioError
+    from ..limits import check_environment
+
+    for var, why in check_environment()[:1]:
+        raise ScenarioError(why, file=f"environment variable {var}", hint="unset it or fix the "
+                            "value")
     sc = source if isinstance(source, Scenario) else load_scenario(source, overrides)
     return build_system(sc, log=log)
 
@@ -124,19 +130,36 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
                postprocess=True, progress=None, argv=None, isolate=False) -> RunResult:
     """Run a checked system; record into a new run folder. See :func:`run_scenario`.
 
+    ``postprocess``: True = the online metrics, metrics files and plots; "metrics" = without
+    the plots; False = neither.
+
     ``isolate=True``: run the FMUs in a worker process supervised by this one
     (:mod:`pppauv_cosim.execution.supervisor`): a crashing, hanging or self-killing FMU cannot take this
     process down, ``simulation.step_timeout`` / ``timeout`` stop a hung call, and ``status.json``
     names the block, the time and how it failed. ``False``: everything in this process."""
+    emit = log or (lambda msg: None)
+    # the stop signals are caught from before the first write into the run folder: one that
+    # arrives before the run proper starts stops it at its first step (status interrupted)
+    beat = new_heartbeat()
+    with _Interrupt(beat) as early:
+        return _run_system(system, out_dir, overwrite, emit, quiet=quiet, postprocess=postprocess,
+                           progress=progress, argv=argv, isolate=isolate, early=early)
+
+
+def _run_system(system, out_dir, overwrite, emit, *, quiet, postprocess, progress, argv, isolate,
+                early):
     from ..results import recording, runfolder
 
-    emit = log or (lambda msg: None)
     sc = system.scenario
+    if out_dir is None:         # runs that died without a final status: settled first
+        runfolder.settle_dead(sc.outputs["directory"])
+    else:
+        runfolder.settle_if_dead(out_dir)
     run_dir = recording.make_run_dir(sc.outputs["directory"], sc.stem, out=out_dir,
                                      overwrite=overwrite)
     try:
         return _run_in(system, run_dir, emit, quiet=quiet, postprocess=postprocess,
-                       progress=progress, argv=argv, isolate=isolate)
+                       progress=progress, argv=argv, isolate=isolate, early=early)
     except OSError as exc:      # a write error outside the run proper (e.g. extracting the FMUs)
         msg = runfolder.describe_write_error(exc, "the run's files")
         runfolder.finalize(run_dir, "error", msg, kind="write_error",
@@ -154,7 +177,7 @@ def run_system(system: System, out_dir=None, overwrite=False, quiet=True, log=No
         runfolder.finish(run_dir)
 
 
-def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolate):
+def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolate, early):
     from ..results import recording, runfolder
 
     runfolder.reserve(run_dir)
@@ -185,10 +208,10 @@ def _run_in(system, run_dir, emit, *, quiet, postprocess, progress, argv, isolat
     if use_worker:
         return supervisor.run_supervised(system, run_dir, meta, execute=execute, emit=emit,
                                          postprocess=postprocess, show_bar=show_bar,
-                                         show_text=show_text)
+                                         show_text=show_text, early=early.flag)
     observers = [ProgressBar()] if show_bar else [TextProgress()] if show_text else []
     return execute(system, run_dir, meta, emit=emit, postprocess=postprocess,
-                   observers=observers)
+                   observers=observers, beat=early.flag)
 
 
 def write_metadata(run_dir, meta: dict) -> None:
@@ -228,7 +251,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     rename the time series, write status.json, then terminate/free the instances, then the
     metrics/plots hooks (status.json updated with their errors). ``beat``: the heartbeat array
     (shared with a supervisor); ``flush_seconds``: see TimeseriesRecorder; ``signals``: those
-    turned into a clean stop (default SIGINT and SIGTERM)."""
+    turned into a clean stop (default SIGINT, SIGTERM and SIGHUP)."""
     from ..results import recording, runfolder
     from .messagelog import MessageLog
     from .slots import warning_summary
@@ -258,7 +281,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
     write_error = None
     warnings = list(system.warnings)
     wall0 = time.perf_counter()
-    sig = (signal.SIGINT, signal.SIGTERM) if signals is None else signals
+    sig = STOP_SIGNALS if signals is None else signals
     with _Interrupt(beat, signals=sig) as intr, _PythonWarningsToLog(sink) as pyw:
         try:
             try:
@@ -342,7 +365,7 @@ def execute(system: System, run_dir: Path, meta: dict, *, emit=None, postprocess
                        warnings=warnings)
     if failure is None and write_error is None and postprocess:
         beat[HB_PHASE] = _PHASE_CODE["postprocess"]
-        post = _postprocess(run_dir, series, system, emit)
+        post = _postprocess(run_dir, series, system, emit, plots=postprocess != "metrics")
         if post:
             status["postprocess_errors"] = post
             result.warnings.extend(post)
@@ -381,19 +404,21 @@ def _sha_or_none(recording, path):
         return None
 
 
-def _postprocess(run_dir, series, system, emit) -> list:
+def _postprocess(run_dir, series, system, emit, plots=True) -> list:
     """Call the results hooks -- metrics.compute_and_write, plots.make_plots,
-    report.write_report -- if those modules exist, with a ``progress:`` line per phase (and per
-    figure). Returns error messages (a failing hook never fails the run)."""
+    report.write_report (the last two only with ``plots``) -- if those modules exist, with a
+    ``progress:`` line per phase (and per figure). Returns error messages (a failing hook never
+    fails the run)."""
     import importlib
     import importlib.util
     import inspect
 
     errors = []
     t0 = time.perf_counter()
-    for mod, fn, what in (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
-                          ("pppauv_cosim.results.plots", "make_plots", "figures"),
-                          ("pppauv_cosim.results.report", "write_report", "report.html")):
+    hooks = (("pppauv_cosim.results.metrics", "compute_and_write", "metrics"),
+             ("pppauv_cosim.results.plots", "make_plots", "figures"),
+             ("pppauv_cosim.results.report", "write_report", "report.html"))
+    for mod, fn, what in hooks if plots else hooks[:1]:
         try:
             if importlib.util.find_spec(mod) is None:
                 continue

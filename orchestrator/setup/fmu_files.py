@@ -1,7 +1,11 @@
 """Setup: reading FMU files -- what an FMU declares (:class:`Variable`, :class:`FmuInfo`), its
 archive checked (setup.archives) and its modelDescription parsed with fmpy, the platform binary
 checked for this machine (ELF/Mach-O/PE architecture), and the ``builtin:`` FMUs located or built
-(fmus.build). :mod:`.system` builds the checked system structure from these.
+(fmus.build). FMI 2.0 and FMI 3.0 Co-Simulation FMUs are read; an FMI 3.0 variable's type is named
+as the FMI 2.0 type the master handles it as (Float64 -> Real, Int32 -> Integer; Boolean, String
+as they are); the other FMI 3.0 types keep their names (an enumeration: ``Enumeration (Int64)``),
+which :mod:`.system` refuses to connect or set. :mod:`.system` builds the checked system
+structure from these.
 
 May import: errors, limits, setup.archives, setup.scenario (types), fmus (lazily); fmpy.
 """
@@ -11,6 +15,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS
 
 from .. import limits
 from . import archives
@@ -48,9 +54,16 @@ class FmuInfo:
     fmi_version: str
     generation_tool: str | None
     variables: dict        # name -> Variable (modelDescription order)
-    no_feedthrough: set    # output names declared with dependencies=""
+    no_feedthrough: set    # output names declared with dependencies="" (not of a sampled block)
     model_description: Any = field(repr=False, default=None)
     validation_warning: str | None = None
+    #: String parameter -> its allowed values (the pppauv-cosim VendorAnnotation's Choice table)
+    choices: dict = field(default_factory=dict)
+    #: the block's outputs after doStep(t, h) are computed from its inputs at t (annotation)
+    sampled: bool = False
+    #: unit name -> (SI base-unit exponents kg m s A K mol cd rad, factor, offset) of the
+    #: modelDescription's UnitDefinitions (units without a BaseUnit are left out)
+    base_units: dict = field(default_factory=dict)
 
     def outputs(self):
         return [v for v in self.variables.values() if v.causality == "output"]
@@ -62,10 +75,45 @@ class FmuInfo:
 
 
 
-def _fmpy_platform():
+#: the VendorAnnotations tool entry of the built-in FMUs (fmu_src/models/pppauv_fmu_base.py)
+ANNOTATION_TOOL = "pppauv-cosim"
+
+
+def _annotation(xml: bytes) -> tuple[dict, bool]:
+    """(choices, sampled) of the pppauv-cosim VendorAnnotation ({} and False without one); in an
+    FMI 3.0 modelDescription the ``<Annotations><Annotation type="pppauv-cosim">``."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError:
+        return {}, False
+    tools = [(t.get("name"), t) for t in root.findall("VendorAnnotations/Tool")]
+    tools += [(a.get("type"), a) for a in root.findall("Annotations/Annotation")]
+    for tool_name, tool in tools:
+        if tool_name != ANNOTATION_TOOL:
+            continue
+        block = tool.find("Block")
+        if block is None:
+            break
+        choices = {c.get("variable"): tuple(c.get("values", "").split())
+                   for c in block.findall("Choice") if c.get("variable")}
+        return choices, block.get("sampled") == "true"
+    return {}, False
+
+
+def _fmpy_platform(fmi_version: str = "2.0"):
+    """(binaries folder, library suffix) of this machine: ``linux64`` (FMI 2.0) or
+    ``x86_64-linux`` (FMI 3.0)."""
     import fmpy
 
-    return fmpy.platform, fmpy.sharedLibraryExtension
+    plat = fmpy.platform_tuple if fmi_version.startswith("3") else fmpy.platform
+    return plat, fmpy.sharedLibraryExtension
+
+
+#: FMI 3.0 variable type -> the FMI 2.0 type the master handles it as (an FMI 3.0 enumeration is
+#: an Int64: not an FMI 2.0 Integer)
+FMI3_TYPES = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Enumeration (Int64)"}
 
 
 def _parse_start(v, type_: str):
@@ -121,7 +169,7 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{shown} is not a regular file", "give the path of a .fmu file")
     if not is_zip:
         raise err(f"{shown} is not an FMU (not a zip archive)",
-                  "give a .fmu file exported by an FMI 2.0 tool")
+                  "give a .fmu file exported by an FMI 2.0 or FMI 3.0 tool")
     try:
         with zipfile.ZipFile(path) as zf:
             try:
@@ -139,9 +187,10 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                           f"({limits.describe('MAX_MODEL_DESCRIPTION_BYTES')})",
                           "check the FMU, or raise the limit if it is really that big")
             xml = zf.read("modelDescription.xml")
-            heads = {}
+            heads, sizes = {}, {}
             for n in names:     # the first bytes of every binary (checked below)
                 if n.startswith("binaries/") and not n.endswith("/"):
+                    sizes[n] = zf.getinfo(n).file_size
                     with zf.open(n) as fh:
                         heads[n] = fh.read(4096)
     except ScenarioError:
@@ -154,10 +203,10 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
     import re
 
     m = re.search(rb'fmiVersion\s*=\s*["\']([^"\']*)["\']', xml[:4096])
-    if m and not m.group(1).decode("ascii", "replace").startswith("2."):
+    if m and not m.group(1).decode("ascii", "replace").startswith(("2.", "3.")):
         ver = m.group(1).decode("ascii", "replace")[:20]
-        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+        raise err(f"{shown} is an FMI {ver} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     warn = None
     try:
         st = path.stat()
@@ -182,14 +231,14 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
             if len(_MD_CACHE) >= 64:
                 _MD_CACHE.clear()
             _MD_CACHE[ckey] = (md, warn)
-    if md.fmiVersion != "2.0":
-        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0",
-                  "export it as FMI 2.0 Co-Simulation")
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise err(f"{shown} is an FMI {md.fmiVersion} FMU; pppauv-cosim runs FMI 2.0 and FMI 3.0",
+                  "export it as FMI 2.0 or FMI 3.0 Co-Simulation")
     if md.coSimulation is None:
         raise err(f"{shown} has no CoSimulation interface (Model Exchange only)",
-                  "export it as FMI 2.0 Co-Simulation")
+                  f"export it as FMI {md.fmiVersion} Co-Simulation")
     mid = md.coSimulation.modelIdentifier
-    plat, ext = _fmpy_platform()
+    plat, ext = _fmpy_platform(md.fmiVersion)
     binary = f"binaries/{plat}/{mid}{ext}"
     if binary not in names:
         have = sorted({n.split("/")[1] for n in names
@@ -200,13 +249,18 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                   f"{have_txt})",
                   "compile it for " + plat + (" (it ships sources: fmpy compile)" if srcs else
                                               " or use an FMU built for this platform"))
-    problem = _binary_problem(heads.get(binary, b""), plat)
+    problem = _binary_problem(heads.get(binary, b""), _fmpy_platform()[0], size=sizes.get(binary))
     if problem:
         raise err(f"{shown}: {binary} is not a shared library for {plat} ({problem})",
                   "re-export the FMU for this platform")
     variables = {}
     for v in md.modelVariables:
-        t = v.type
+        if v.name in variables:
+            raise err(f"{shown}: modelDescription.xml declares the variable '{v.name[:200]}' "
+                      f"twice (value references {variables[v.name].vr} and "
+                      f"{v.valueReference})", "variable names must be unique (FMI 2.0); fix or "
+                      "re-export the FMU")
+        t = FMI3_TYPES.get(v.type, v.type) if md.fmiVersion == "3.0" else v.type
         dt = v.declaredType
         unit = getattr(v, "unit", None) or (getattr(dt, "unit", None) if dt is not None else None)
         vmin = _num(v.min if v.min is not None else (getattr(dt, "min", None) if dt else None))
@@ -219,15 +273,26 @@ def read_fmu(key: str, spec: str, path: Path, builtin: str | None, err) -> FmuIn
                                      variability=v.variability or "continuous",
                                      initial=v.initial, unit=unit, start=_parse_start(v, t),
                                      min=vmin, max=vmax, description=v.description, items=items)
+    choices, sampled = _annotation(xml)
     no_ft = set()
     for o in md.outputs or []:
-        if o.dependencies is not None and len(o.dependencies) == 0:
+        # a sampled block's outputs do not change without a doStep either, but after doStep(t, h)
+        # they are the values computed from the inputs at t: the master passes them on in the
+        # same macro step (the controller -> plant link of a Gauss-Seidel step)
+        if o.dependencies is not None and len(o.dependencies) == 0 and not sampled:
             no_ft.add(o.variable.name)
+    base_units = {}
+    for u in md.unitDefinitions or []:
+        b = u.baseUnit
+        if u.name and b is not None:
+            base_units[u.name] = (tuple(int(getattr(b, k)) for k in BASE_SYMBOLS),
+                                  float(b.factor), float(b.offset))
     info = FmuInfo(key=key, spec=spec, path=path, builtin=builtin, sha256=sha256_file(path),
                    model_name=md.modelName, model_identifier=mid, guid=md.guid,
                    fmi_version=md.fmiVersion, generation_tool=md.generationTool,
                    variables=variables, no_feedthrough=no_ft, model_description=md,
-                   validation_warning=warn)
+                   validation_warning=warn, choices=choices, sampled=sampled,
+                   base_units=base_units)
     return info
 
 
@@ -253,11 +318,13 @@ def _machine() -> str:
     return platform.machine().lower()
 
 
-def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str | None:
+def _binary_problem(head: bytes, plat: str, machine: str | None = None,
+                    size: int | None = None) -> str | None:
     """Why ``head`` (the first bytes of the FMU's binary) cannot be this platform's shared
     library, or None. Cheap magic-number and architecture checks (ELF ``e_machine``, Mach-O
     ``cputype``, PE ``Machine``), no loading. ``machine``: ``platform.machine()`` (default: this
-    one); an unknown machine skips the architecture check."""
+    one); an unknown machine skips the architecture check. ``size``: the binary's size (an ELF
+    file whose program or section header table lies past its end is truncated)."""
     import struct
 
     want = _ARCH.get((machine or _machine()).lower())
@@ -276,7 +343,7 @@ def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str |
             if em != want[0]:
                 return (f"an ELF shared object for {_ELF_NAMES.get(em, f'e_machine {em}')}, "
                         f"this machine is {_ELF_NAMES.get(want[0], machine or _machine())}")
-        return None
+        return _elf_truncated(head, bits, order, size)
     if plat.startswith("darwin"):
         magics = {b"\xcf\xfa\xed\xfe": "<", b"\xce\xfa\xed\xfe": "<",
                   b"\xfe\xed\xfa\xcf": ">", b"\xfe\xed\xfa\xce": ">"}
@@ -306,6 +373,27 @@ def _binary_problem(head: bytes, plat: str, machine: str | None = None) -> str |
                     return (f"a Windows DLL for {_PE_NAMES.get(mach, f'Machine {mach:#x}')}, "
                             f"this machine is {_PE_NAMES.get(want[2], machine or _machine())}")
         return None
+    return None
+
+
+def _elf_truncated(head: bytes, bits, order: str, size) -> str | None:
+    """The ELF header's program and section header tables must end within the file."""
+    import struct
+
+    if size is None:
+        return None
+    if bits == 64 and len(head) >= 64:
+        phoff, shoff = struct.unpack(order + "QQ", head[32:48])
+        phent, phnum, shent, shnum = struct.unpack(order + "HHHH", head[54:62])
+    elif bits == 32 and len(head) >= 52:
+        phoff, shoff = struct.unpack(order + "II", head[28:36])
+        phent, phnum, shent, shnum = struct.unpack(order + "HHHH", head[42:50])
+    else:
+        return f"a truncated ELF file ({size} bytes)"
+    end = max(phoff + phent * phnum if phnum else 0, shoff + shent * shnum if shnum else 0)
+    if end > size:
+        return (f"a truncated ELF file: its headers reach byte {end}, the file has {size} "
+                "bytes")
     return None
 
 

@@ -24,7 +24,10 @@ Schema (every key optional unless marked; defaults in :data:`DEFAULTS`)::
                   nominal_from_plant, plant_scale (every vehicle),
                   controller = {...}, plant = {...}, reference = {...}, disturbance_params = {...},
                   plant_fmu, controller_fmu, reference_fmu, disturbance_fmu (names in [fmus];
-                  missing ones are added as the built-ins)
+                  missing ones are added as the built-ins), mode = "virtual" |
+                  "leader_state" (SPEC §13.1; link_fmu, follower_reference_fmu)
+    [formation.link]  period, latency, range_delay, sound_speed, loss, seed, first_send,
+                  quantize_position, quantize_angle, blend_time (leader_state mode)
     [outputs]     signals = ["glob over inst.var"], interval, format = "csv" | "parquet",
                   directory = "runs"
     [[events]]    time, target = "inst.var", action = override|bias|scale|ramp|reset, value,
@@ -55,6 +58,9 @@ from .specs import (BUILTIN_PREFIX, STATE_NAMES, ByNameSpec, ConnectionSpec,  # 
 # schema
 
 
+MAX_PACED_WALL = 1e9   # wall seconds a paced run may last (simulation.real_time)
+
+
 @dataclass(frozen=True)
 class Field:
     kind: str  # number | int | str | bool | str_list | int_list | table | params | ranges | number_or_list
@@ -77,6 +83,8 @@ SIMULATION = {
     "timeout": Field("number", 0.0, "wall-clock limit of the run [s], 0 = none"),
     "step_timeout": Field("number", 0.0, "wall-clock limit of one macro step (or one setup call "
                                          "of an instance) [s], 0 = none"),
+    "memory_limit": Field("number", None, "resident memory of the worker process [MiB], 0 = "
+                                          "none (default: half the machine's RAM)"),
     "real_time": Field("number", 0.0, "pace the run: simulated time advances at real_time x "
                                       "wall-clock time (0 = as fast as possible)"),
     "input_derivatives": Field("str", "auto", "first-order FMI input derivatives where the source "
@@ -136,6 +144,26 @@ FORMATION = {
     "controller_fmu": Field("str", "controller", "name in [fmus] of the controller FMU"),
     "reference_fmu": Field("str", "reference", "name in [fmus] of the reference FMU"),
     "disturbance_fmu": Field("str", "disturbance", "name in [fmus] of the disturbance FMU"),
+    "mode": Field("str", "virtual", "what a follower tracks: 'virtual' (an offset of the leader's "
+                  "reference, SPEC §2) or 'leader_state' (the leader's state over an acoustic "
+                  "link, SPEC §13.1)", ("virtual", "leader_state")),
+    "link": Field("table", None, "[formation.link]: the acoustic link of leader_state mode"),
+    "link_fmu": Field("str", "link", "name in [fmus] of the AcousticLink FMU (leader_state)"),
+    "follower_reference_fmu": Field("str", "follower_reference",
+                                    "name in [fmus] of the FollowerReference FMU (leader_state)"),
+}
+#: [formation.link] (SPEC §13.1, FMU-CONTRACT §7 defaults)
+LINK = {
+    "period": Field("number", 2.0, "broadcast period T [s] (>= simulation.step)"),
+    "latency": Field("number", 0.5, "latency L [s] (packet duration + processing)"),
+    "range_delay": Field("bool", True, "add range / sound_speed to the latency"),
+    "sound_speed": Field("number", 1500.0, "speed of sound [m/s]"),
+    "loss": Field("number", 0.2, "probability that a packet is lost, in [0, 1]"),
+    "seed": Field("int", 1, "seed of the loss draws (follower i: 1000*seed + i)"),
+    "first_send": Field("number", 0.0, "send time of the first packet [s]"),
+    "quantize_position": Field("number", 0.0, "position quantum [m] (0 = none)"),
+    "quantize_angle": Field("number", 0.0, "angle quantum [rad] (0 = none)"),
+    "blend_time": Field("number", 1.0, "blend T_b to a new packet [s], in [0, period]"),
 }
 OUTPUTS = {
     "signals": Field("str_list", ["*"], "glob patterns over 'instance.variable' "
@@ -156,6 +184,7 @@ DEFAULTS = {
     "connections": {k: f.default for k, f in CONNECTION.items()},
     "connect_by_name": {k: f.default for k, f in CONNECT_BY_NAME.items()},
     "formation": {k: f.default for k, f in FORMATION.items()},
+    "formation.link": {k: f.default for k, f in LINK.items()},
     "outputs": {k: f.default for k, f in OUTPUTS.items()},
 }
 
@@ -182,6 +211,7 @@ class SimulationSpec:
     real_time: float = 0.0          # pacing factor, 0 = none (execution.pacing)
     input_derivatives: str = "auto"
     master: str = "auto"
+    memory_limit: float | None = None   # MiB; None = half the RAM (execution.memory)
 
 
 @dataclass
@@ -218,7 +248,7 @@ class Scenario:
                            "algorithm": sim.algorithm, "output_interval": sim.output_interval,
                            "seed": sim.seed, "order": sim.order, "timeout": sim.timeout,
                            "step_timeout": sim.step_timeout, "n_steps": sim.n_steps,
-                           "master": sim.master},
+                           "master": sim.master, "memory_limit": sim.memory_limit},
             "fmus": dict(self.fmus),
             "instances": {n: {"fmu": i.fmu, "rate": i.rate, "parameters": dict(i.parameters),
                               "start": dict(i.start)} for n, i in self.instances.items()},
@@ -574,16 +604,18 @@ def load_scenario(source, overrides=None) -> Scenario:
     Raises :class:`ScenarioError` on every problem. An SSP package (``.ssp``, ``.ssd``) is read
     into the same dict form by :func:`pppauv_cosim.setup.ssp.scenario_dict_from_ssp`.
     """
+    ssp = None
     if not isinstance(source, dict) and str(source).lower().endswith((".ssp", ".ssd")):
         from .ssp import scenario_dict_from_ssp
+        ssp = str(source)          # errors name the package, not "<dict>"
         source = scenario_dict_from_ssp(source)
     if isinstance(source, dict):
         from . import bounds
 
-        bounds.check_depth(source, "<dict>")
+        label = ssp or "<dict>"
+        bounds.check_depth(source, label)
         data = copy.deepcopy(source)
         path = None
-        label = "<dict>"
         base_dir = Path.cwd()
         stem = "scenario"
         if isinstance(data.get("name"), str):   # dicts may name their run folders
@@ -653,10 +685,15 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
     instances: dict[str, InstanceSpec] = {}
     by_name: list[ByNameSpec] = []
     vehicles: list[VehicleSpec] = []
+    formation_conns: list[ConnectionSpec] = []
     formation = None
     if "formation" in data:
         formation = _validate_table(ctx, data["formation"], FORMATION, "formation")
-        instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed)
+        if formation["link"] is not None or formation["mode"] == "leader_state":
+            formation["link"] = _validate_table(ctx, formation["link"] or {}, LINK,
+                                                "formation.link")
+        instances, by_name, vehicles = _expand_formation(ctx, formation, fmus, simulation.seed,
+                                                         simulation.step, formation_conns)
 
     # --- instances (explicit tables override / extend the expanded ones)
     inst_raw = data.get("instances", {})
@@ -702,7 +739,7 @@ def _build(ctx, data, path, label, base_dir, stem, overrides, override_keys) -> 
                       "add [instances.NAME] tables or a [formation] section")
 
     # --- connections
-    conns = []
+    conns = list(formation_conns)
     conn_raw = data.get("connections", [])
     if not isinstance(conn_raw, list):
         raise ctx.err("connections", f"expected an array of tables, got {_tname(conn_raw)}",
@@ -824,12 +861,22 @@ def _check_simulation(ctx, sim, warnings) -> SimulationSpec:
         if sim[k] < 0:
             raise ctx.err(f"simulation.{k}", f"must be >= 0 (0 = none), got {sim[k]}",
                           f"write e.g. {k} = 60")
+    rt = sim["real_time"]
+    if rt > 0 and not (span / rt <= MAX_PACED_WALL):
+        raise ctx.err("simulation.real_time", f"{rt!r} paces stop - start = {span:.6g} s over "
+                      f"{span / rt:.3g} s of wall time (limit {MAX_PACED_WALL:.0e} s)",
+                      "use a factor near 1 (1 = real time, 0 = as fast as possible)")
+    ml = sim["memory_limit"]
+    if ml is not None and not (math.isfinite(ml) and 0 <= ml <= 1 << 40):
+        raise ctx.err("simulation.memory_limit", f"must be a number of MiB >= 0 (0 = none), got "
+                      f"{ml}", "write e.g. memory_limit = 4096")
     oi = sim["output_interval"]
     s = SimulationSpec(start=start, stop=stop, step=step, algorithm=sim["algorithm"],
                        output_interval=max(0.1, step) if oi is None else oi, seed=sim["seed"],
                        order=sim["order"], timeout=sim["timeout"], n_steps=n,
                        step_timeout=sim["step_timeout"], real_time=sim["real_time"],
-                       input_derivatives=sim["input_derivatives"], master=sim["master"])
+                       input_derivatives=sim["input_derivatives"], master=sim["master"],
+                       memory_limit=ml)
     _check_interval(ctx, s, "simulation.output_interval", warnings)
     return s
 
