@@ -212,3 +212,18 @@ def test_band_decimation_keeps_the_extremes():
     lo[12_345], hi[7_777] = -9.0, 5.0
     tt, ll, hh = P._band_decimate(t, lo, hi, 1000)
     assert tt.size <= 1001 and ll.min() == -9.0 and hh.max() == 5.0 and math.isfinite(tt[-1])
+
+
+def test_post_processing_reports_every_phase(tmp_path, fmus, capsys):
+    out = tmp_path / "pr"
+    assert main([str(NATIVE), "--stop", "3", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("progress: post-processing:")]
+    text = "\n".join(lines)
+    n = len(list(out.glob("*.png")))
+    assert "post-processing: metrics" in text and "post-processing: report.html" in text
+    assert sum(" figure " in ln for ln in lines) == n and f"figure {n}/{n}:" in text
+    assert lines[-1].startswith("progress: post-processing: done")
+    assert "warning: progress" not in err
+    assert main([str(NATIVE), "--stop", "3", "--out", str(out), "--overwrite", "-q"]) == 0
+    assert "progress:" not in capsys.readouterr().err
