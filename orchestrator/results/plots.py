@@ -730,14 +730,17 @@ def make_plots(run_dir, series, system, settings=None, *, only=None, progress=No
     workers = int(get_param("plots", "workers", settings=ctx.settings))
     t0 = time.perf_counter()
     report = _Progress(progress, len(jobs), t0)
-    if workers >= 2 and len(jobs) >= 4 and hasattr(os, "fork") and (os.cpu_count() or 1) >= 2:
-        paths = _run_forked(ctx, jobs, report)
-    else:
-        paths = []
-        for j in jobs:
-            p = _run_one(ctx, *j)
-            report.done(j[0], p is not None)
-            paths.append(p)
+    try:
+        if workers >= 2 and len(jobs) >= 4 and hasattr(os, "fork") and (os.cpu_count() or 1) >= 2:
+            paths = _run_forked(ctx, jobs, report)
+        else:
+            paths = []
+            for j in jobs:
+                p = _run_one(ctx, *j)
+                report.done(j[0], p is not None)
+                paths.append(p)
+    finally:
+        report.close()
     return written + [p for p in paths if p is not None]
 
 
@@ -749,18 +752,48 @@ def _metrics_rows(run_dir):
 
 
 class _Progress:
-    def __init__(self, fn, n, t0):
-        self.fn, self.n, self.t0, self.k = fn, n, t0, 0
+    """One line per finished figure; between two of them a line at least every
+    :data:`QUIET_SECONDS` (a ticker thread), so the post-processing is never silent for long."""
 
-    def done(self, name, ok):
-        self.k += 1
-        if self.fn is None:
-            return
+    QUIET_SECONDS = 1.5
+
+    def __init__(self, fn, n, t0):
+        import threading
+
+        self.fn, self.n, self.t0, self.k = fn, n, t0, 0
+        self.lock = threading.Lock()
+        self.last = time.perf_counter()
+        self.stop = threading.Event()
+        self.ticker = None
+        if fn is not None and n:
+            self.ticker = threading.Thread(target=self._tick, daemon=True, name="plots-progress")
+            self.ticker.start()
+
+    def _say(self, text):
         try:
-            self.fn(f"figure {self.k}/{self.n}: {name}" + ("" if ok else " (skipped)") +
-                    f" ({time.perf_counter() - self.t0:.1f} s)")
+            self.fn(text)
         except Exception:
             pass
+        self.last = time.perf_counter()
+
+    def _tick(self):
+        while not self.stop.wait(0.25):
+            with self.lock:
+                if time.perf_counter() - self.last >= self.QUIET_SECONDS:
+                    self._say(f"figures: {self.k}/{self.n} drawn "
+                              f"({time.perf_counter() - self.t0:.1f} s)")
+
+    def done(self, name, ok):
+        with self.lock:
+            self.k += 1
+            if self.fn is not None:
+                self._say(f"figure {self.k}/{self.n}: {name}" + ("" if ok else " (skipped)") +
+                          f" ({time.perf_counter() - self.t0:.1f} s)")
+
+    def close(self):
+        self.stop.set()
+        if self.ticker is not None:
+            self.ticker.join()
 
 
 def _cost(job) -> float:
@@ -777,9 +810,9 @@ def _cost(job) -> float:
 
 def _run_forked(ctx, jobs, report) -> list:
     """Draw ``jobs`` in this process and a forked child (half the drawing time each on two
-    cores; the child shares the series copy-on-write). The child reports each figure on a pipe;
-    if it dies, its figures are drawn here."""
-    import select
+    cores; the child shares the series copy-on-write). The child reports each figure on a pipe
+    (read by a thread: its figures are reported as they finish); if it dies, its figures are
+    drawn here."""
 
     # whole groups of one layout per process (a reused figure pays within a process), the
     # largest group first to the less loaded side; a group above half the total is split
@@ -821,18 +854,19 @@ def _run_forked(ctx, jobs, report) -> list:
         finally:
             os._exit(code)
     os.close(wfd)
-    got: dict = {}
-    buf = b""
+    import threading
 
-    def drain(block):
-        nonlocal buf
+    got: dict = {}
+
+    def reader():          # the child's figures, reported as they come
+        buf = b""
         while True:
-            r, _, _ = select.select([rfd], [], [], None if block else 0)
-            if not r:
-                return True
-            chunk = os.read(rfd, 65536)
+            try:
+                chunk = os.read(rfd, 65536)
+            except OSError:
+                return
             if not chunk:
-                return False
+                return
             buf += chunk
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
@@ -842,17 +876,17 @@ def _run_forked(ctx, jobs, report) -> list:
                 got[i] = Path(p) if p else None
                 report.done(jobs[i][0], p is not None)
 
+    th = threading.Thread(target=reader, daemon=True, name="plots-child")
+    th.start()
     results: dict = {}
     try:
         for i in mine:
             results[i] = _run_one(ctx, *jobs[i])
             report.done(jobs[i][0], results[i] is not None)
-            drain(False)
-        while drain(True):
-            pass
     finally:
-        os.close(rfd)
         _, status = os.waitpid(pid, 0)
+        th.join()
+        os.close(rfd)
     for i in theirs:
         if i in got:
             results[i] = got[i]

@@ -66,7 +66,8 @@ CSS = """
 body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1400px;color:#222}
 h1{font-size:1.5em;margin-bottom:.2em} h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px
 solid #ccc} table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
-td,th{border:1px solid #ccc;padding:2px 6px;text-align:right} th{background:#f2f2f2}
+td,th{border:1px solid #ccc;padding:2px 6px;text-align:right;white-space:nowrap}
+th{background:#f2f2f2}
 td.l,th.l{text-align:left} .ok{color:#060;font-weight:bold} .bad{color:#a00;font-weight:bold}
 figure{margin:1em 0} figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:.9em;color:#444} dl{font-size:.85em} dt{font-weight:bold}
