@@ -223,7 +223,10 @@ class _ForkedRun:
                 os.chdir(cwd)
                 import tempfile
 
+                from ..results import recording
+
                 tempfile.tempdir = None          # TMPDIR of this run
+                recording.FSYNC = False          # the record (sweep_run.json) is fsynced
                 code = run_one(request)
             except BaseException:
                 import traceback

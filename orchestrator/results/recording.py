@@ -24,7 +24,9 @@ Layout of ``runs/<scenario-stem>-<YYYYmmdd-HHMMSS>[-N]/`` (or ``--out DIR``):
   (:mod:`pppauv_cosim.results.runfolder`).
 
 JSON files are written atomically (temporary ``.NAME.PID.tmp`` + fsync + ``os.replace``): a
-reader sees the old or the new content, never a part.
+reader sees the old or the new content, never a part. :data:`FSYNC` false (a campaign's run
+process: the campaign's own record of the run is fsynced) keeps the atomic rename and leaves
+the flush to disk to the kernel.
 """
 from __future__ import annotations
 
@@ -49,6 +51,10 @@ PARQUET_NAME = "timeseries.parquet"
 
 # ----------------------------------------------------------------------------------------------
 # folder
+
+
+#: fsync the JSON files and the time series before their rename (see the module docstring)
+FSYNC = True
 
 
 def make_run_dir(directory, stem: str, out=None, overwrite: bool = False) -> Path:
@@ -186,7 +192,8 @@ def write_json_atomic(path: Path, obj) -> None:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text + "\n")
             fh.flush()
-            os.fsync(fh.fileno())
+            if FSYNC:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -316,7 +323,8 @@ class TimeseriesRecorder:
             self.closed = True
             raise
         try:
-            os.fsync(self._fh.fileno())
+            if FSYNC:
+                os.fsync(self._fh.fileno())
         except OSError:
             pass
         self._fh.close()
