@@ -7,7 +7,9 @@ Runs ``pppauv-cosim sweep scenarios/formation_monte_carlo.toml`` with the four n
 (``--set fmus.*="builtin:Native..."``, 120 s runs) into a fresh folder and prints: the campaign's
 throughput (summary.json ``throughput_runs_per_hour``: runs over the execution wall time), the
 floor (runs/hour if only the co-simulation ran: workers × 3600 s / the mean co-simulation wall
-time of a run, status.json ``wall_time``), their ratio, and the target (≥ 25 000 runs/hour).
+time of a run, status.json ``wall_time``), their ratio, the target (≥ 25 000 runs/hour), the
+CPU time of the whole command (Dask cluster included) per run and the 1-minute load average
+(the machine may be shared: the CPU time and the ratio to the floor are the steadier numbers).
 ``--subprocess`` starts every run process as a fresh interpreter (``sweep.fork = false``)
 instead of a fork of the warm Dask worker, for comparison.
 """
@@ -15,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -37,7 +41,10 @@ def once(runs: int, workers: int, fork: bool, out: Path) -> dict:
         cmd += ["--set", f'fmus.{k}="builtin:{v}"']
     if not fork:
         cmd += ["--set", "sweep.fork=false"]
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)}: exit {r.returncode}: {r.stderr[-800:]}")
     summary = json.loads((out / "summary.json").read_text())
@@ -48,7 +55,8 @@ def once(runs: int, workers: int, fork: bool, out: Path) -> dict:
             walls.append(float(w))
     mean = sum(walls) / len(walls)
     return {"throughput": float(summary["throughput_runs_per_hour"]), "cosim_mean": mean,
-            "floor": workers * 3600.0 / mean, "ok": summary.get("status_counts", {})}
+            "floor": workers * 3600.0 / mean, "ok": summary.get("status_counts", {}),
+            "cpu_per_run": cpu / runs, "load": os.getloadavg()[0]}
 
 
 def main(argv=None) -> int:
@@ -63,7 +71,9 @@ def main(argv=None) -> int:
         for i in range(a.repeat):
             r = once(a.runs, a.workers, not a.subprocess, Path(tmp) / f"c{i}")
             print(f"  repeat {i + 1}: {r['throughput']:.0f} runs/hour (floor {r['floor']:.0f}, "
-                  f"co-simulation {r['cosim_mean']:.3f} s a run; {r['ok']})", flush=True)
+                  f"co-simulation {r['cosim_mean']:.3f} s a run; CPU of the whole command "
+                  f"{r['cpu_per_run']:.3f} s a run; load average {r['load']:.2f}; {r['ok']})",
+                  flush=True)
             best = r if best is None or r["throughput"] > best["throughput"] else best
     mode = "fresh interpreter per run" if a.subprocess else "forked from the warm worker"
     print(f"campaign ({a.runs} runs, {a.workers} workers, {mode}): {best['throughput']:.0f} "

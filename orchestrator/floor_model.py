@@ -161,15 +161,81 @@ def hold_rates(system, vehicle: str, samples: dict | None, tau_key: str = "tau")
         return None
     lim = plant_tau_limits(system, v.plant)
     tau = np.clip(samples[tau_key], -lim, lim)     # what the plant applies (its own clamp)
-    eta, nu, tau = samples["eta"].tolist(), samples["nu"].tolist(), tau.tolist()
-    ud, cur = samples["ud"].tolist(), samples["current"].tolist()
-    out = np.empty((len(eta), 5))
-    for i in range(len(eta)):
-        if any(x != x for x in tau[i]) or any(x != x for x in ud[i]):
-            out[i] = np.nan          # τ or U_d not recorded (not connected)
-            continue
-        out[i] = veh.held_input_rate(eta[i], nu[i], tau[i], ud[i], cur[i][0], cur[i][1])
+    cur = np.asarray(samples["current"], dtype=float)
+    out = held_input_rates(veh, samples["eta"], samples["nu"], tau, samples["ud"],
+                           cur[:, 0], cur[:, 1])
+    ud = np.asarray(samples["ud"], dtype=float)
+    out[np.isnan(tau).any(axis=1) | np.isnan(ud).any(axis=1)] = np.nan   # not recorded
     return out
+
+
+def held_input_rates(veh, eta, nu, tau, dist, cur_speed, cur_dir, dt=1e-3):
+    """``Vehicle.held_input_rate`` (fmu_src/pppmath/vehicle.py) at n states at once: the same
+    expressions on numpy columns (eta, nu, tau, dist: (n, 5); cur_speed, cur_dir: (n,)) ->
+    Ṁ (n, 5). Equal to the scalar form to rounding (tests/test_floor_model.py)."""
+    import numpy as np
+
+    eta, nu, tau, dist = (np.asarray(a, dtype=float).T for a in (eta, nu, tau, dist))
+    cs, cd = np.asarray(cur_speed, dtype=float), np.asarray(cur_dir, dtype=float)
+    p, m, Mi = veh.p, veh.m, np.asarray(veh.Minv, dtype=float)
+    WB = p.W - p.B
+    vn, ve = cs * np.cos(cd), cs * np.sin(cd)
+
+    def trig(e):
+        return np.cos(e[3]), np.sin(e[3]), np.cos(e[4]), np.sin(e[4])
+
+    def j_apply(e, n):
+        ct, st, cp, sp = trig(e)
+        u, v, w, q, r = n
+        return np.array([cp * ct * u - sp * v + cp * st * w, sp * ct * u + cp * v + sp * st * w,
+                         -st * u + ct * w, q, r / ct])
+
+    def jinv_apply(e, a):
+        ct, st, cp, sp = trig(e)
+        a1, a2, a3, a4, a5 = a
+        return np.array([cp * ct * a1 + sp * ct * a2 - st * a3, -sp * a1 + cp * a2,
+                         cp * st * a1 + sp * st * a2 + ct * a3, a4, ct * a5])
+
+    def jdot_nu(e, n):
+        ct, st, cp, sp = trig(e)
+        u, v, w, q, r = n
+        ox, oy, oz = -r * st / ct, q, r
+        cx, cy, cz = oy * w - oz * v, oz * u - ox * w, ox * v - oy * u
+        return np.array([cp * ct * cx - sp * cy + cp * st * cz,
+                         sp * ct * cx + cp * cy + sp * st * cz, -st * cx + ct * cz,
+                         np.zeros_like(q), q * r * st / (ct * ct)])
+
+    def derivatives(e, n, d):
+        ct, st, cp, sp = trig(e)
+        uc, vc, wc = cp * ct * vn + sp * ct * ve, -sp * vn + cp * ve, cp * st * vn + sp * st * ve
+        q, r = n[3], n[4]
+        ox, oy, oz = -r * st / ct, q, r
+        ucd, vcd, wcd = -(oy * wc - oz * vc), -(oz * uc - ox * wc), -(ox * vc - oy * uc)
+        u, v, w = n[0] - uc, n[1] - vc, n[2] - wc
+        F = np.array([
+            p.X_uu * u * np.abs(u) + (p.X_wq - m) * w * q + p.X_qq * q * q
+            + (p.X_vr + m) * v * r + p.X_rr * r * r - WB * st,
+            p.Y_vv * v * np.abs(v) + p.Y_rr * r * np.abs(r) + (p.Y_ur - m) * u * r
+            + p.Y_uv * u * v - m * p.z_G * q * r,
+            p.Z_ww * w * np.abs(w) + p.Z_qq * q * np.abs(q) + (p.Z_uq + m) * u * q
+            + p.Z_uw * u * w + m * p.z_G * q * q + WB * ct,
+            p.M_ww * w * np.abs(w) + p.M_qq * q * np.abs(q) + p.M_uq * u * q + p.M_uw * u * w
+            + m * p.z_G * (v * r - w * q) - (p.z_G * p.W - p.z_B * p.B) * st,
+            p.N_vv * v * np.abs(v) + p.N_rr * r * np.abs(r) + p.N_ur * u * r + p.N_uv * u * v])
+        nrd = Mi @ (tau + F)
+        nrd += np.array([ucd, vcd, wcd, np.zeros_like(q), np.zeros_like(q)])
+        if d is not None:
+            nrd += jinv_apply(e, d)
+        return j_apply(e, n), nrd
+
+    def applied_U(e, n):
+        _, nd = derivatives(e, n, None)
+        return j_apply(e, nd) + jdot_nu(e, n)
+
+    ed, nd = derivatives(eta, nu, dist)
+    ap = applied_U(eta + dt * ed, nu + dt * nd)
+    am = applied_U(eta - dt * ed, nu - dt * nd)
+    return ((ap - am) / (2.0 * dt)).T
 
 
 def _controller_params(inst):

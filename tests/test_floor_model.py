@@ -65,3 +65,28 @@ def test_explicit_observer_warn_policy_runs_setup():
                              "formation.controller.gamma_o=0.2",
                              'formation.controller.floor_policy="warn"'])
     assert any("chattering band" in w for w in sysm.warnings)
+
+
+def test_held_input_rates_equal_the_scalar_form():
+    """The τ-hold term at n states at once (numpy columns) is Vehicle.held_input_rate row by
+    row: with and without a current, with a disturbance, at pitch and yaw away from zero."""
+    import numpy as np
+
+    from pppauv_cosim.fmu_src.pppmath.vehicle import Vehicle
+
+    rng = np.random.default_rng(7)
+    n, veh = 120, Vehicle()
+    eta = rng.normal(size=(n, 5)) * [10, 10, 5, 0.3, 3]
+    nu = rng.normal(size=(n, 5)) * [1, 0.3, 0.3, 0.2, 0.2]
+    tau = rng.normal(size=(n, 5)) * [50, 50, 50, 20, 20]
+    ud = rng.normal(size=(n, 5)) * 0.5
+    ud[:30] = 0.0
+    speed = np.abs(rng.normal(size=n)) * 0.5
+    speed[::2] = 0.0
+    direction = rng.uniform(-3, 3, size=n)
+    got = F.held_input_rates(veh, eta, nu, tau, ud, speed, direction)
+    want = np.array([veh.held_input_rate(list(eta[i]), list(nu[i]), list(tau[i]), list(ud[i]),
+                                         speed[i], direction[i]) for i in range(n)])
+    assert got.shape == (n, 5)
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert np.abs(want).max() > 1.0          # the rates are not all trivially zero

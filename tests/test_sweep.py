@@ -159,6 +159,12 @@ def test_campaign_on_two_workers_failures_timeout_resume(tmp_path, chaos_fmu):
     assert st["status"] == "failed" and "timeout" in st["message"]
     assert (run_dirs[4] / "timeseries.partial.csv").exists()       # results up to the hang
     assert (run_dirs[0] / "timeseries.csv").exists() and (run_dirs[0] / "metrics.json").exists()
+    # a run's metrics come from every macro step (the online metrics), not from the 0.1 s
+    # samples, and the results row carries those numbers
+    mrows = json.loads((run_dirs[0] / "metrics.json").read_text())["rows"]
+    assert mrows and {m["source"] for m in mrows} == {"online (every macro step)"}
+    fx = next(m for m in mrows if m["vehicle"] == "f1" and m["channel"] == "x")
+    assert rows[0]["metrics.f1.x.max_abs_U"] == pytest.approx(fx["max_abs_U"])
     # every run used the campaign's frozen copies of the FMUs (never build/ directly)
     meta = json.loads((run_dirs[0] / "metadata.json").read_text())
     assert {Path(f["path"]).parent for f in meta["fmus"].values()} == {(out / "fmus").resolve()}

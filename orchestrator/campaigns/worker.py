@@ -164,9 +164,15 @@ def execute_run(task: dict) -> dict:
 
 def _warm_imports():
     """What every run process needs, imported once in the Dask worker: a forked run process
-    starts with it (about 0.3 s of imports less per run than a fresh interpreter)."""
-    from ..execution import run  # noqa: F401
-    from ..results import metrics, online_metrics, recording  # noqa: F401
+    starts with it (about 0.3 s of imports less per run than a fresh interpreter; the modules a
+    run imports on its way -- the C loop, the FMU slaves, the run-folder lock -- included)."""
+    import filelock  # noqa: F401
+    import platformdirs  # noqa: F401
+
+    from .. import scratch  # noqa: F401
+    from ..execution import cloop, fmu_slaves, messagelog, run, versions  # noqa: F401
+    from ..fmus import platforms, stamps  # noqa: F401
+    from ..results import link_metrics, metrics, online_metrics, recording, runfolder  # noqa: F401
     from ..setup import scenario  # noqa: F401
 
 
@@ -348,7 +354,7 @@ def run_one(request_path) -> int:
         except ScenarioError as e:
             raise _relabel(e, label, swept=True) from None
         res = run_system(system, out_dir=run_dir, overwrite=True, quiet=True,
-                         log=lambda m="": print(m, file=sys.stderr), postprocess=False,
+                         log=lambda m="": print(m, file=sys.stderr), postprocess="metrics",
                          argv=["pppauv-cosim", "sweep", "--run-one", str(request_path)])
         out["sim_time"] = res.steps_done * system.simulation.step + system.simulation.start
         if res.ok:
@@ -375,13 +381,16 @@ def run_one(request_path) -> int:
 
 def _run_metrics(res, system, req, run_dir):
     """(flat metrics dict, error text): the headline columns and the orchestrator's metrics rows
-    flattened. Uses ``pppauv_cosim.results.metrics.compute_and_write`` (metrics.csv/json in the run folder);
-    without it, the headline from the controllers' e_* outputs (:func:`series_metrics`)."""
+    flattened, from the run folder's metrics.json -- written by ``run_system(postprocess=
+    "metrics")`` from the online metrics (every macro step; from the recorded samples with
+    ``metrics.online = false``); without it, the headline from the controllers' e_* outputs
+    (:func:`series_metrics`)."""
     import importlib
     import importlib.util
 
-    errors = []
-    hooks = [("pppauv_cosim.results.metrics", "compute_and_write")]
+    # run_system wrote metrics.csv/json (its metrics hook); what failed there is in the warnings
+    errors = [w for w in res.warnings if w.startswith("pppauv_cosim.results.metrics.")]
+    hooks = []
     if req.get("run_plots"):
         hooks.append(("pppauv_cosim.results.plots", "make_plots"))
     for mod, fn in hooks:
