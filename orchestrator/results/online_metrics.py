@@ -585,10 +585,21 @@ class OnlineMetrics:
         step = np.rint((t - self.t0) / self.h).astype(np.int64)
         iid = step // k
         grid = (step % k) == 0
-        nh = self._hold_hist.shape[0]
-        XU = np.vstack((self._hold_hist, np.hstack((X, UD))))   # rows before this block first
-        self._hold_hist = XU[-nh:].copy()
+        hist = self._hold_hist
+        nh = hist.shape[0]
+
+        def past_rows(rows):
+            """Rows of [the last nh rows before this block; X | UD] (only those asked for)."""
+            old = rows < nh
+            out = np.empty((rows.size, hist.shape[1]))
+            out[old] = hist[rows[old]]
+            r = rows[~old] - nh
+            out[~old, :ncol] = X[r]
+            out[~old, ncol:] = UD[r]
+            return out
+
         ncol = X.shape[1]
+        self._hold_hist = past_rows(np.arange(n, n + nh))     # the last nh rows, for the next
         t_from = min(self.t_res, self.t_after)
         for v, vi in enumerate(self.vinfo):
             hp = vi.get("hold")
@@ -617,7 +628,7 @@ class OnlineMetrics:
             # τ of row g was computed from the state of row g - lag and held from then on:
             # pair them (and the U_d that fed the plant then), at the controller's time tc
             rows = np.flatnonzero(m) + nh - lag
-            past = XU[rows]
+            past = past_rows(rows)
             cur = np.column_stack([past[:, j] if kind == "col" else np.full(rows.size, j)
                                    for kind, j in hp["cur"]])
             hp["chunks"].append(np.column_stack((tc[m], past[:, hp["state"]], TV[m, sl],
