@@ -48,7 +48,11 @@ def test_observer_models():
 def test_formation_warns_that_the_margin_is_used_up():
     sysm = setup(FORMATION)
     w = [x for x in sysm.warnings if "safety factor k_s = 2" in x]
-    assert len(set(w)) == 1 and "U_d held" in w[0]     # one per controller, the same text and "rho_inf_x = 0.0224" in w[0]
+    assert len(set(w)) == 1 and "U_d held" in w[0]     # one per controller, the same text
+    # on screen one short line; the numbers and the fix go to metadata.json with it
+    assert "\n" not in w[0] and len(w[0]) - len(str(FORMATION)) < 220 and "metadata.json" in w[0]
+    details = sysm.warning_details[w[0]]
+    assert "rho_inf_x = 0.0224 < floor 0.04472" in details and "fix: raise rho_inf" in details
 
 
 def test_explicit_observer_at_D_is_refused():
@@ -64,4 +68,18 @@ def test_explicit_observer_warn_policy_runs_setup():
     sysm = setup(FORMATION, ['formation.controller.observer="ftsmdo_explicit"',
                              "formation.controller.gamma_o=0.2",
                              'formation.controller.floor_policy="warn"'])
-    assert any("chattering band" in w for w in sysm.warnings)
+    w = [x for x in sysm.warnings if "chattering band" in x]
+    assert len(set(w)) == 1 and "infeasible" in w[0] and len(w[0]) - len(str(FORMATION)) < 220
+    assert "2*gamma_o = 0.4" in sysm.warning_details[w[0]]
+
+
+def test_warning_details_are_in_the_run_folder(tmp_path):
+    import json
+
+    from pppauv_cosim.api import run_scenario
+
+    res = run_scenario(FORMATION, ["simulation.stop=0.05"], out_dir=tmp_path / "run", quiet=True,
+                       postprocess=False)
+    meta = json.loads((Path(res.run_dir) / "metadata.json").read_text())
+    (line,) = {w for w in meta["warnings"] if "safety factor" in w}   # one text per controller
+    assert "rho_inf_x = 0.0224 < floor 0.04472" in meta["warning_details"][line]

@@ -104,6 +104,7 @@ def metadata_for(system: System, run_dir: Path, argv=None) -> dict:
                      "generation_tool": f.generation_tool, "builtin": f.builtin}
                  for k, f in system.fmus.items()},
         "warnings": list(system.warnings),
+        "warning_details": dict(getattr(system, "warning_details", {}) or {}),
         "packages": _versions(),
         "python": sys.version,
         "platform": platform.platform(),

@@ -155,6 +155,8 @@ def _check_real_floor(system, inst, cfg, h):
         margin = rho[i] * ps / res[i] if res[i] > 0 else math.inf
         (low if margin < 1.0 - 0.02 else short).append((i, c, margin))   # 2 %: rounded defaults
     treat = floor_model.input_treatment(system, pname, "x")
+    brief = (f"U_d {treat} over h = {h:g} s" if cfg.observer != "ftsmdo_explicit" else
+             "the explicit FT-SMDO's chattering band")
     what = (f"observer {cfg.observer!r}, U_d {treat} over the step h = {h:g} s"
             if cfg.observer != "ftsmdo_explicit" else
             f"observer 'ftsmdo_explicit' (chattering band 2*gamma_o = {2 * cfg.gamma_o:g})")
@@ -176,13 +178,25 @@ def _check_real_floor(system, inst, cfg, h):
                + " or set floor_policy = 'warn' to run anyway (re-arms expected)")
         if cfg.floor_policy in ("error", "raise"):
             raise system.error(_key(inst, f"rho_inf_{c0}"), msg, fix)
-        system.warn(f"{system.file}: {_key(inst, f'rho_inf_{c0}')}: {msg}")
+        system.warn(f"{system.file}: {_key(inst, f'rho_inf_{c0}')}: infeasible for {brief}: "
+                    f"rho_inf of {_names(low)} below the floor (floor_policy 'warn': "
+                    f"re-arms expected; {_DETAILS})",
+                    details=f"{msg}; fix: {fix}")
     if short:
-        system.warn(
-            f"{system.file}: {inst.key}: the safety factor k_s = {cfg.floor_ks:g} of the rho_inf "
-            f"floor is used up for the residual of {what}: {lst(short)}; expect |e| near rho_inf "
-            "at the band's peaks (SPEC §12.1; raise rho_inf to the floor, or use FMUs with "
-            "input derivatives, README 'Deviations')")
+        system.warn(f"{system.file}: {inst.key}: the safety factor k_s = {cfg.floor_ks:g} of the "
+                    f"rho_inf floor is used up for {brief} ({_names(short)}); expect |e| near "
+                    f"rho_inf at the band's peaks ({_DETAILS})",
+                    details=f"the safety factor k_s = {cfg.floor_ks:g} of the rho_inf floor is "
+                    f"used up for the residual of {what}: {lst(short)}; expect |e| near rho_inf "
+                    "at the band's peaks; fix: raise rho_inf to the floor, or use FMUs with input "
+                    "derivatives (the native FMUs)")
+
+
+_DETAILS = "details in the run folder's metadata.json"
+
+
+def _names(items) -> str:
+    return ", ".join(c for _, c, _ in items)
 
 
 def _check_initial_state(system, inst, cfg, plant, ref, theta_max):

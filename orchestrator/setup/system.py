@@ -122,6 +122,8 @@ class System:
     events: list = field(default_factory=list)         # setup.events.Event, in time order
     #: connections with first-order input derivatives (see derivative_connections)
     derivative_connections: list = field(default_factory=list)
+    #: the full text of warnings shown as one line: warning line -> details (metadata.json)
+    warning_details: dict = field(default_factory=dict)
 
     @property
     def derivative_links(self) -> set:
@@ -136,8 +138,12 @@ class System:
         """A ScenarioError naming the scenario file (use in feasibility checks: raise it)."""
         return self.scenario.error(key, message, hint)
 
-    def warn(self, message: str) -> None:
+    def warn(self, message: str, details: str | None = None) -> None:
+        """A setup warning: ``message`` is one line (shown on screen); ``details``, if given,
+        go to the run folder's metadata.json (``warning_details``) with it."""
         self.warnings.append(message)
+        if details:
+            self.warning_details[message] = details
 
     def instance(self, name: str) -> Instance:
         return self.instances[name]
