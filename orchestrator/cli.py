@@ -92,8 +92,8 @@ def _parser():
     ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
     ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
     b.add_argument("--platforms", default=None, metavar="LIST",
-                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: every "
-                        "platform whose C compiler is found; win64 needs mingw-w64)")
+                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: this "
+                        "machine's platform only; win64 needs mingw-w64)")
     for name in LAZY:
         sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
     return top

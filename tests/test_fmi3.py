@@ -42,7 +42,9 @@ TYPE2 = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": 
 @pytest.fixture(scope="module")
 def fmus():
     from pppauv_cosim.fmus.build import ensure_built
-    return ensure_built(names=NATIVE + [n + "@3" for n in NATIVE], log=None)
+    win = P.find_compiler("win64") is not None      # the DLLs are built when asked for
+    return ensure_built(names=NATIVE + [n + "@3" for n in NATIVE], log=None,
+                        platforms="linux64,win64" if win else None)
 
 
 _EXTRACTED: dict = {}

@@ -82,7 +82,7 @@ def test_fmi3_dll_under_wine_matches_the_so_and_fmpy(hosts, wine, name, tmp_path
     from pppauv_cosim.fmus.build import ensure_built
     from fmpy.fmi3 import FMU3Slave
 
-    fmu = ensure_built(names=[name + "@3"], log=None)[name + "@3"]
+    fmu = ensure_built(names=[name + "@3"], log=None, platforms="linux64,win64")[name + "@3"]
     d = tmp_path / "fmu"
     with zipfile.ZipFile(fmu) as z:
         z.extractall(d)

@@ -38,6 +38,7 @@ from pppauv_cosim.fmus import native_build as nb
 from pppauv_cosim.fmus import platforms as P
 
 ROOT = Path(__file__).resolve().parents[1]
+BOTH = "linux64,win64"
 HOST_SRC = ROOT / "tests" / "fmu_host" / "fmu_host.c"
 REL_TOL = 1e-9
 DLL = "binaries/win64/NativeAuvPlant.dll"
@@ -64,20 +65,21 @@ def _mingw() -> str:
 
 @pytest.fixture(scope="session")
 def dual():
-    """build/NativeAuvPlant.fmu with the default platforms (linux64 and win64 here)."""
+    """build/NativeAuvPlant.fmu for linux64 and win64 (win64 is built when asked for)."""
     _mingw()
     from pppauv_cosim.fmus.build import build_dir
-    fmu = nb.build_native_plant(build_dir() / "NativeAuvPlant.fmu", log=None)
+    fmu = nb.build_native_plant(build_dir() / "NativeAuvPlant.fmu", log=None, platforms=BOTH)
     assert P.fmu_platforms(fmu) == ["linux64", "win64"]
     return fmu
 
 
 @pytest.fixture(scope="session")
 def duals():
-    """build/<Model>.fmu of every native FMU with the default platforms (linux64 and win64)."""
+    """build/<Model>.fmu of every native FMU for linux64 and win64."""
     _mingw()
     from pppauv_cosim.fmus.build import build_dir
-    out = {n: nb.build_native(n, build_dir() / f"{n}.fmu", log=None) for n in NATIVE}
+    out = {n: nb.build_native(n, build_dir() / f"{n}.fmu", log=None, platforms=BOTH)
+           for n in NATIVE}
     for fmu in out.values():
         assert P.fmu_platforms(fmu) == ["linux64", "win64"]
     return out
@@ -126,12 +128,14 @@ def test_stamp_includes_the_platform_set_and_rebuilds_are_identical(tmp_path):
     logs = []
     nb.build_native_plant(fmu, log=logs.append, platforms="linux64")
     assert P.fmu_platforms(fmu) == ["linux64"]
-    assert nb.is_native_stale(fmu) and not nb.is_native_stale(fmu, "linux64")
-    nb.build_native_plant(fmu, log=logs.append)                     # default adds win64
+    # the default is this machine's platform: the linux64-only FMU serves it
+    assert not nb.is_native_stale(fmu) and not nb.is_native_stale(fmu, "linux64")
+    assert nb.is_native_stale(fmu, BOTH)
+    nb.build_native_plant(fmu, log=logs.append, platforms=BOTH)     # win64 when asked for
     assert P.fmu_platforms(fmu) == ["linux64", "win64"] and "linux64, win64" in logs[-1]
     first = zipfile.ZipFile(fmu).read(DLL)
-    nb.build_native_plant(fmu, log=logs.append)
-    assert logs[-1].endswith("is up to date")
+    nb.build_native_plant(fmu, log=logs.append)             # the default: linux64 is in it
+    assert logs[-1].endswith("is up to date") and P.fmu_platforms(fmu) == ["linux64", "win64"]
     nb.build_native_plant(fmu, log=logs.append, force=True, platforms=["win64", "linux64"])
     assert zipfile.ZipFile(fmu).read(DLL) == first       # no time stamp, fixed image base
     nb.build_native_plant(fmu, log=logs.append, platforms="win64")   # a Windows-only FMU
@@ -151,6 +155,9 @@ def test_cli_build_platforms_option_says_which_platforms(tmp_path, monkeypatch, 
 def test_default_platforms_follow_the_compilers_found(monkeypatch, tmp_path):
     monkeypatch.setenv("PPPAUV_CC_WIN64", "no-such-mingw-pppauv")
     assert P.resolve() == ["linux64"]
+    monkeypatch.delenv("PPPAUV_CC_WIN64")
+    assert P.resolve() == ["linux64"]              # win64 only when named, compiler or not
+    monkeypatch.setenv("PPPAUV_CC_WIN64", "no-such-mingw-pppauv")
     assert P.resolve("win64,linux64") == ["linux64", "win64"]
     with pytest.raises(nb.NativeBuildError, match="no-such-mingw-pppauv.*win64 not found on PATH"
                                                  ".*gcc-mingw-w64-x86-64"):

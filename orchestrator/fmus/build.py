@@ -15,7 +15,7 @@
 * ``NATIVE_FMUS`` also names the FMI 3.0 Co-Simulation build of every native FMU: ``NativeX@3``
   (``builtin:NativeX@3`` in a scenario), file ``NativeX.fmi3.fmu`` beside ``NativeX.fmu``.
 * ``ensure_built(..., platforms="linux64,win64")`` -- the binary platforms of the native (C) FMUs
-  (default: this machine's and every one whose compiler is found, orchestrator/fmus/platforms.py);
+  (default: this machine's only; win64 when named, orchestrator/fmus/platforms.py);
   the pythonfmu FMUs carry the binaries pythonfmu ships.
 
 Each FMU is built in a child interpreter (``python -m pppauv_cosim.fmus.build --one NAME OUT``) so that
@@ -125,6 +125,20 @@ def ensure_built(names=None, force: bool = False, log=print, out=None,
         return _ensure_built(names, out, force, log, platforms)
 
 
+def _stale(names, out, platforms) -> list:
+    """The named FMUs that a build would (re)build now."""
+    from . import native_build as nb
+
+    todo = []
+    for name in names:
+        if name in NATIVE_FMUS:
+            if nb.is_stale(name, out / nb.file_name(name), platforms):
+                todo.append(name)
+        elif name in BUILTIN_FMUS and is_stale(name, out / f"{name}.fmu"):
+            todo.append(name)
+    return todo
+
+
 def _all_up_to_date(names, out, platforms) -> dict[str, Path] | None:
     """The paths when every named FMU is up to date, else None; checked without the build lock
     (every build replaces its FMU atomically, so an FMU is never seen half-written; a stale or
@@ -170,12 +184,25 @@ class _build_lock:
 
 
 def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
+    import time
+
+    from .platforms import resolve
+
+    todo = list(names) if force else _stale(names, out, platforms)
+    if log and todo:
+        log(f"building {len(todo)} FMU{'s' if len(todo) > 1 else ''} into {out} "
+            f"({', '.join(resolve(platforms))}; once, until their sources change): "
+            + ", ".join(todo))
+    t_all = time.perf_counter()
     paths = {}
     for name in names:
+        t0 = time.perf_counter()
         if name in NATIVE_FMUS:
             from .native_build import build_native, file_name
             paths[name] = build_native(name, out / file_name(name), log=log, force=force,
                                        platforms=platforms)
+            if log and name in todo:
+                log(f"  built {paths[name].name} in {time.perf_counter() - t0:.1f} s")
             continue
         if name not in BUILTIN_FMUS:
             known = ", ".join(list(BUILTIN_FMUS) + list(NATIVE_FMUS))
@@ -188,9 +215,13 @@ def _ensure_built(names, out, force, log, platforms=None) -> dict[str, Path]:
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 raise RuntimeError(f"building {name} failed:\n{res.stdout}{res.stderr}")
+            if log:
+                log(f"  built {fmu.name} in {time.perf_counter() - t0:.1f} s")
         elif log:
             log(f"{fmu} is up to date")
         paths[name] = fmu
+    if log and len(todo) > 1:
+        log(f"built {len(todo)} FMUs in {time.perf_counter() - t_all:.1f} s")
     return paths
 
 
@@ -263,7 +294,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", metavar="DIR", default=None,
                     help="folder to write the FMUs into (default: ./build of the current folder)")
     ap.add_argument("--platforms", default=None, help="binary platforms of the native FMUs, e.g. "
-                    "linux64,win64 (default: every platform whose compiler is found)")
+                    "linux64,win64 (default: this machine's platform only)")
     ap.add_argument("--one", nargs=2, metavar=("NAME", "DEST"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:

@@ -11,8 +11,8 @@ do not exist (yet) is not available (``available()``) and not built.
   framework and the generated header), ``documentation/README.md`` and a build stamp; only when
   the FMU is missing, stale or ``force``.  ``dest`` is the .fmu path or a directory (default:
   ``pppauv_cosim.fmus.sources.build_dir()/<name>.fmu``).  ``platforms``: ``"linux64,win64"``, a
-  list, or None -- this machine's platform plus every platform whose compiler is found (win64 with
-  mingw-w64); one shared library per platform, one modelDescription.  Compilers, flags and the
+  list, or None -- this machine's platform only (win64 with mingw-w64 when named); one shared
+  library per platform, one modelDescription.  Compilers, flags and the
   checks of each binary (a win64 DLL: PE32+ x86-64, the FMI 2.0 exports, system DLL imports only)
   live in :mod:`pppauv_cosim.fmus.platforms`; the stamp records the platform set.
 * ``source_hash(name)`` / ``is_stale(name, fmu)`` -- SHA-256 over the model folder, the
@@ -341,8 +341,18 @@ def _stamp_of(fmu: Path) -> tuple | None:
         return None
 
 
+def _fresh(stamp, src_hash: str, platforms) -> bool:
+    """An FMU's stamp matches: the source hash, and the platforms -- exactly the ones named, or
+    with ``platforms=None`` (this machine's only) any set that includes this machine's (an FMU
+    built with ``--platforms linux64,win64`` serves a run here as it is)."""
+    if stamp is None or stamp[0] != src_hash:
+        return False
+    plats = tuple(_platforms(platforms))
+    return set(plats) <= set(stamp[1]) if platforms is None else stamp[1] == plats
+
+
 def is_stale(name: str, fmu=None, platforms=None) -> bool:
-    return _stamp_of(_resolve_dest(name, fmu)) != (source_hash(name), tuple(_platforms(platforms)))
+    return not _fresh(_stamp_of(_resolve_dest(name, fmu)), source_hash(name), platforms)
 
 
 def find_compiler(what: str = "the native FMUs") -> str:
@@ -386,8 +396,8 @@ def generate(name: str, outdir: Path, guid: str = "{00000000-0000-0000-0000-0000
 def build_native(name: str, dest=None, log=print, force: bool = False, platforms=None) -> Path:
     """Build ``<name>.fmu`` at ``dest`` (a .fmu path or a directory) if missing/stale/forced.
 
-    ``platforms``: see :func:`pppauv_cosim.fmus.platforms.resolve` (None: this machine's and
-    every one whose compiler is found).  Each binary is checked before it is zipped.
+    ``platforms``: see :func:`pppauv_cosim.fmus.platforms.resolve` (None: this machine's
+    only; an FMU that also has other platforms is up to date).  Each binary is checked before it is zipped.
 
     Returns the FMU path.  Raises :class:`NativeBuildError` (a RuntimeError) when gcc is missing,
     the sources are missing or the compilation fails; an existing FMU at ``dest`` is never left
@@ -401,7 +411,7 @@ def build_native(name: str, dest=None, log=print, force: bool = False, platforms
     fmu = _resolve_dest(name, dest)
     src_hash = source_hash(name)
     plats = _platforms(platforms)
-    if not force and _stamp_of(fmu) == (src_hash, tuple(plats)):
+    if not force and _fresh(_stamp_of(fmu), src_hash, platforms):
         if log:
             log(f"{fmu} is up to date")
         return fmu
@@ -489,8 +499,8 @@ def main(argv=None) -> int:
     ap.add_argument("--name", action="append", help="FMU to build (repeatable; default: all "
                     f"available of {', '.join(s.name for s in REGISTRY)})")
     ap.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    ap.add_argument("--platforms", default=None, help="e.g. linux64,win64 (default: every "
-                    "platform whose compiler is found)")
+    ap.add_argument("--platforms", default=None, help="e.g. linux64,win64 (default: this "
+                    "machine's platform only)")
     args = ap.parse_args(argv)
     names = args.name or list(available_names((2, 3)))
     try:

@@ -9,8 +9,8 @@ one modelDescription for all of them.  This module knows, per platform:
   ``cc -dumpmachine`` must report, and the toolchain flags.
 * ``find_compiler(platform)`` -> path or None; ``require_compiler(platform)`` -> path or
   :class:`PlatformError` saying what to install.
-* ``resolve(spec)`` -- the platform list of a build: ``None`` means the machine's own platform plus
-  every other platform whose compiler is found; ``"linux64,win64"`` or a list is taken as given.
+* ``resolve(spec)`` -- the platform list of a build: ``None`` means the machine's own platform only
+  (cross platforms are built when named); ``"linux64,win64"`` or a list is taken as given.
 * ``compile_shared(sources, out, platform, include_dirs=())`` -- compile C sources into one shared
   library for the platform; returns the compiler's diagnostics.  ``COMMON_CFLAGS`` (no fused
   multiply-adds, no sin/cos fusion: the C code rounds like the Python models) are used on every
@@ -262,13 +262,12 @@ def _ordered(names) -> list[str]:
 
 
 def resolve(spec=None) -> list[str]:
-    """The platforms to build: ``None``/"" -> this machine's platform (its compiler is required:
-    the orchestrator runs the FMU here) plus every cross platform whose compiler is found (win64
-    with mingw-w64); ``"linux64,win64"`` or a list -> exactly those (each compiler required at
-    compile time).  The machine's own platform comes first."""
+    """The platforms to build: ``None``/"" -> this machine's platform only (its compiler is
+    required: the orchestrator runs the FMU here; cross platforms such as win64 are built when
+    named); ``"linux64,win64"`` or a list -> exactly those (each compiler required at compile
+    time).  The machine's own platform comes first."""
     if spec is None or spec == "" or spec == []:
-        host = host_platform()
-        return [host] + [n for n in available() if n != host]
+        return [host_platform()]
     names = [s.strip() for s in spec.split(",")] if isinstance(spec, str) else list(spec)
     names = [n for n in names if n]
     for n in names:
