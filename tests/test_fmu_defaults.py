@@ -32,8 +32,7 @@ from pppauv_cosim.cli import main
 from pppauv_cosim.fmu_src.pppmath.channel_core import CHOICES, FMU_PARAMETER_NAMES
 from pppauv_cosim.fmu_src.pppmath.disturbance import PROFILES
 from pppauv_cosim.fmu_src.pppmath.units import BASE_SYMBOLS, base_unit
-
-from pppauv_cosim.fmus.native_build import REGISTRY, available_names  # noqa: E402
+from pppauv_cosim.fmus.native_build import REGISTRY, available_names
 
 #: native FMU -> its pythonfmu twin, every block of the registry
 TWINS = {s.name: s.twin.split(":")[1] for s in REGISTRY if s.name in available_names()}
@@ -237,6 +236,18 @@ def test_floor_policy_error_refuses_the_step_in_both_twins(built):
     assert e_n[-1] in e_p[-1]
 
 
+def test_a_raise_that_would_reach_a_fixed_rho0_is_refused_alike(built):
+    params = {"auto_rho0": False, "rho0": 20.0}      # rho0 holds the initial error (x: 0.2)
+    _, _, w, e = _floor_run(built["NativePPController"], 0.01, params, n=1)
+    assert not e and not w                            # the configured floor holds at 0.01 s
+    params["rho0"] = 0.3                              # above the x floor at 0.01 s, not at 0.2 s
+    st_p, _, _, e_p = _floor_run(built["PPController"], 0.2, params, n=1)
+    st_n, _, _, e_n = _floor_run(built["NativePPController"], 0.2, params, n=1)
+    assert st_p == [2] and st_n == [3]
+    assert "raised to the P2 floor 0.4472 for h = 0.2 s would reach rho0 = 0.3" in e_n[-1]
+    assert e_n[-1] in e_p[-1]
+
+
 def test_raised_rho_inf_survives_a_state_round_trip(built):
     for name in ("PPController", "NativePPController"):
         a = Inst(built[name], "a").start()
@@ -380,7 +391,6 @@ def test_check_refuses_a_profile_outside_the_fmus_choices(tmp_path, capsys):
 
 def test_unit_check_compares_base_units():
     from pppauv_cosim.errors import ScenarioError
-    from pppauv_cosim.setup.scenario import load_scenario
     from pppauv_cosim.setup.system import _check_units
 
     sc = SimpleNamespace(error=lambda key, msg, hint=None: ScenarioError(f"{key}: {msg}; {hint}"))
@@ -398,7 +408,6 @@ def test_unit_check_compares_base_units():
     _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("m"), none)   # names, as before
     with pytest.raises(ScenarioError, match="unit mismatch"):
         _check_units(sc, "k", "a.x", var("m"), none, "b.u", var("meter"), none)
-    assert load_scenario  # the module imports cleanly with the check
 
 
 # ------------------------------------------------------------------------ the closed loop
