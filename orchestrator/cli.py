@@ -37,13 +37,32 @@ LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.inter
         "crosscheck": "pppauv_cosim.interop.crosscheck",
         "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
 PROG = "pppauv-cosim"
+#: the one-line help of the subcommands whose parsers live in their own modules
+LAZY_HELP = {"sweep": "run a campaign: Monte Carlo or a parameter study ([sweep] of a scenario)",
+             "export-ssp": "write a scenario as an SSP 1.0 package (the .ssd and its FMUs)",
+             "crosscheck": "write an FMI cross-check submission of the built-in FMUs",
+             "plot": "re-draw the figures of a finished run folder",
+             "compare": "overlay finished runs, their metrics side by side"}
+EXAMPLES = f"""examples:
+  {PROG} scenarios/formation.toml                  the paper's formation, 1500 s
+  {PROG} scenarios/formation.toml --stop 200 --set formation.controller.gamma_o=4.0
+
+exit status: 0 ok, 1 the run failed (its folder says why), 2 setup error (one line: file, key,
+fix), 130 interrupted (Ctrl-C, SIGTERM, SIGHUP)
+"""
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        """A usage error: one line naming the fix, exit 2."""
+        print(f"{self.prog}: error: {message} (`{self.prog} --help` lists the options)",
+              file=sys.stderr)
         raise SystemExit(EXIT_SETUP)
+
+    def format_help(self):
+        # argparse prints an empty metavar line under the subcommand title
+        return "\n".join(ln for ln in super().format_help().split("\n")
+                         if ln.strip() or not ln)
 
 
 def _scenario_args(p):
@@ -55,10 +74,28 @@ def _scenario_args(p):
                    help="shorthand for --set simulation.stop=T")
 
 
+def _pace(text):
+    """--real-time FACTOR: a pacing factor > 0 (an unpaced run leaves --real-time out)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"FACTOR must be a number > 0, got {text}; leave "
+                                         "--real-time out for an unpaced run")
+    return v
+
+
 def _parser():
-    top = _Parser(prog=PROG, description="FMI co-simulation of prescribed-performance AUV "
-                  "formation control. `pppauv-cosim SCENARIO.toml` runs a scenario.")
-    sub = top.add_subparsers(dest="command", parser_class=_Parser)
+    from . import __version__
+
+    top = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                  usage=f"{PROG} SCENARIO.toml [run options]\n       {PROG} COMMAND ...",
+                  description="FMI co-simulation of prescribed-performance AUV formation "
+                  "control.\n`pppauv-cosim SCENARIO.toml` runs a scenario (the command `run`).")
+    top.add_argument("-V", "--version", action="version", version=f"{PROG} {__version__}")
+    sub = top.add_subparsers(dest="command", parser_class=_Parser, title="commands",
+                             metavar="", prog=PROG)
     run = sub.add_parser("run", help="run a scenario (the default command)")
     _scenario_args(run)
     run.add_argument("--out", default=None, metavar="DIR",
@@ -77,7 +114,7 @@ def _parser():
     run.add_argument("--in-process", action="store_true",
                      help="run the FMUs in this process instead of a supervised worker process "
                           "(no protection against a crashing or hanging FMU)")
-    run.add_argument("--real-time", nargs="?", const=1.0, type=float, default=None,
+    run.add_argument("--real-time", nargs="?", const=1.0, type=_pace, default=None,
                      metavar="FACTOR", help="pace the run: simulated time advances at FACTOR x "
                      "wall-clock time (default 1; shorthand for --set simulation.real_time=F)")
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
@@ -95,7 +132,12 @@ def _parser():
                    help="binary platforms of the native FMUs, e.g. linux64,win64 (default: this "
                         "machine's platform only; win64 needs mingw-w64)")
     for name in LAZY:
-        sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
+        sub.add_parser(name, help=LAZY_HELP[name], add_help=False)
+    fmt = top._get_formatter()
+    fmt.start_section(f"run options ({PROG} run --help)")
+    fmt.add_arguments([a for a in run._actions if a.option_strings and a.dest != "help"])
+    fmt.end_section()
+    top.epilog = fmt.format_help().strip("\n") + "\n\n" + EXAMPLES
     return top
 
 
@@ -272,6 +314,17 @@ def _shipped_scenarios() -> list:
     return sorted(scenarios_dir().glob("*.toml"))
 
 
+def _description(path: Path) -> str:
+    """A scenario's ``description`` key, else its first comment line."""
+    import tomllib
+
+    try:
+        d = tomllib.loads(path.read_text(encoding="utf-8")).get("description")
+    except (OSError, ValueError):
+        d = None
+    return d if isinstance(d, str) and d.strip() else _first_comment(path)
+
+
 def _first_comment(path: Path) -> str:
     """The first comment line of a scenario file that is not a command line."""
     for line in path.read_text(encoding="utf-8").splitlines():
@@ -289,8 +342,14 @@ def _cmd_scenarios(args) -> int:
     from .fmus.sources import scenarios_dir
 
     print(f"shipped scenarios ({scenarios_dir()}):")
+    import textwrap
+
+    width = max([len(f.name) for f in files] + [10]) + 3
     for f in files:
-        print(f"  {f.name:<32} {_first_comment(f)[:80]}")
+        lines = textwrap.wrap(_description(f), max(40, 100 - width)) or [""]
+        print(f"  {f.name:<{width - 2}}{lines[0]}")
+        for ln in lines[1:]:
+            print(" " * width + ln)
     print(f"copy them with `{PROG} init DIR`, run one with `{PROG} DIR/formation.toml`")
     return EXIT_OK
 
@@ -374,7 +433,7 @@ def _main(argv=None) -> int:
     if not argv:
         _parser().print_help(sys.stderr)
         return EXIT_SETUP
-    if argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+    if argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help", "-V", "--version"):
         argv = ["run"] + argv
     if argv[0] in LAZY:
         try:

@@ -170,7 +170,13 @@ def test_override_errors_name_the_override(tmp_path):
     with pytest.raises(ScenarioError) as ei:
         load_scenario(p, ["simulation.stpo=200"])
     msg = str(ei.value)
-    assert "(--set simulation.stpo=200)" in msg and "did you mean 'stop'" in msg
+    assert msg.startswith("--set simulation.stpo=200 (")         # the override, not the file
+    assert msg.endswith("did you mean 'stop'? (--set simulation.stop=200)")
+    with pytest.raises(ScenarioError) as ei:
+        load_scenario(p, ["simulation.stop=abc"])
+    msg = str(ei.value)
+    assert msg.startswith("--set simulation.stop=abc (") and "expected a number" in msg
+    assert msg.endswith("write e.g. --set simulation.stop=1500.0")    # a --set fix, not TOML
     with pytest.raises(ScenarioError, match="only 0 entries"):
         load_scenario(write(tmp_path, "connections = []\n" + MINIMAL), ["connections.0.gain=2"])
     with pytest.raises(ScenarioError, match="expected a number"):

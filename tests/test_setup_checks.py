@@ -227,7 +227,7 @@ def test_feasibility_hook(tmp_path, capsys, fixture_fmus):
         assert "whole-system check ran" in capsys.readouterr().err
         # errors raised for a --set value name the override
         main(["check", str(p), "--set", "instances.ctrl.parameters.k=-3.0"])
-        assert "(--set instances.ctrl.parameters.k=-3.0)" in capsys.readouterr().err
+        assert "--set instances.ctrl.parameters.k=-3.0 (" in capsys.readouterr().err
     finally:
         remove_feasibility_check(check)
         remove_feasibility_check(whole)

@@ -214,7 +214,7 @@ def err_of(tmp_path, chaos_fmu, sweep_text, overrides=()):
     with pytest.raises(ScenarioError) as ei:
         folders.load_campaign(p, list(overrides), out=tmp_path / "c")
     text = str(ei.value)
-    assert "\n" not in text and text.startswith(str(p))
+    assert "\n" not in text and text.startswith((str(p), "--set "))
     return text
 
 
@@ -253,7 +253,7 @@ def test_bad_sweep_sections_give_one_line(tmp_path, chaos_fmu, body, expect):
 def test_set_override_is_named_and_missing_section(tmp_path, chaos_fmu):
     text = err_of(tmp_path, chaos_fmu, "[sweep]\nruns = 2\ninitial_states = true\n",
                   ["sweep.timeout=-1"])
-    assert "(--set sweep.timeout=-1): sweep.timeout: must be >= 0" in text
+    assert "--set sweep.timeout=-1 (" in text and "): sweep.timeout: must be >= 0" in text
     p = write(tmp_path, scenario_text(chaos_fmu, ""), "nosweep.toml")
     with pytest.raises(ScenarioError, match="no \\[sweep\\] section"):
         folders.load_campaign(p)

@@ -63,10 +63,17 @@ def _relabel(exc: ScenarioError, label: str, swept=False) -> ScenarioError:
     f = exc.file or ""
     if f.startswith("<dict>"):
         f = label + f[len("<dict>"):]
-    if swept and " (--set " in f:
-        head, _, rest = f.partition(" (--set ")
-        k, _, v = rest.rstrip(")").partition("=")
+    elif f.startswith("--set ") and f.endswith(" (<dict>)"):
+        f = f[: -len("(<dict>)")] + f"({label})"
+    if swept and f.startswith("--set ") and f.endswith(")"):
+        rest, _, head = f[len("--set "):-1].rpartition(" (")
+        k, _, v = rest.partition("=")
         f = f"{head} (sweep: {k} = {v})"
+        if exc.hint:        # the value is the sweep's, not a --set: its fix in the file's terms
+            import re
+
+            return ScenarioError(exc.message, file=f, key=exc.key,
+                                 hint=re.sub(r"--set ([\w.\[\]]+)=(\S+)", r"\1 = \2", exc.hint))
     return ScenarioError(exc.message, file=f or label, key=exc.key, hint=exc.hint)
 
 

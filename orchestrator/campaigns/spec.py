@@ -110,7 +110,7 @@ class SweepSpec:
 
 
 class _Ctx:
-    """Error labels: ``file`` or ``file (--set text)`` when the key came from --set."""
+    """Error labels: ``file`` or ``--set text (file)`` when the key came from --set."""
 
     def __init__(self, file, override_keys=None):
         self.file = file
@@ -120,7 +120,9 @@ class _Ctx:
         label = self.file
         for ok, text in self.override_keys.items():
             if key and (key == ok or key.startswith(ok + ".") or ok.startswith(key + ".")):
-                label = f"{self.file} (--set {text})"
+                from ..setup.scenario import set_label
+
+                label = set_label(self.file, text)
                 break
         return ScenarioError(message, file=label, key=key, hint=hint)
 

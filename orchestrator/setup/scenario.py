@@ -43,6 +43,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -275,14 +276,40 @@ class Scenario:
 
 
 def _error(file, override_keys, key, message, hint=None) -> ScenarioError:
+    """A ScenarioError on ``key``; when a ``--set`` override gave that key, the error is
+    attributed to the override (``--set k=v (file): key: ...``) and its fix is a ``--set``."""
     label = file
     if key and override_keys:
         for ok, text in override_keys.items():
             if key == ok or key.startswith(ok + ".") or key.startswith(ok + "["):
                 shown = text if len(text) <= 100 else text[:70] + "..." + text[-20:]
-                label = f"{file} (--set {shown})"
+                label = set_label(file, shown)
+                hint = _set_hint(hint, key, ok, text)
                 break
     return ScenarioError(message, file=label, key=key, hint=hint)
+
+
+def set_label(file, text) -> str:
+    """The label of an error in a ``--set`` override: ``--set k=v (file)``."""
+    return f"--set {text} ({file})"
+
+
+def _set_hint(hint, key, override_key, text):
+    """A scenario-file fix rewritten for ``--set``: "write e.g. stop = 1500.0" becomes
+    "write e.g. --set simulation.stop=1500.0"; "did you mean 'stop'?" on the override's own
+    key gets the corrected ``--set``."""
+    if not hint:
+        return hint
+    leaf = key.rsplit(".", 1)[-1]
+    m = re.fullmatch(r"write e\.g\. ([A-Za-z_]\w*) = (.+)", hint)
+    if m and m.group(1) == leaf:
+        return f"write e.g. --set {key}={m.group(2)}"
+    m = re.search(r"did you mean '([A-Za-z_]\w*)'\?", hint)
+    if m and key == override_key:
+        parent = key.rsplit(".", 1)[0] + "." if "." in key else ""
+        value = text.partition("=")[2].strip()
+        return f"{hint} (--set {parent}{m.group(1)}={value})"
+    return hint
 
 
 def _tname(v) -> str:
@@ -539,11 +566,11 @@ def apply_overrides(data: dict, overrides, file: str) -> dict:
             if isinstance(cur, list):
                 if not p.isdigit():
                     raise ScenarioError(f"'{'.'.join(parts[:i])}' is an array; index it with a "
-                                        "number", file=f"{file} (--set {text})", key=where)
+                                        "number", file=set_label(file, text), key=where)
                 idx = int(p)
                 if idx >= len(cur):
                     raise ScenarioError(f"there are only {len(cur)} entries",
-                                        file=f"{file} (--set {text})", key=where,
+                                        file=set_label(file, text), key=where,
                                         hint=f"use an index below {len(cur)}")
                 if last:
                     cur[idx] = value
@@ -558,7 +585,7 @@ def apply_overrides(data: dict, overrides, file: str) -> dict:
                     cur = cur[p]
             else:
                 raise ScenarioError(f"'{'.'.join(parts[:i])}' is a value, not a table",
-                                    file=f"{file} (--set {text})", key=where)
+                                    file=set_label(file, text), key=where)
         origin[_override_error_key(parts)] = text
     return origin
 
