@@ -50,6 +50,7 @@ EXAMPLES = f"""examples:
 exit status: 0 ok, 1 the run failed (its folder says why), 2 setup error (one line: file, key,
 fix), 130 interrupted (Ctrl-C, SIGTERM, SIGHUP)
 """
+SPEC_LINE = "'SPEC §N' in messages: the specification shipped with the package, {}"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -137,7 +138,10 @@ def _parser():
     fmt.start_section(f"run options ({PROG} run --help)")
     fmt.add_arguments([a for a in run._actions if a.option_strings and a.dest != "help"])
     fmt.end_section()
-    top.epilog = fmt.format_help().strip("\n") + "\n\n" + EXAMPLES
+    from .fmus.sources import spec_path
+
+    top.epilog = (fmt.format_help().strip("\n") + "\n\n" + EXAMPLES + "\n"
+                  + SPEC_LINE.format(spec_path()) + "\n")
     return top
 
 

@@ -65,3 +65,13 @@ def test_scenario_list_keeps_whole_words(capsys):
     for f in scenarios_dir().glob("*.toml"):
         desc = cli._description(f)
         assert desc and set(re.findall(r"[\w-]+", desc)) <= words, f.name   # nothing cut
+
+
+def test_spec_references_point_to_a_shipped_file(capsys):
+    from pppauv_cosim.fmus.sources import spec_path
+
+    assert main(["--help"]) == 0
+    text = capsys.readouterr().out
+    assert f"'SPEC §N' in messages: the specification shipped with the package, {spec_path()}" \
+        in text
+    assert "## 9. Robust-product requirements" in spec_path().read_text(encoding="utf-8")

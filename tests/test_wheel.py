@@ -52,7 +52,8 @@ def test_wheel_contents(wheel):
     for needed in ("pppauv_cosim/api.py", "pppauv_cosim/execution/master.py",
                    "pppauv_cosim/fmu_src/pppmath/envelope.py",
                    "pppauv_cosim/fmu_src/models/pppauv_pp_controller.py",
-                   "pppauv_cosim/scenarios/formation.toml", "pppauv_cosim/scenarios/README.md"):
+                   "pppauv_cosim/scenarios/formation.toml", "pppauv_cosim/scenarios/README.md",
+                   "pppauv_cosim/docs/SPEC.md", "pppauv_cosim/docs/FMU-CONTRACT.md"):
         assert needed in names, needed
     assert any(n.startswith("pppauv_cosim/fmu_src/native") and n.endswith(".c") for n in names)
     assert not any("__pycache__" in n for n in names)

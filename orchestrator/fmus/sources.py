@@ -46,6 +46,13 @@ def build_dir() -> Path:
     return Path(user_cache_dir("pppauv-cosim")) / f"fmus-{__version__}"
 
 
+def spec_path() -> Path:
+    """docs/SPEC.md, the specification that "SPEC §N" in messages refers to (shipped with the
+    package as pppauv_cosim/docs/SPEC.md)."""
+    inside = PKG / "docs" / "SPEC.md"
+    return inside if inside.is_file() else PKG.parent / "docs" / "SPEC.md"
+
+
 def scenarios_dir() -> Path:
     """The folder of the shipped scenario files."""
     inside = PKG / "scenarios"
