@@ -3,13 +3,15 @@
 ::
 
     pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
-                 [--in-process] [--real-time [FACTOR]]
+                 [--in-process] [--real-time [FACTOR]] [--animate] [--no-plots]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
     pppauv-cosim build [--force] [--out DIR] [--platforms linux64,win64] [NAME ...]
                                                  build the built-in FMUs into ./build
     pppauv-cosim scenarios                       list the shipped scenarios
     pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
+    pppauv-cosim schema                          the JSON Schema of a scenario file
+    pppauv-cosim --version
     pppauv-cosim plot RUN_DIR [FIGURE ...]       re-draw a finished run's figures
     pppauv-cosim compare RUN_A RUN_B ...         overlay runs, metrics side by side
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
@@ -31,8 +33,8 @@ import threading
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
-SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck",
-               "plot", "compare")
+SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "schema", "sweep", "export-ssp",
+               "crosscheck", "plot", "compare")
 LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.interop.export_ssp",
         "crosscheck": "pppauv_cosim.interop.crosscheck",
         "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
@@ -129,6 +131,8 @@ def _parser():
     sub.add_parser("scenarios", help="list the shipped scenario files")
     ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
     ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
+    sub.add_parser("schema", help="print the JSON Schema of a scenario file (for TOML editors "
+                   "and validators)")
     b.add_argument("--platforms", default=None, metavar="LIST",
                    help="binary platforms of the native FMUs, e.g. linux64,win64 (default: this "
                         "machine's platform only; win64 needs mingw-w64)")
@@ -335,6 +339,8 @@ def _first_comment(path: Path) -> str:
         s = line.strip()
         if not s.startswith("#"):
             break
+        if s.startswith("#:"):          # an editor directive (#:schema)
+            continue
         s = s.lstrip("#").strip()
         if s and not s.startswith("pppauv-cosim") and not s.endswith(":"):
             return s
@@ -376,6 +382,9 @@ def _cmd_init(args) -> int:
         readme = scenarios_dir() / "README.md"
         if readme.is_file() and not (dest / "README.md").exists():
             shutil.copyfile(readme, dest / "README.md")
+        from .setup.schema import SCHEMA_FILE, schema_json
+
+        (dest / SCHEMA_FILE).write_text(schema_json(), encoding="utf-8")   # the #:schema lines
     except OSError as exc:
         _err(f"{dest}: cannot write ({exc.strerror or exc}); choose a writable folder")
         return EXIT_SETUP
@@ -461,6 +470,11 @@ def _main(argv=None) -> int:
             return _cmd_init(args)
         if args.command == "build":
             return _cmd_build(args)
+        if args.command == "schema":
+            from .setup.schema import schema_json
+
+            sys.stdout.write(schema_json())
+            return EXIT_OK
         return _cmd_run(args)
     except ScenarioError as exc:
         _err(str(exc))

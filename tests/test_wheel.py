@@ -53,7 +53,8 @@ def test_wheel_contents(wheel):
                    "pppauv_cosim/fmu_src/pppmath/envelope.py",
                    "pppauv_cosim/fmu_src/models/pppauv_pp_controller.py",
                    "pppauv_cosim/scenarios/formation.toml", "pppauv_cosim/scenarios/README.md",
-                   "pppauv_cosim/docs/SPEC.md", "pppauv_cosim/docs/FMU-CONTRACT.md"):
+                   "pppauv_cosim/docs/SPEC.md", "pppauv_cosim/docs/FMU-CONTRACT.md",
+                   "pppauv_cosim/scenarios/scenario.schema.json"):
         assert needed in names, needed
     assert any(n.startswith("pppauv_cosim/fmu_src/native") and n.endswith(".c") for n in names)
     assert not any("__pycache__" in n for n in names)

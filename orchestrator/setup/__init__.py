@@ -2,6 +2,8 @@
 
 * :mod:`.scenario` -- TOML reading, ``--set`` overrides, the schema, defaults, formation expansion
   into vehicles, :class:`~.scenario.Scenario` (plain data, no FMU opened);
+* :mod:`.schema` -- the JSON Schema of a scenario file, generated from :mod:`.scenario`'s key
+  tables (``pppauv-cosim schema``);
 * :mod:`.ssp` -- ``.ssp``/``.ssd`` packages read into the same scenario dict form;
 * :mod:`.system` -- :func:`~.system.build_system`: FMUs read, variables, causalities, units and
   connections checked, the instance order; every problem one :class:`ScenarioError` line;
