@@ -5,7 +5,16 @@
   tag), also through a symlink; anything else is refused naming what was found, and no lock file
   is left in a refused folder;
 * an FMU that forks a child (in its process group, its own group, or a session of its own) does
-  not keep the command waiting or the folder locked: every descendant ends with the run."""
+  not keep the command waiting or the folder locked: every descendant ends with the run;
+* signals: kill -9 of the command while an FMU hangs, SIGTERM right after the first write,
+  SIGHUP, and what a run killed with all its processes leaves (settled at the next start);
+* output nobody reads does not disable the watchdog; FMU stdout/stderr, FMU messages and
+  status.json are bounded; the memory limit;
+* wrong data: duplicate variable names, a truncated binary, inputs that overflow;
+* the small ones: real_time, PPPAUV_* values, MAX_TOML_DEPTH = 0, .ssp labels, pacing waits,
+  printf arguments of FMU messages.
+
+The misbehaving FMU is tests/fmus/native_hostile.c (tests/hostile_util.py)."""
 from __future__ import annotations
 
 import contextlib
@@ -647,3 +656,17 @@ def test_a_long_pacing_wait_is_no_hang_and_ends_on_a_stop_request(tmp_path, loop
     st = status(out)
     assert proc.returncode == 130 and st["status"] == "interrupted", (st, err)
     assert "forced" not in (st.get("how") or {}), st      # it stopped itself, at once
+
+
+@needs_cc
+@pytest.mark.parametrize("mode", ["worker", "in-process"])
+def test_printf_arguments_of_fmu_messages_are_expanded(tmp_path, fixture_fmus, mode):
+    fmu = hostile_fmu(tmp_path / "fmu")
+    p = write(tmp_path, hostile_toml(fmu, fixture_fmus["FixtureIntegrator"], tmp_path / "runs",
+                                     {}))
+    out = tmp_path / "run"
+    rc, _, err = cli(p, "-q", "--no-postprocess", "--out", out,
+                     *(["--in-process"] if mode == "in-process" else []))
+    assert rc == 0, err
+    log = (out / "fmu_messages.log").read_text()
+    assert "bad: [OK] reserved 2 GiB for the test" in log, log
