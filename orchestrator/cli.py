@@ -485,6 +485,13 @@ def _main(argv=None) -> int:
         _finalize_runs("interrupted", how)
         print(f"{PROG}: {how}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:     # the reader of stdout went away (`pppauv-cosim scenarios | head`)
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())   # no second error when Python flushes stdout
+        except (OSError, ValueError):
+            pass
+        return EXIT_OK
     except RecursionError:     # hostile nesting that slipped past the limits
         _finalize_runs("error", "RecursionError: input nested too deeply")
         _err(f"{getattr(args, 'scenario', '')}: input nested too deeply (see the README, "

@@ -75,3 +75,16 @@ def test_spec_references_point_to_a_shipped_file(capsys):
     assert f"'SPEC §N' in messages: the specification shipped with the package, {spec_path()}" \
         in text
     assert "## 9. Robust-product requirements" in spec_path().read_text(encoding="utf-8")
+
+
+
+def test_output_into_a_closed_pipe_is_no_error(monkeypatch, capsys):
+    import io
+
+    class ClosedPipe(io.StringIO):
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr("sys.stdout", ClosedPipe())
+    assert main(["scenarios"]) == 0              # `pppauv-cosim scenarios | head -n 1`
+    assert capsys.readouterr().err == ""
