@@ -40,8 +40,8 @@ LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.inter
         "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
 PROG = "pppauv-cosim"
 #: the one-line help of the subcommands whose parsers live in their own modules
-LAZY_HELP = {"sweep": "run a campaign: Monte Carlo or a parameter study ([sweep] of a scenario)",
-             "export-ssp": "write a scenario as an SSP 1.0 package (the .ssd and its FMUs)",
+LAZY_HELP = {"sweep": "Monte Carlo runs and parameter studies (a scenario's [sweep])",
+             "export-ssp": "write a scenario as an SSP 1.0 package",
              "crosscheck": "write an FMI cross-check submission of the built-in FMUs",
              "plot": "re-draw the figures of a finished run folder",
              "compare": "overlay finished runs, their metrics side by side"}
@@ -131,8 +131,7 @@ def _parser():
     sub.add_parser("scenarios", help="list the shipped scenario files")
     ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
     ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
-    sub.add_parser("schema", help="print the JSON Schema of a scenario file (for TOML editors "
-                   "and validators)")
+    sub.add_parser("schema", help="print the JSON Schema of scenario files (TOML editors)")
     b.add_argument("--platforms", default=None, metavar="LIST",
                    help="binary platforms of the native FMUs, e.g. linux64,win64 (default: this "
                         "machine's platform only; win64 needs mingw-w64)")

@@ -16,7 +16,9 @@ def test_version(capsys):
     assert capsys.readouterr().out.strip() == f"pppauv-cosim {__version__}"
 
 
-def test_top_level_help_has_run_options_exit_codes_examples_and_one_line_per_command(capsys):
+def test_top_level_help_has_run_options_exit_codes_examples_and_one_line_per_command(
+        capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")          # a standard terminal
     assert main(["--help"]) == 0
     text = capsys.readouterr().out
     for opt in ("--set KEY=VALUE", "--stop T", "--out DIR", "--quiet", "--animate",
@@ -26,8 +28,7 @@ def test_top_level_help_has_run_options_exit_codes_examples_and_one_line_per_com
     examples = text.split("examples:\n")[1].split("\n\n")[0].splitlines()
     assert len(examples) == 2 and all(e.strip().startswith("pppauv-cosim ") for e in examples)
     commands = text.split("commands:\n")[1].split("\n\n")[0].splitlines()
-    names = [ln.split()[0] for ln in commands if not ln.startswith(" " * 6)]
-    assert names == list(cli.SUBCOMMANDS)
+    assert [ln.split()[0] for ln in commands] == list(cli.SUBCOMMANDS)    # one line each
     assert "see `" not in text                   # no placeholder lines
 
 
