@@ -89,3 +89,15 @@ def test_output_into_a_closed_pipe_is_no_error(monkeypatch, capsys):
     monkeypatch.setattr("sys.stdout", ClosedPipe())
     assert main(["scenarios"]) == 0              # `pppauv-cosim scenarios | head -n 1`
     assert capsys.readouterr().err == ""
+
+
+def test_the_help_examples_pass_the_setup_checks(capsys):
+    import shlex
+
+    from cosim_util import ROOT_DIR
+
+    examples = cli.EXAMPLES.split("examples:\n")[1].split("\n\n")[0].splitlines()
+    for line in examples:
+        args = shlex.split(line.strip().split("   ")[0])       # the command, not its comment
+        args = [a.replace("scenarios/", f"{ROOT_DIR}/scenarios/", 1) for a in args[1:]]
+        assert main(["check", *args, "-q"]) == 0, line
