@@ -83,9 +83,10 @@ def test_parameter_validation_names_the_parameter(fmus, params, word, capfd):
 
 
 def test_rho_inf_below_floor_is_refused_at_first_step(fmus, capfd):
-    """SPEC §9 P2: ρ∞ = 5e-5 with the implicit FT-SMDO at h = .01 is infeasible (floor .0224)."""
+    """SPEC §9 P2: ρ∞ = 5e-5 with the implicit FT-SMDO at h = .01 is infeasible (floor .0224);
+    with floor_policy = "error" the controller refuses the step (SPEC §13.2)."""
     from fmpy.fmi1 import FMICallException
-    c = Loaded(fmus["PPController"], logging=True).init(rho_inf_x=5e-5)
+    c = Loaded(fmus["PPController"], logging=True).init(rho_inf_x=5e-5, floor_policy="error")
     with pytest.raises(FMICallException):
         c.fmu.doStep(0.0, 0.01)
     c.fmu.freeInstance()
