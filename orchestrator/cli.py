@@ -3,13 +3,15 @@
 ::
 
     pppauv-cosim SCENARIO.toml [--set k=v ...] [--out DIR] [--overwrite] [--quiet] [--stop T]
-                 [--in-process] [--real-time [FACTOR]]
+                 [--in-process] [--real-time [FACTOR]] [--animate] [--no-plots]
     pppauv-cosim run SCENARIO.toml ...          (the same)
     pppauv-cosim check SCENARIO.toml [--set k=v ...]   setup checks only
     pppauv-cosim build [--force] [--out DIR] [--platforms linux64,win64] [NAME ...]
                                                  build the built-in FMUs into ./build
     pppauv-cosim scenarios                       list the shipped scenarios
     pppauv-cosim init DIR                        copy the shipped scenarios (and a README) to DIR
+    pppauv-cosim schema                          the JSON Schema of a scenario file
+    pppauv-cosim --version
     pppauv-cosim plot RUN_DIR [FIGURE ...]       re-draw a finished run's figures
     pppauv-cosim compare RUN_A RUN_B ...         overlay runs, metrics side by side
     pppauv-cosim sweep | export-ssp | crosscheck ...   (modules loaded lazily)
@@ -31,19 +33,39 @@ import threading
 
 from .errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_SETUP, ScenarioError
 
-SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "sweep", "export-ssp", "crosscheck",
-               "plot", "compare")
+SUBCOMMANDS = ("run", "check", "build", "scenarios", "init", "schema", "sweep", "export-ssp",
+               "crosscheck", "plot", "compare")
 LAZY = {"sweep": "pppauv_cosim.campaigns.cli", "export-ssp": "pppauv_cosim.interop.export_ssp",
         "crosscheck": "pppauv_cosim.interop.crosscheck",
         "plot": "pppauv_cosim.rundirs:plot_main", "compare": "pppauv_cosim.rundirs:compare_main"}
 PROG = "pppauv-cosim"
+#: the one-line help of the subcommands whose parsers live in their own modules
+LAZY_HELP = {"sweep": "Monte Carlo runs and parameter studies (a scenario's [sweep])",
+             "export-ssp": "write a scenario as an SSP 1.0 package",
+             "crosscheck": "write an FMI cross-check submission of the built-in FMUs",
+             "plot": "re-draw the figures of a finished run folder",
+             "compare": "overlay finished runs, their metrics side by side"}
+EXAMPLES = f"""examples:
+  {PROG} scenarios/formation.toml                  the paper's formation, 1500 s
+  {PROG} scenarios/formation.toml --stop 200 --set formation.controller.gamma_o=4.0
+
+exit status: 0 ok, 1 the run failed (its folder says why), 2 setup error (one line: file, key,
+fix), 130 interrupted (Ctrl-C, SIGTERM, SIGHUP)
+"""
+SPEC_LINE = "'SPEC §N' in messages: the specification shipped with the package, {}"
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        """A usage error: one line naming the fix, exit 2."""
+        print(f"{self.prog}: error: {message} (`{self.prog} --help` lists the options)",
+              file=sys.stderr)
         raise SystemExit(EXIT_SETUP)
+
+    def format_help(self):
+        # argparse prints an empty metavar line under the subcommand title
+        return "\n".join(ln for ln in super().format_help().split("\n")
+                         if ln.strip() or not ln)
 
 
 def _scenario_args(p):
@@ -55,10 +77,28 @@ def _scenario_args(p):
                    help="shorthand for --set simulation.stop=T")
 
 
+def _pace(text):
+    """--real-time FACTOR: a pacing factor > 0 (an unpaced run leaves --real-time out)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"FACTOR must be a number > 0, got {text}; leave "
+                                         "--real-time out for an unpaced run")
+    return v
+
+
 def _parser():
-    top = _Parser(prog=PROG, description="FMI co-simulation of prescribed-performance AUV "
-                  "formation control. `pppauv-cosim SCENARIO.toml` runs a scenario.")
-    sub = top.add_subparsers(dest="command", parser_class=_Parser)
+    from . import __version__
+
+    top = _Parser(prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                  usage=f"{PROG} SCENARIO.toml [run options]\n       {PROG} COMMAND ...",
+                  description="FMI co-simulation of prescribed-performance AUV formation "
+                  "control.\n`pppauv-cosim SCENARIO.toml` runs a scenario (the command `run`).")
+    top.add_argument("-V", "--version", action="version", version=f"{PROG} {__version__}")
+    sub = top.add_subparsers(dest="command", parser_class=_Parser, title="commands",
+                             metavar="", prog=PROG)
     run = sub.add_parser("run", help="run a scenario (the default command)")
     _scenario_args(run)
     run.add_argument("--out", default=None, metavar="DIR",
@@ -77,7 +117,7 @@ def _parser():
     run.add_argument("--in-process", action="store_true",
                      help="run the FMUs in this process instead of a supervised worker process "
                           "(no protection against a crashing or hanging FMU)")
-    run.add_argument("--real-time", nargs="?", const=1.0, type=float, default=None,
+    run.add_argument("--real-time", nargs="?", const=1.0, type=_pace, default=None,
                      metavar="FACTOR", help="pace the run: simulated time advances at FACTOR x "
                      "wall-clock time (default 1; shorthand for --set simulation.real_time=F)")
     chk = sub.add_parser("check", help="setup checks only (no step is taken)")
@@ -91,11 +131,20 @@ def _parser():
     sub.add_parser("scenarios", help="list the shipped scenario files")
     ini = sub.add_parser("init", help="copy the shipped scenarios and a README into DIR")
     ini.add_argument("dir", metavar="DIR", help="folder to create (refused if it holds scenarios)")
+    sub.add_parser("schema", help="print the JSON Schema of scenario files (TOML editors)")
     b.add_argument("--platforms", default=None, metavar="LIST",
-                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: every "
-                        "platform whose C compiler is found; win64 needs mingw-w64)")
+                   help="binary platforms of the native FMUs, e.g. linux64,win64 (default: this "
+                        "machine's platform only; win64 needs mingw-w64)")
     for name in LAZY:
-        sub.add_parser(name, help=f"{name} (see `{PROG} {name} --help`)", add_help=False)
+        sub.add_parser(name, help=LAZY_HELP[name], add_help=False)
+    fmt = top._get_formatter()
+    fmt.start_section(f"run options ({PROG} run --help)")
+    fmt.add_arguments([a for a in run._actions if a.option_strings and a.dest != "help"])
+    fmt.end_section()
+    from .fmus.sources import spec_path
+
+    top.epilog = (fmt.format_help().strip("\n") + "\n\n" + EXAMPLES + "\n"
+                  + SPEC_LINE.format(spec_path()) + "\n")
     return top
 
 
@@ -272,12 +321,25 @@ def _shipped_scenarios() -> list:
     return sorted(scenarios_dir().glob("*.toml"))
 
 
+def _description(path: Path) -> str:
+    """A scenario's ``description`` key, else its first comment line."""
+    import tomllib
+
+    try:
+        d = tomllib.loads(path.read_text(encoding="utf-8")).get("description")
+    except (OSError, ValueError):
+        d = None
+    return d if isinstance(d, str) and d.strip() else _first_comment(path)
+
+
 def _first_comment(path: Path) -> str:
     """The first comment line of a scenario file that is not a command line."""
     for line in path.read_text(encoding="utf-8").splitlines():
         s = line.strip()
         if not s.startswith("#"):
             break
+        if s.startswith("#:"):          # an editor directive (#:schema)
+            continue
         s = s.lstrip("#").strip()
         if s and not s.startswith("pppauv-cosim") and not s.endswith(":"):
             return s
@@ -289,8 +351,14 @@ def _cmd_scenarios(args) -> int:
     from .fmus.sources import scenarios_dir
 
     print(f"shipped scenarios ({scenarios_dir()}):")
+    import textwrap
+
+    width = max([len(f.name) for f in files] + [10]) + 3
     for f in files:
-        print(f"  {f.name:<32} {_first_comment(f)[:80]}")
+        lines = textwrap.wrap(_description(f), max(40, 100 - width)) or [""]
+        print(f"  {f.name:<{width - 2}}{lines[0]}")
+        for ln in lines[1:]:
+            print(" " * width + ln)
     print(f"copy them with `{PROG} init DIR`, run one with `{PROG} DIR/formation.toml`")
     return EXIT_OK
 
@@ -313,6 +381,9 @@ def _cmd_init(args) -> int:
         readme = scenarios_dir() / "README.md"
         if readme.is_file() and not (dest / "README.md").exists():
             shutil.copyfile(readme, dest / "README.md")
+        from .setup.schema import SCHEMA_FILE, schema_json
+
+        (dest / SCHEMA_FILE).write_text(schema_json(), encoding="utf-8")   # the #:schema lines
     except OSError as exc:
         _err(f"{dest}: cannot write ({exc.strerror or exc}); choose a writable folder")
         return EXIT_SETUP
@@ -374,7 +445,7 @@ def _main(argv=None) -> int:
     if not argv:
         _parser().print_help(sys.stderr)
         return EXIT_SETUP
-    if argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+    if argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help", "-V", "--version"):
         argv = ["run"] + argv
     if argv[0] in LAZY:
         try:
@@ -398,6 +469,11 @@ def _main(argv=None) -> int:
             return _cmd_init(args)
         if args.command == "build":
             return _cmd_build(args)
+        if args.command == "schema":
+            from .setup.schema import schema_json
+
+            sys.stdout.write(schema_json())
+            return EXIT_OK
         return _cmd_run(args)
     except ScenarioError as exc:
         _err(str(exc))
@@ -408,6 +484,13 @@ def _main(argv=None) -> int:
         _finalize_runs("interrupted", how)
         print(f"{PROG}: {how}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:     # the reader of stdout went away (`pppauv-cosim scenarios | head`)
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())   # no second error when Python flushes stdout
+        except (OSError, ValueError):
+            pass
+        return EXIT_OK
     except RecursionError:     # hostile nesting that slipped past the limits
         _finalize_runs("error", "RecursionError: input nested too deeply")
         _err(f"{getattr(args, 'scenario', '')}: input nested too deeply (see the README, "
