@@ -361,3 +361,32 @@ def test_campaign_plot_axes_carry_units():
     assert param_unit("init.f1.x0") == "m" and param_unit("formation.beta_f") == "rad"
     assert param_unit("instances.leader.inputs.current_speed") == "m/s"
     assert _label("plant_scale.mass", param_unit("plant_scale.mass")) == "plant_scale.mass"
+
+
+def test_forked_run_wait_times_out_then_returns_the_exit_status():
+    """_ForkedRun.wait: the per-run timeout expires while the run process lives (it blocks on a
+    pipe), then the exit status once it ends (woken by its pidfd, or by polling without)."""
+    import os
+
+    from pppauv_cosim.campaigns.worker import _ForkedRun
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:     # pragma: no cover - the stand-in run process
+        os.close(w)
+        os.read(r, 1)
+        os._exit(3)
+    os.close(r)
+    proc = object.__new__(_ForkedRun)
+    proc.pid, proc.returncode = pid, None
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):
+            proc.wait(timeout=0.05)
+        assert proc.returncode is None
+        os.write(w, b"x")
+        assert proc.wait(timeout=60) == 3 and proc.returncode == 3
+    finally:
+        os.close(w)
+        if proc.returncode is None:
+            proc.kill()
+            os.waitpid(pid, 0)

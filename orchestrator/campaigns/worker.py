@@ -263,6 +263,8 @@ class _ForkedRun:
             self.returncode = os.waitstatus_to_exitcode(status)
             return self.returncode
         deadline = time.monotonic() + timeout
+        if self._wait_pidfd(timeout):
+            return self.returncode
         delay = 0.001
         while self.poll() is None:
             left = deadline - time.monotonic()
@@ -271,6 +273,29 @@ class _ForkedRun:
             time.sleep(min(delay, left))
             delay = min(delay * 2, 0.02)
         return self.returncode
+
+    def _wait_pidfd(self, timeout) -> bool:
+        """Wait on a pidfd (Linux ≥ 5.3): woken when the run process ends, not at the next
+        poll. True when it ended (returncode set); False without pidfd or on the timeout's
+        expiry (the polling loop then decides)."""
+        import select
+
+        try:
+            fd = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):
+            return False
+        try:
+            p = select.poll()
+            p.register(fd, select.POLLIN)
+            end = time.monotonic() + timeout
+            left = end - time.monotonic()
+            if left <= 0 or not p.poll(max(1, int(left * 1000) + 1)):
+                return False
+            return self.poll() is not None
+        except InterruptedError:
+            return False
+        finally:
+            os.close(fd)
 
     def kill(self):
         try:
