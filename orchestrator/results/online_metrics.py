@@ -486,33 +486,41 @@ class OnlineMetrics:
         t = self.tblock[:n].copy()
         self.nrow = 0
         nv, C = len(self.vinfo), len(CHANNELS)
-        nan = np.full(n, np.nan)
-        shape = (n, nv * C)
-        E, U, TV, W, RHO, UD, UH, TC = (np.empty(shape) for _ in range(8))
-        shifts = np.zeros(nv * C, dtype=int)
-        for v, vi in enumerate(self.vinfo):
-            lag = vi["lag"] * self.h
-            for k, c in enumerate(CHANNELS):
-                j = v * C + k
-                d = vi["ch"][c]
-                col = lambda key: X[:, d[key]] if d[key] is not None else nan  # noqa: E731
-                if d["meas"] is not None and d["des"] is not None:
-                    e = col("meas") - col("des")
-                    if c == "psi":
-                        e = np.arctan2(np.sin(e), np.cos(e))
-                else:
-                    e = col("e")          # the controller's own error output (or missing)
-                E[:, j] = e
-                U[:, j] = col("U")
-                TV[:, j] = col("tau")
-                rho, ec = col("rho"), col("e")
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    W[:, j] = np.where(rho > 0, ec / np.where(rho > 0, rho, 1.0), np.nan)
-                RHO[:, j] = rho
-                UD[:, j] = col("Ud")
-                UH[:, j] = col("Ud_hat")
-                TC[:, j] = t - lag
-                shifts[j] = d["shift"]
+        J = nv * C
+        chs = [(vi, c, vi["ch"][c]) for vi in self.vinfo for c in CHANNELS]
+
+        def gather(keys):
+            """(n, J): per column j the block column of the first of ``keys`` it has, NaN
+            where it has none."""
+            out = np.full((n, J), np.nan)
+            js, cols = [], []
+            for j, (_, _, d) in enumerate(chs):
+                col = next((d[k] for k in keys if d[k] is not None), None)
+                if col is not None:
+                    js.append(j)
+                    cols.append(col)
+            if js:
+                out[:, js] = X[:, cols]
+            return out
+
+        # e = measured - desired where both are recorded (ψ wrapped), else the controller's e
+        both = [j for j, (_, _, d) in enumerate(chs)
+                if d["meas"] is not None and d["des"] is not None]
+        E = gather(("e",))
+        if both:
+            E[:, both] = (X[:, [chs[j][2]["meas"] for j in both]]
+                          - X[:, [chs[j][2]["des"] for j in both]])
+            wrap = [j for j in both if chs[j][1] == "psi"]
+            if wrap:
+                E[:, wrap] = np.arctan2(np.sin(E[:, wrap]), np.cos(E[:, wrap]))
+        U, TV, RHO = gather(("U",)), gather(("tau",)), gather(("rho",))
+        UD, UH = gather(("Ud",)), gather(("Ud_hat",))
+        ec = gather(("e",))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            W = np.where(RHO > 0, ec / np.where(RHO > 0, RHO, 1.0), np.nan)
+        lags = np.array([vi["lag"] * self.h for vi, _, _ in chs])
+        TC = t[:, None] - lags[None, :]
+        shifts = np.array([d["shift"] for _, _, d in chs], dtype=int)
         # residual at the controller's sample time: Ud of row g - shift against Ud_hat of row g
         H = self._hist.shape[0]
         full = np.vstack((self._hist, UD))
