@@ -390,3 +390,26 @@ def test_forked_run_wait_times_out_then_returns_the_exit_status():
         if proc.returncode is None:
             proc.kill()
             os.waitpid(pid, 0)
+
+
+def test_warm_setup_extracts_the_fmus_for_the_forked_runs(tmp_path):
+    """The Dask worker sets the campaign's scenario up once and extracts its FMUs: a forked
+    run process finds every FMU of its system in the extraction cache (no extraction per run)."""
+    import os
+
+    from pppauv_cosim.campaigns import worker
+    from pppauv_cosim.execution import run as R, slots
+    from pppauv_cosim.setup.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    import tomllib
+
+    data = tomllib.loads((root / "scenarios" / "formation_native.toml").read_text())
+    req = tmp_path / "req.json"
+    req.write_text(json.dumps({"data": data, "overrides": ["simulation.stop=0.1"]}))
+    worker._warm_setup(req)
+    system = R.setup(load_scenario(data, ["simulation.stop=0.1"]), log=lambda m="": None)
+    assert system.fmus
+    for f in system.fmus.values():
+        d = slots._EXTRACTED.get(f.sha256)
+        assert d is not None and os.path.isfile(os.path.join(d, "modelDescription.xml"))

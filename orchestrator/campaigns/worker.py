@@ -181,8 +181,9 @@ _WARM: set = set()
 
 def _warm_setup(request):
     """Set the scenario up once in the Dask worker (not run): the forked run processes then
-    find its FMUs' parsed modelDescriptions in the cache of setup.fmu_files; the git commit is
-    looked up once as well."""
+    find its FMUs' parsed modelDescriptions in the cache of setup.fmu_files and the FMUs
+    extracted (execution.slots, a private folder of the worker shared with its forks, as the
+    supervisor does); the git commit is looked up once as well."""
     try:
         req = json.loads(Path(request).read_text(encoding="utf-8"))
         key = json.dumps(req.get("data"), sort_keys=True, default=str)[:100000]
@@ -191,8 +192,12 @@ def _warm_setup(request):
         from ..execution import run as R
         from ..setup.scenario import load_scenario
 
-        R.setup(load_scenario(req["data"], req["overrides"]), log=lambda msg="": None)
+        system = R.setup(load_scenario(req["data"], req["overrides"]), log=lambda msg="": None)
         R.remember_git_commit()
+        from ..execution import slots
+
+        for f in system.fmus.values():   # extracted once: the run processes load them from there
+            slots.extracted_dir(f)
         _WARM.add(key)
     except Exception:
         pass        # the run process reports what is wrong
