@@ -101,14 +101,35 @@ def test_instances_are_independent(fmus):
     assert abs(xb) < 1e-3 and abs(yb) < 1e-3
 
 
+_THETA_CHILD = """
+import sys
+sys.path.insert(0, sys.argv[2])
+from fmpy.fmi1 import FMICallException
+from fmi_util import Loaded
+p = Loaded(sys.argv[1], logging=True)
+p.set({"theta0": 1.3})
+p.fmu.exitInitializationMode()
+try:
+    p.step(0.01)
+except FMICallException:
+    print("doStep refused")
+p.fmu.freeInstance()   # must not crash after the error
+print("freed")
+"""
+
+
 def test_theta_beyond_theta_max_is_an_error_not_a_crash(fmus):
-    from fmpy.fmi1 import FMICallException
-    p = Loaded(fmus["AuvPlant"], logging=True)
-    p.set({"theta0": 1.3})
-    p.fmu.exitInitializationMode()
-    with pytest.raises(FMICallException):
-        p.step(0.01)
-    p.fmu.freeInstance()   # must not crash after the error
+    """In a process of its own: the pytest process has run many pythonfmu instances by now, and
+    pythonfmu 0.7.0's own faults after a model error (a free or a later call can segfault, see
+    docs/fmus-in-other-tools.md) would end the whole session instead of this test."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    r = subprocess.run([sys.executable, "-c", _THETA_CHILD, str(fmus["AuvPlant"]),
+                        str(Path(__file__).parent)], capture_output=True, text=True, timeout=120)
+    out = r.stdout + r.stderr
+    assert r.returncode == 0, out
+    assert "theta_max" in out and "doStep refused" in out and "freed" in out, out
 
 
 def test_non_finite_input_is_refused(fmus):
