@@ -15,11 +15,15 @@
 """
 from __future__ import annotations
 
+import json
 import re
 import shutil
+import subprocess
+import sys
 import textwrap
 import xml.etree.ElementTree as ET
 import zipfile
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -65,7 +69,15 @@ def _canon(el: ET.Element) -> bytes:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_fmpy_simulate_fmu_with_its_defaults_reports_no_error(built, name):
-    n, step, errors = HD.fmpy_defaults(built[name])
+    # in a process of its own, as a user's script would: simulate_fmu unloads the FMU's library
+    # at its end, and a pythonfmu library unloaded under a live interpreter leaves objects that
+    # point into it (a later pythonfmu error message in this process would jump there)
+    child = ("import json, sys; sys.path.insert(0, sys.argv[2]); import host_defaults as HD; "
+             "print(json.dumps(HD.fmpy_defaults(sys.argv[1])))")
+    r = subprocess.run([sys.executable, "-c", child, str(built[name]), str(Path(__file__).parent)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    n, step, errors = json.loads(r.stdout.strip().splitlines()[-1])
     de = HD.default_experiment(built[name])
     assert not errors, errors[0]
     assert step == de["stepSize"]                   # FMPy steps with the FMU's own step
