@@ -1,4 +1,4 @@
-"""`pppauv-cosim build`: builds into build/, only when sources changed (issue 2 item 1)."""
+"""`pppauv-cosim build`: builds into build/, only when sources changed."""
 import json
 import shutil
 import zipfile
@@ -10,7 +10,7 @@ def test_build_only_when_stale(tmp_path, monkeypatch):
     monkeypatch.setenv("PPPAUV_BUILD_DIR", str(tmp_path))
     logs = []
     p = build.ensure_built(["OceanDisturbance"], log=logs.append)["OceanDisturbance"]
-    assert p.exists() and logs[-1].startswith("building")
+    assert p.exists() and logs[0].startswith("building") and logs[-1].lstrip().startswith("built")
     mtime = p.stat().st_mtime_ns
     build.ensure_built(["OceanDisturbance"], log=logs.append)
     assert "up to date" in logs[-1] and p.stat().st_mtime_ns == mtime
@@ -24,8 +24,9 @@ def test_build_only_when_stale(tmp_path, monkeypatch):
             zout.writestr(item, data)
     shutil.move(tmp, p)
     assert build.is_stale("OceanDisturbance", p)
+    n = len(logs)
     build.ensure_built(["OceanDisturbance"], log=logs.append)
-    assert logs[-1].startswith("building") and not build.is_stale("OceanDisturbance", p)
+    assert logs[n].startswith("building") and not build.is_stale("OceanDisturbance", p)
 
 
 def test_source_hash_follows_the_math_sources(tmp_path, monkeypatch):
