@@ -51,7 +51,11 @@ def setup_error(capsys, p, overrides, *needles):
     assert main(args) == 2
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith(f"error: {p}"), err
+    # one line naming the file; a value that came from --set is named as that --set
+    named = lines[0].startswith(f"error: {p}") if lines else False
+    if lines and not named and overrides:
+        named = lines[0].startswith("error: --set ") and f"({p})" in lines[0]
+    assert len(lines) == 1 and named, err
     for n in needles:
         assert n in lines[0], lines[0]
     return lines[0]
