@@ -625,7 +625,9 @@ def test_ssp_errors_name_the_package(tmp_path, loop):
     assert cli("export-ssp", loop, ssp)[0] == 0
     rc, _, err = cli("check", ssp, "--set", "simulation.step=-1")
     (line,) = [ln for ln in err.splitlines() if ln.startswith("error: ")]
-    assert rc == 2 and line.startswith(f"error: {ssp}") and "<dict>" not in line, line
+    # the value came from --set: the line names that --set and the package (never "<dict>")
+    assert rc == 2 and line.startswith("error: --set simulation.step=-1") \
+        and f"({ssp})" in line and "<dict>" not in line, line
 
 
 @linux
